@@ -1,0 +1,294 @@
+//! The [`Field`] trait: all the drawing pipeline knows of a surface.
+//!
+//! A field is a scalar function `f` with an iso-value; the surface is `f = iso`. Families differ
+//! in which side is inside: BlobTree fields are large inside (the gradient points inward), SDFs
+//! and HRBFs are negative inside. [`Field::inside`] declares it and [`Surface`] is the *one*
+//! place that turns it into the oriented function `φ = σ·(f − iso)`, negative inside, whose
+//! gradient points outward. The pipeline only ever uses `φ` and the outward normal.
+
+use crate::jet::Jet;
+use glam::{DMat3, DVec3};
+
+/// Which side of the iso-surface is the solid.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Inside {
+    /// Inside where `f > iso` (BlobTree: field 1 at the skeleton, 0 far away).
+    Above,
+    /// Inside where `f < iso` (signed distance fields, HRBF implicits).
+    Below,
+}
+
+/// An axis-aligned box; may be empty (`min > max`) or unbounded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Aabb {
+    /// Lower corner.
+    pub min: DVec3,
+    /// Upper corner.
+    pub max: DVec3,
+}
+
+impl Aabb {
+    /// The empty box (the identity of [`Aabb::union`]).
+    pub const EMPTY: Aabb = Aabb { min: DVec3::splat(f64::INFINITY), max: DVec3::splat(f64::NEG_INFINITY) };
+    /// All of space (the identity of [`Aabb::intersect`]).
+    pub const ALL: Aabb = Aabb { min: DVec3::splat(f64::NEG_INFINITY), max: DVec3::splat(f64::INFINITY) };
+
+    /// A box from two corners.
+    pub fn new(min: DVec3, max: DVec3) -> Aabb {
+        Aabb { min, max }
+    }
+    /// The box around a centre with half-extents.
+    pub fn around(c: DVec3, half: DVec3) -> Aabb {
+        Aabb { min: c - half, max: c + half }
+    }
+    /// The smallest box containing points.
+    pub fn of_points(pts: impl IntoIterator<Item = DVec3>) -> Aabb {
+        pts.into_iter().fold(Aabb::EMPTY, |b, p| Aabb { min: b.min.min(p), max: b.max.max(p) })
+    }
+    /// Smallest box containing both.
+    pub fn union(&self, o: &Aabb) -> Aabb {
+        Aabb { min: self.min.min(o.min), max: self.max.max(o.max) }
+    }
+    /// Overlap of both.
+    pub fn intersect(&self, o: &Aabb) -> Aabb {
+        Aabb { min: self.min.max(o.min), max: self.max.min(o.max) }
+    }
+    /// Grown by `d` on every side.
+    pub fn expand(&self, d: f64) -> Aabb {
+        Aabb { min: self.min - DVec3::splat(d), max: self.max + DVec3::splat(d) }
+    }
+    /// True when it contains no point.
+    pub fn is_empty(&self) -> bool {
+        self.min.x > self.max.x || self.min.y > self.max.y || self.min.z > self.max.z
+    }
+    /// True when every side is finite.
+    pub fn is_finite(&self) -> bool {
+        self.min.is_finite() && self.max.is_finite()
+    }
+    /// True when `p` is inside or on the boundary.
+    #[inline]
+    pub fn contains(&self, p: DVec3) -> bool {
+        p.cmpge(self.min).all() && p.cmple(self.max).all()
+    }
+    /// True when the boxes share a point.
+    #[inline]
+    pub fn overlaps(&self, o: &Aabb) -> bool {
+        self.min.cmple(o.max).all() && o.min.cmple(self.max).all()
+    }
+    /// Centre.
+    pub fn center(&self) -> DVec3 {
+        0.5 * (self.min + self.max)
+    }
+    /// Diagonal vector.
+    pub fn size(&self) -> DVec3 {
+        self.max - self.min
+    }
+    /// Length of the diagonal: the "model size" that tolerances scale with.
+    pub fn diagonal(&self) -> f64 {
+        self.size().length()
+    }
+    /// The eight corners.
+    pub fn corners(&self) -> [DVec3; 8] {
+        let (a, b) = (self.min, self.max);
+        [
+            DVec3::new(a.x, a.y, a.z),
+            DVec3::new(b.x, a.y, a.z),
+            DVec3::new(a.x, b.y, a.z),
+            DVec3::new(b.x, b.y, a.z),
+            DVec3::new(a.x, a.y, b.z),
+            DVec3::new(b.x, a.y, b.z),
+            DVec3::new(a.x, b.y, b.z),
+            DVec3::new(b.x, b.y, b.z),
+        ]
+    }
+    /// Parameter interval `[t0, t1]` where the ray `o + t d` is inside, if any.
+    pub fn ray_interval(&self, o: DVec3, d: DVec3) -> Option<(f64, f64)> {
+        let inv = d.recip();
+        let ta = (self.min - o) * inv;
+        let tb = (self.max - o) * inv;
+        let lo = ta.min(tb);
+        let hi = ta.max(tb);
+        // NaN (0·∞ for an axis-parallel ray on a face) must not poison the interval.
+        let t0 = [lo.x, lo.y, lo.z].into_iter().filter(|v| !v.is_nan()).fold(f64::NEG_INFINITY, f64::max);
+        let t1 = [hi.x, hi.y, hi.z].into_iter().filter(|v| !v.is_nan()).fold(f64::INFINITY, f64::min);
+        (t0 <= t1).then_some((t0, t1))
+    }
+}
+
+/// Number of lanes in one batch chunk; batch evaluators work on this many points at a time.
+pub const LANES: usize = 8;
+
+/// A scalar field whose iso-surface is the model.
+///
+/// Implement [`Field::value`], [`Field::jet`], [`Field::bounds`], [`Field::iso`] and
+/// [`Field::inside`]; the batch methods default to per-point loops and are overridden where a
+/// model can share work across the points of a chunk (BVH queries, tree dispatch).
+pub trait Field: Send + Sync {
+    /// `f(p)`.
+    fn value(&self, p: DVec3) -> f64;
+    /// `f(p)` with its exact gradient and Hessian.
+    fn jet(&self, p: DVec3) -> Jet;
+    /// A box outside which the point is certainly not inside the solid. May be infinite.
+    fn bounds(&self) -> Aabb;
+    /// The iso-value of the surface.
+    fn iso(&self) -> f64;
+    /// Which side of the iso-value is the solid.
+    fn inside(&self) -> Inside;
+
+    /// Values at points given as structure-of-arrays; `out.len() == xs.len()`.
+    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        for i in 0..out.len() {
+            out[i] = self.value(DVec3::new(xs[i], ys[i], zs[i]));
+        }
+    }
+    /// Jets at points given as structure-of-arrays; `out.len() == xs.len()`.
+    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
+        for i in 0..out.len() {
+            out[i] = self.jet(DVec3::new(xs[i], ys[i], zs[i]));
+        }
+    }
+}
+
+impl<F: Field + ?Sized> Field for Box<F> {
+    fn value(&self, p: DVec3) -> f64 {
+        (**self).value(p)
+    }
+    fn jet(&self, p: DVec3) -> Jet {
+        (**self).jet(p)
+    }
+    fn bounds(&self) -> Aabb {
+        (**self).bounds()
+    }
+    fn iso(&self) -> f64 {
+        (**self).iso()
+    }
+    fn inside(&self) -> Inside {
+        (**self).inside()
+    }
+    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        (**self).values(xs, ys, zs, out)
+    }
+    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
+        (**self).jets(xs, ys, zs, out)
+    }
+}
+
+impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
+    fn value(&self, p: DVec3) -> f64 {
+        (**self).value(p)
+    }
+    fn jet(&self, p: DVec3) -> Jet {
+        (**self).jet(p)
+    }
+    fn bounds(&self) -> Aabb {
+        (**self).bounds()
+    }
+    fn iso(&self) -> f64 {
+        (**self).iso()
+    }
+    fn inside(&self) -> Inside {
+        (**self).inside()
+    }
+    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        (**self).values(xs, ys, zs, out)
+    }
+    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
+        (**self).jets(xs, ys, zs, out)
+    }
+}
+
+/// The oriented view of a field: `φ = σ(f − iso)`, negative inside, gradient outward.
+///
+/// This is the single owner of the orientation convention. Everything in the pipeline is
+/// written with `φ`, its gradient `∇φ` (pointing out of the solid) and the outward normal.
+#[derive(Clone, Copy)]
+pub struct Surface<'a> {
+    field: &'a dyn Field,
+    sign: f64,
+    iso: f64,
+}
+
+/// `φ`, `∇φ` and `Hφ` at one point of a [`Surface`].
+#[derive(Clone, Copy, Debug)]
+pub struct Local {
+    /// Oriented value `φ` (negative inside).
+    pub phi: f64,
+    /// Outward-pointing gradient `∇φ`.
+    pub grad: DVec3,
+    /// Hessian of `φ`.
+    pub hess: DMat3,
+}
+
+impl Local {
+    /// The outward unit normal, or `None` where the gradient vanishes.
+    pub fn normal(&self) -> Option<DVec3> {
+        let l = self.grad.length();
+        (l > 1e-300 && l.is_finite()).then(|| self.grad / l)
+    }
+}
+
+impl<'a> Surface<'a> {
+    /// The oriented view of `field`.
+    pub fn new(field: &'a dyn Field) -> Surface<'a> {
+        let sign = match field.inside() {
+            Inside::Above => -1.0,
+            Inside::Below => 1.0,
+        };
+        Surface { field, sign, iso: field.iso() }
+    }
+    /// The underlying field.
+    pub fn field(&self) -> &'a dyn Field {
+        self.field
+    }
+    /// `φ(p)`: negative inside, zero on the surface.
+    #[inline]
+    pub fn phi(&self, p: DVec3) -> f64 {
+        self.sign * (self.field.value(p) - self.iso)
+    }
+    /// True when `p` is strictly inside the solid.
+    #[inline]
+    pub fn is_inside(&self, p: DVec3) -> bool {
+        self.phi(p) < 0.0
+    }
+    /// `φ`, `∇φ`, `Hφ` at `p`.
+    #[inline]
+    pub fn local(&self, p: DVec3) -> Local {
+        let j = self.field.jet(p);
+        Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }
+    }
+    /// `φ` at many points (structure-of-arrays), through the field's batch path.
+    pub fn phis(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        self.field.values(xs, ys, zs, out);
+        for v in out.iter_mut() {
+            *v = self.sign * (*v - self.iso);
+        }
+    }
+    /// The box outside which nothing is inside.
+    pub fn bounds(&self) -> Aabb {
+        self.field.bounds()
+    }
+
+    /// Newton projection onto `φ = 0`: `x ← x − φ ∇φ / |∇φ|²`, at most `max_iter` steps, each
+    /// step capped at `max_step`. Returns the point and whether `|φ|/|∇φ| < tol` was reached.
+    pub fn project(&self, mut x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, bool) {
+        for _ in 0..max_iter {
+            let l = self.local(x);
+            let g2 = l.grad.length_squared();
+            if !(g2 > 1e-300) || !g2.is_finite() {
+                return (x, false);
+            }
+            let mut d = -l.phi / g2 * l.grad;
+            let dl = d.length();
+            if dl > max_step {
+                d *= max_step / dl;
+            }
+            x += d;
+            if dl < tol {
+                return (x, true);
+            }
+        }
+        let l = self.local(x);
+        let ok = l.phi.abs() / l.grad.length().max(1e-300) < tol;
+        (x, ok)
+    }
+}

@@ -1,0 +1,32 @@
+//! Surfaces for nib.
+//!
+//! The drawing pipeline knows a surface only through the [`Field`] trait: value, exact
+//! gradient and Hessian (forward-mode [`jet`]s, no finite differences), batch evaluation in
+//! chunks of [`LANES`] points, bounds, iso-value and inside convention. [`Surface`] is the one
+//! owner of orientation; [`curvature`] derives principal curvatures from the Hessian.
+//! [`model`] implements BlobTree ([F05] §2) and SDF trees.
+//!
+//! ```
+//! use nib_field::{model::*, Field, Surface};
+//! use glam::DVec3;
+//! let ball = Node::Blob(BlobPrim { skeleton: Skeleton::Point(DVec3::ZERO), radius: 1.0,
+//!                                  strength: 1.0, falloff: Falloff::Wyvill });
+//! let m = Model::new(ball, Family::Blob, None);
+//! // Wyvill falloff (1 − d²)³ = 0.5 at d² = 1 − 0.5^(1/3).
+//! let r = (1.0 - 0.5f64.powf(1.0 / 3.0)).sqrt();
+//! let s = Surface::new(&m);
+//! assert!(s.phi(DVec3::new(r, 0.0, 0.0)).abs() < 1e-12);
+//! assert!(s.local(DVec3::new(r, 0.0, 0.0)).normal().unwrap().x > 0.99); // outward
+//! ```
+#![warn(missing_docs)]
+
+pub mod bvh;
+pub mod curvature;
+pub mod field;
+pub mod jet;
+pub mod model;
+
+pub use curvature::Curvature;
+pub use field::{Aabb, Field, Inside, Local, Surface, LANES};
+pub use glam;
+pub use jet::{Jet, Num};

@@ -1,0 +1,771 @@
+//! Model trees: BlobTree skeletal implicits ([F05] §2) and signed distance fields.
+//!
+//! One [`Node`] tree type serves both families; the [`Family`] of the [`Model`] fixes what the
+//! operators mean (a BlobTree union is `max`, an SDF union is `min`) and which side is inside.
+//! Every node is evaluated generically over [`Num`], so the same code yields values (`f64`)
+//! or exact value–gradient–Hessian jets ([`Jet`]); warps and affine transforms compose by the
+//! chain rule for free.
+//!
+//! BlobTree conventions: each skeletal primitive has a radius of influence R and a falloff that
+//! is 1 on the skeleton and 0 from distance R on; the default Wyvill falloff is
+//! `(1 − d²/R²)³`; the default iso-value is 0.5. Blends of many children (and BlobTree unions
+//! and Ricci blends) keep a [`Bvh`] over the children's supports.
+//!
+//! Bounds are exact boxes of the support for primitives, transforms, twists and tapers; the bend
+//! warp's box is estimated by mapping samples of its child's box (documented on [`Warp::Bend`]).
+
+use crate::bvh::Bvh;
+use crate::field::{Aabb, Field, Inside, LANES};
+use crate::jet::{affine_c, dot_c, len2, sub_c, Jet, Num, P3};
+use glam::{DMat3, DVec3};
+
+/// Which family a model belongs to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Family {
+    /// BlobTree: fields in `[0, ∞)`, large inside, iso 0.5 by default.
+    Blob,
+    /// Signed distance: negative inside, iso 0.
+    Sdf,
+}
+
+/// Falloff of a skeletal primitive as a function of `s = d²/R²`, 1 at 0 and 0 from 1 on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Falloff {
+    /// Wyvill `(1 − s)³`.
+    #[default]
+    Wyvill,
+    /// Wyvill–McPheeters soft objects `1 − 4/9 s³ + 17/9 s² − 22/9 s`.
+    Soft,
+}
+
+/// The skeleton of a BlobTree primitive.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Skeleton {
+    /// A point.
+    Point(DVec3),
+    /// An anisotropic point: distance measured in coordinates divided by `scale`.
+    Ellipsoid {
+        /// Centre.
+        center: DVec3,
+        /// Per-axis scale (the influence radius along axis i is `R·scale_i`).
+        scale: DVec3,
+    },
+    /// A line segment.
+    Segment(DVec3, DVec3),
+    /// A circle (ring) of `radius` around `center` in the plane normal to `normal`.
+    Ring {
+        /// Centre.
+        center: DVec3,
+        /// Unit normal of the circle's plane.
+        normal: DVec3,
+        /// Circle radius.
+        radius: f64,
+    },
+    /// A filled disc.
+    Disc {
+        /// Centre.
+        center: DVec3,
+        /// Unit normal of the disc's plane.
+        normal: DVec3,
+        /// Disc radius.
+        radius: f64,
+    },
+}
+
+/// A BlobTree skeletal primitive.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BlobPrim {
+    /// The skeleton.
+    pub skeleton: Skeleton,
+    /// Radius of influence R.
+    pub radius: f64,
+    /// Field value on the skeleton (1 by default).
+    pub strength: f64,
+    /// Falloff shape.
+    pub falloff: Falloff,
+}
+
+/// An SDF primitive (exact or near-exact distances, negative inside).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SdfPrim {
+    /// Sphere.
+    Sphere {
+        /// Centre.
+        center: DVec3,
+        /// Radius.
+        radius: f64,
+    },
+    /// Axis-aligned box, optionally with rounded edges (`round` > 0).
+    Box {
+        /// Centre.
+        center: DVec3,
+        /// Half extents (of the outer shape, rounding included).
+        half: DVec3,
+        /// Edge rounding radius.
+        round: f64,
+    },
+    /// Torus around the y axis.
+    Torus {
+        /// Centre.
+        center: DVec3,
+        /// Major radius.
+        major: f64,
+        /// Tube radius.
+        minor: f64,
+    },
+    /// Capsule: all points within `radius` of the segment.
+    Capsule {
+        /// One end.
+        a: DVec3,
+        /// Other end.
+        b: DVec3,
+        /// Radius.
+        radius: f64,
+    },
+    /// Capped cylinder along the y axis.
+    Cylinder {
+        /// Centre.
+        center: DVec3,
+        /// Radius.
+        radius: f64,
+        /// Half height.
+        half_height: f64,
+    },
+    /// Half-space `n·p ≤ offset` (n unit).
+    Plane {
+        /// Outward unit normal.
+        normal: DVec3,
+        /// Offset along the normal.
+        offset: f64,
+    },
+}
+
+/// An n-ary operator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Op {
+    /// BlobTree summation blend.
+    Blend,
+    /// Ricci blend `(Σ fᵢᵏ)^(1/k)`.
+    Ricci(f64),
+    /// Union (BlobTree `max`, SDF `min`).
+    Union,
+    /// Intersection (BlobTree `min`, SDF `max`).
+    Intersection,
+    /// The first child minus all others (BlobTree `min(a, 2·iso − b)`, SDF `max(a, −b)`).
+    Difference,
+    /// SDF smooth union with blend radius k (polynomial smooth minimum).
+    SmoothUnion(f64),
+    /// SDF smooth intersection with blend radius k.
+    SmoothIntersection(f64),
+    /// SDF smooth difference with blend radius k.
+    SmoothDifference(f64),
+}
+
+/// A space warp of its child, in the child's local frame (axis z for twist and taper).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Warp {
+    /// Rotate about z by `rate·z` radians.
+    Twist {
+        /// Radians per unit of z.
+        rate: f64,
+    },
+    /// Scale x and y by `1 + rate·z` (kept ≥ 0.05).
+    Taper {
+        /// Scale change per unit of z.
+        rate: f64,
+    },
+    /// Bend the x axis into a circle of radius `1/rate` in the x–y plane (Barr 1984).
+    ///
+    /// The bounds of a bend are estimated from 9×9 samples per face of the child's box,
+    /// grown by 5 %: the only bound in this module that is not exact.
+    Bend {
+        /// Curvature of the bent x axis (1/radius); its sign picks the side.
+        rate: f64,
+    },
+}
+
+/// A model tree node.
+#[derive(Clone, Debug)]
+pub enum Node {
+    /// BlobTree primitive.
+    Blob(BlobPrim),
+    /// SDF primitive.
+    Sdf(SdfPrim),
+    /// Operator over children, with their boxes and (for many children) a BVH.
+    Op {
+        /// The operator.
+        op: Op,
+        /// Children.
+        kids: Vec<Node>,
+        /// Children's bounds.
+        boxes: Vec<Aabb>,
+        /// BVH over `boxes` where culling is exact (BlobTree blend, union, Ricci).
+        bvh: Option<Bvh>,
+    },
+    /// A warped child.
+    Warp(Warp, Box<Node>),
+    /// An affinely transformed child: the child is evaluated at `inv·p + inv_t`.
+    Transform {
+        /// World-from-local matrix.
+        fwd: DMat3,
+        /// World-from-local offset.
+        t: DVec3,
+        /// Local-from-world matrix.
+        inv: DMat3,
+        /// Local-from-world offset.
+        inv_t: DVec3,
+        /// The child.
+        child: Box<Node>,
+    },
+}
+
+/// Operators with at least this many children get a BVH.
+const BVH_MIN_KIDS: usize = 6;
+
+impl Node {
+    /// An operator node (builds the BVH when it pays and is exact for the family).
+    pub fn op(op: Op, kids: Vec<Node>, family: Family, iso: f64) -> Node {
+        let boxes: Vec<Aabb> = kids.iter().map(|k| k.bounds(family, iso)).collect();
+        let cullable = family == Family::Blob && matches!(op, Op::Blend | Op::Union | Op::Ricci(_));
+        let bvh = (cullable && kids.len() >= BVH_MIN_KIDS).then(|| Bvh::build(&boxes));
+        Node::Op { op, kids, boxes, bvh }
+    }
+
+    /// An affine transform `p_world = m·p_local + t` of `child`; `None` if `m` is singular.
+    pub fn transform(m: DMat3, t: DVec3, child: Node) -> Option<Node> {
+        let det = m.determinant();
+        if !(det.abs() > 1e-300) || !det.is_finite() {
+            return None;
+        }
+        let inv = m.inverse();
+        Some(Node::Transform { fwd: m, t, inv, inv_t: -(inv * t), child: Box::new(child) })
+    }
+
+    /// Number of nodes in this subtree (primitives, operators, warps and transforms).
+    pub fn count(&self) -> usize {
+        match self {
+            Node::Blob(_) | Node::Sdf(_) => 1,
+            Node::Op { kids, .. } => 1 + kids.iter().map(Node::count).sum::<usize>(),
+            Node::Warp(_, c) | Node::Transform { child: c, .. } => 1 + c.count(),
+        }
+    }
+
+    /// Number of primitives in this subtree.
+    pub fn primitives(&self) -> usize {
+        match self {
+            Node::Blob(_) | Node::Sdf(_) => 1,
+            Node::Op { kids, .. } => kids.iter().map(Node::primitives).sum(),
+            Node::Warp(_, c) | Node::Transform { child: c, .. } => c.primitives(),
+        }
+    }
+
+    /// A box outside which the subtree is not inside the solid.
+    pub fn bounds(&self, family: Family, iso: f64) -> Aabb {
+        match self {
+            Node::Blob(p) => p.bounds(),
+            Node::Sdf(p) => p.bounds(),
+            Node::Op { op, boxes, .. } => {
+                let grow = match op {
+                    Op::SmoothUnion(k) | Op::SmoothIntersection(k) | Op::SmoothDifference(k) => 0.25 * k.abs(),
+                    _ => 0.0,
+                };
+                let b = match op {
+                    Op::Blend | Op::Ricci(_) | Op::Union | Op::SmoothUnion(_) => {
+                        boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(b))
+                    }
+                    Op::Intersection | Op::SmoothIntersection(_) => boxes.iter().fold(Aabb::ALL, |a, b| a.intersect(b)),
+                    Op::Difference | Op::SmoothDifference(_) => boxes.first().copied().unwrap_or(Aabb::EMPTY),
+                };
+                if b.is_empty() {
+                    b
+                } else {
+                    b.expand(grow)
+                }
+            }
+            Node::Warp(w, c) => warp_bounds(*w, &c.bounds(family, iso)),
+            Node::Transform { fwd, t, child, .. } => {
+                let b = child.bounds(family, iso);
+                if b.is_empty() || !b.is_finite() {
+                    return if b.is_empty() { b } else { Aabb::ALL };
+                }
+                Aabb::of_points(b.corners().map(|c| *fwd * c + *t))
+            }
+        }
+    }
+
+    /// Evaluate at one point.
+    pub fn eval<T: Num>(&self, family: Family, iso: f64, p: P3<T>) -> T {
+        match self {
+            Node::Blob(prim) => prim.eval(&p),
+            Node::Sdf(prim) => prim.eval(&p),
+            Node::Op { op, kids, boxes, bvh } => {
+                let mut acc = Acc::new(*op, family, iso);
+                match bvh {
+                    Some(bvh) => {
+                        let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
+                        bvh.query_point(pv, |i| acc.push(kids[i].eval(family, iso, p)));
+                    }
+                    None => {
+                        for (k, b) in kids.iter().zip(boxes) {
+                            // A BlobTree child is exactly 0 outside its support box.
+                            if family == Family::Blob && !b.contains(pval(&p)) {
+                                acc.push(T::cst(0.0));
+                            } else {
+                                acc.push(k.eval(family, iso, p));
+                            }
+                        }
+                    }
+                }
+                acc.finish()
+            }
+            Node::Warp(w, c) => c.eval(family, iso, warp_point(*w, &p)),
+            Node::Transform { inv, inv_t, child, .. } => child.eval(family, iso, affine_c(&p, inv, *inv_t)),
+        }
+    }
+
+    /// Evaluate at up to [`LANES`] points at once; operators with a BVH query it once for the
+    /// whole chunk's box.
+    pub fn eval_chunk<T: Num>(&self, family: Family, iso: f64, pts: &[P3<T>], out: &mut [T]) {
+        debug_assert!(pts.len() <= LANES && out.len() == pts.len());
+        match self {
+            Node::Blob(_) | Node::Sdf(_) => {
+                for (o, p) in out.iter_mut().zip(pts) {
+                    *o = self.eval(family, iso, *p);
+                }
+            }
+            Node::Op { op, kids, boxes, bvh } => {
+                let n = pts.len();
+                let mut accs: [Acc<T>; LANES] = std::array::from_fn(|_| Acc::new(*op, family, iso));
+                let mut tmp = [T::cst(0.0); LANES];
+                match bvh {
+                    Some(bvh) => {
+                        let q = Aabb::of_points(pts.iter().map(pval));
+                        bvh.query_box(&q, |i| {
+                            let b = &boxes[i];
+                            if !pts.iter().any(|p| b.contains(pval(p))) {
+                                return;
+                            }
+                            kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]);
+                            for l in 0..n {
+                                accs[l].push(tmp[l]);
+                            }
+                        });
+                    }
+                    None => {
+                        for k in kids {
+                            k.eval_chunk(family, iso, pts, &mut tmp[..n]);
+                            for l in 0..n {
+                                accs[l].push(tmp[l]);
+                            }
+                        }
+                    }
+                }
+                for l in 0..n {
+                    out[l] = accs[l].finish();
+                }
+            }
+            Node::Warp(w, c) => {
+                let mut q = [[T::cst(0.0); 3]; LANES];
+                for (qi, p) in q.iter_mut().zip(pts) {
+                    *qi = warp_point(*w, p);
+                }
+                c.eval_chunk(family, iso, &q[..pts.len()], out);
+            }
+            Node::Transform { inv, inv_t, child, .. } => {
+                let mut q = [[T::cst(0.0); 3]; LANES];
+                for (qi, p) in q.iter_mut().zip(pts) {
+                    *qi = affine_c(p, inv, *inv_t);
+                }
+                child.eval_chunk(family, iso, &q[..pts.len()], out);
+            }
+        }
+    }
+}
+
+#[inline]
+fn pval<T: Num>(p: &P3<T>) -> DVec3 {
+    DVec3::new(p[0].val(), p[1].val(), p[2].val())
+}
+
+/// Running fold of an operator's children (shared by the point and chunk paths).
+#[derive(Clone, Copy)]
+struct Acc<T> {
+    op: Op,
+    family: Family,
+    iso: f64,
+    acc: Option<T>,
+    count: usize,
+}
+
+impl<T: Num> Acc<T> {
+    fn new(op: Op, family: Family, iso: f64) -> Self {
+        Acc { op, family, iso, acc: None, count: 0 }
+    }
+    fn push(&mut self, v: T) {
+        let blob = self.family == Family::Blob;
+        let first = self.count == 0;
+        self.count += 1;
+        let v = match self.op {
+            Op::Ricci(k) => v.powf(k),
+            Op::Difference if !first => {
+                if blob {
+                    -v + 2.0 * self.iso
+                } else {
+                    -v
+                }
+            }
+            Op::SmoothDifference(_) if !first => -v,
+            _ => v,
+        };
+        let a = match self.acc.take() {
+            None => v,
+            Some(a) => match self.op {
+                Op::Blend | Op::Ricci(_) => a + v,
+                Op::Union => {
+                    if blob {
+                        a.max(v)
+                    } else {
+                        a.min(v)
+                    }
+                }
+                Op::Intersection | Op::Difference => {
+                    if blob {
+                        a.min(v)
+                    } else {
+                        a.max(v)
+                    }
+                }
+                Op::SmoothUnion(k) => smin(a, v, k),
+                Op::SmoothIntersection(k) | Op::SmoothDifference(k) => -smin(-a, -v, k),
+            },
+        };
+        self.acc = Some(a);
+    }
+    fn finish(self) -> T {
+        match (self.op, self.acc) {
+            (Op::Ricci(k), Some(a)) => a.powf(1.0 / k),
+            (_, Some(a)) => a,
+            // No child contributes: BlobTree fields vanish there; an empty SDF is "far away".
+            (_, None) => T::cst(if self.family == Family::Blob { 0.0 } else { f64::MAX }),
+        }
+    }
+}
+
+/// Polynomial smooth minimum with blend radius `k` (exact `min` where `|a − b| ≥ k`).
+fn smin<T: Num>(a: T, b: T, k: f64) -> T {
+    if k <= 0.0 {
+        return a.min(b);
+    }
+    let h = (T::cst(k) - (a - b).abs()).max(T::cst(0.0)) * (1.0 / k);
+    a.min(b) - h * h * (0.25 * k)
+}
+
+impl BlobPrim {
+    fn d2<T: Num>(&self, p: &P3<T>) -> T {
+        match &self.skeleton {
+            Skeleton::Point(c) => len2(&sub_c(p, *c)),
+            Skeleton::Ellipsoid { center, scale } => {
+                let q = sub_c(p, *center);
+                let a = q[0] * (1.0 / scale.x);
+                let b = q[1] * (1.0 / scale.y);
+                let c = q[2] * (1.0 / scale.z);
+                a * a + b * b + c * c
+            }
+            Skeleton::Segment(a, b) => {
+                let ab = *b - *a;
+                let l2 = ab.length_squared();
+                let q = sub_c(p, *a);
+                if l2 <= 0.0 {
+                    return len2(&q);
+                }
+                let t = (dot_c(&q, ab) * (1.0 / l2)).clamp(0.0, 1.0);
+                let r = [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z];
+                len2(&r)
+            }
+            Skeleton::Ring { center, normal, radius } => {
+                let q = sub_c(p, *center);
+                let z = dot_c(&q, *normal);
+                let rho = (len2(&q) - z * z).max(T::cst(0.0)).sqrt();
+                let d = rho - *radius;
+                d * d + z * z
+            }
+            Skeleton::Disc { center, normal, radius } => {
+                let q = sub_c(p, *center);
+                let z = dot_c(&q, *normal);
+                let rho = (len2(&q) - z * z).max(T::cst(0.0)).sqrt();
+                let d = (rho - *radius).max(T::cst(0.0));
+                d * d + z * z
+            }
+        }
+    }
+
+    fn eval<T: Num>(&self, p: &P3<T>) -> T {
+        let r2 = self.radius * self.radius;
+        let d2 = self.d2(p);
+        if d2.val() >= r2 {
+            return T::cst(0.0);
+        }
+        let s = d2 * (1.0 / r2);
+        let f = match self.falloff {
+            Falloff::Wyvill => {
+                let t = -s + 1.0;
+                t * t * t
+            }
+            Falloff::Soft => {
+                let s2 = s * s;
+                -(s2 * s) * (4.0 / 9.0) + s2 * (17.0 / 9.0) - s * (22.0 / 9.0) + 1.0
+            }
+        };
+        f * self.strength
+    }
+
+    /// Box of the support (where the field is non-zero).
+    pub fn bounds(&self) -> Aabb {
+        let r = self.radius;
+        match &self.skeleton {
+            Skeleton::Point(c) => Aabb::around(*c, DVec3::splat(r)),
+            Skeleton::Ellipsoid { center, scale } => Aabb::around(*center, scale.abs() * r),
+            Skeleton::Segment(a, b) => Aabb::of_points([*a, *b]).expand(r),
+            Skeleton::Ring { center, normal, radius } | Skeleton::Disc { center, normal, radius } => {
+                // The circle's box: extent along axis i is radius·sqrt(1 − n_i²).
+                let e = (DVec3::ONE - *normal * *normal).max(DVec3::ZERO);
+                let half = DVec3::new(e.x.sqrt(), e.y.sqrt(), e.z.sqrt()) * *radius + DVec3::splat(r);
+                Aabb::around(*center, half)
+            }
+        }
+    }
+}
+
+impl SdfPrim {
+    fn eval<T: Num>(&self, p: &P3<T>) -> T {
+        match self {
+            SdfPrim::Sphere { center, radius } => len2(&sub_c(p, *center)).sqrt() - *radius,
+            SdfPrim::Box { center, half, round } => {
+                let q = sub_c(p, *center);
+                let h = *half - DVec3::splat(*round);
+                let d = [q[0].abs() - h.x, q[1].abs() - h.y, q[2].abs() - h.z];
+                let z = T::cst(0.0);
+                let o = [d[0].max(z), d[1].max(z), d[2].max(z)];
+                let outside = len2(&o).sqrt();
+                let inside = d[0].max(d[1]).max(d[2]).min(z);
+                outside + inside - *round
+            }
+            SdfPrim::Torus { center, major, minor } => {
+                let q = sub_c(p, *center);
+                let rho = (q[0] * q[0] + q[2] * q[2]).sqrt() - *major;
+                (rho * rho + q[1] * q[1]).sqrt() - *minor
+            }
+            SdfPrim::Capsule { a, b, radius } => {
+                BlobPrim { skeleton: Skeleton::Segment(*a, *b), radius: 0.0, strength: 1.0, falloff: Falloff::Wyvill }
+                    .d2(p)
+                    .sqrt()
+                    - *radius
+            }
+            SdfPrim::Cylinder { center, radius, half_height } => {
+                let q = sub_c(p, *center);
+                let z = T::cst(0.0);
+                let dr = (q[0] * q[0] + q[2] * q[2]).sqrt() - *radius;
+                let dh = q[1].abs() - *half_height;
+                let outside = (dr.max(z) * dr.max(z) + dh.max(z) * dh.max(z)).sqrt();
+                outside + dr.max(dh).min(z)
+            }
+            SdfPrim::Plane { normal, offset } => dot_c(p, *normal) - *offset,
+        }
+    }
+
+    /// Box of the solid.
+    pub fn bounds(&self) -> Aabb {
+        match self {
+            SdfPrim::Sphere { center, radius } => Aabb::around(*center, DVec3::splat(*radius)),
+            SdfPrim::Box { center, half, .. } => Aabb::around(*center, half.abs()),
+            SdfPrim::Torus { center, major, minor } => {
+                Aabb::around(*center, DVec3::new(major + minor, *minor, major + minor))
+            }
+            SdfPrim::Capsule { a, b, radius } => Aabb::of_points([*a, *b]).expand(*radius),
+            SdfPrim::Cylinder { center, radius, half_height } => {
+                Aabb::around(*center, DVec3::new(*radius, *half_height, *radius))
+            }
+            SdfPrim::Plane { .. } => Aabb::ALL,
+        }
+    }
+}
+
+/// Map a point of warped space back to the child's space.
+fn warp_point<T: Num>(w: Warp, p: &P3<T>) -> P3<T> {
+    match w {
+        Warp::Twist { rate } => {
+            let a = p[2] * (-rate);
+            let (s, c) = (a.sin(), a.cos());
+            [p[0] * c - p[1] * s, p[0] * s + p[1] * c, p[2]]
+        }
+        Warp::Taper { rate } => {
+            let s = (p[2] * rate + 1.0).max(T::cst(0.05));
+            let inv = T::cst(1.0) / s;
+            [p[0] * inv, p[1] * inv, p[2]]
+        }
+        Warp::Bend { rate } => {
+            if rate.abs() < 1e-12 {
+                return *p;
+            }
+            let sg = rate.signum();
+            let r0 = 1.0 / rate.abs();
+            let dx = p[0];
+            let dy = -(p[1] * sg) + r0;
+            let r = (dx * dx + dy * dy).sqrt();
+            let theta = dx.atan2(dy);
+            [theta * r0, (-r + r0) * sg, p[2]]
+        }
+    }
+}
+
+/// Forward map of a bend (child space → warped space), for bounds.
+fn bend_forward(rate: f64, q: DVec3) -> DVec3 {
+    let sg = rate.signum();
+    let r0 = 1.0 / rate.abs();
+    let theta = q.x / r0;
+    let v = q.y * sg;
+    let rr = r0 - v;
+    DVec3::new(rr * theta.sin(), (r0 - rr * theta.cos()) * sg, q.z)
+}
+
+fn warp_bounds(w: Warp, b: &Aabb) -> Aabb {
+    if b.is_empty() {
+        return *b;
+    }
+    if !b.is_finite() {
+        return Aabb::ALL;
+    }
+    match w {
+        Warp::Twist { .. } => {
+            let r = b.corners().iter().map(|c| (c.x * c.x + c.y * c.y).sqrt()).fold(0.0, f64::max);
+            Aabb::new(DVec3::new(-r, -r, b.min.z), DVec3::new(r, r, b.max.z))
+        }
+        Warp::Taper { rate } => {
+            let s = |z: f64| (1.0 + rate * z).max(0.05);
+            let smax = s(b.min.z).max(s(b.max.z));
+            let mx = b.min.x.abs().max(b.max.x.abs()) * smax;
+            let my = b.min.y.abs().max(b.max.y.abs()) * smax;
+            Aabb::new(DVec3::new(-mx, -my, b.min.z), DVec3::new(mx, my, b.max.z))
+        }
+        Warp::Bend { rate } => {
+            if rate.abs() < 1e-12 {
+                return *b;
+            }
+            let n = 9;
+            let mut pts = Vec::with_capacity(6 * n * n);
+            let sz = b.size();
+            for i in 0..n {
+                for j in 0..n {
+                    let u = i as f64 / (n - 1) as f64;
+                    let v = j as f64 / (n - 1) as f64;
+                    for face in 0..6 {
+                        let axis = face / 2;
+                        let side = (face % 2) as f64;
+                        let mut q = DVec3::ZERO;
+                        let (a1, a2) = ((axis + 1) % 3, (axis + 2) % 3);
+                        q[axis] = b.min[axis] + side * sz[axis];
+                        q[a1] = b.min[a1] + u * sz[a1];
+                        q[a2] = b.min[a2] + v * sz[a2];
+                        pts.push(bend_forward(rate, q));
+                    }
+                }
+            }
+            let out = Aabb::of_points(pts);
+            out.expand(0.05 * out.diagonal())
+        }
+    }
+}
+
+/// A complete model: a tree, its family and iso-value; implements [`Field`].
+#[derive(Clone, Debug)]
+pub struct Model {
+    root: Node,
+    family: Family,
+    iso: f64,
+    bounds: Aabb,
+}
+
+impl Model {
+    /// A model from a tree. BlobTree iso defaults to 0.5, SDF iso to 0.
+    pub fn new(root: Node, family: Family, iso: Option<f64>) -> Model {
+        let iso = iso.unwrap_or(match family {
+            Family::Blob => 0.5,
+            Family::Sdf => 0.0,
+        });
+        let bounds = root.bounds(family, iso);
+        Model { root, family, iso, bounds }
+    }
+    /// The tree.
+    pub fn root(&self) -> &Node {
+        &self.root
+    }
+    /// The family.
+    pub fn family(&self) -> Family {
+        self.family
+    }
+    /// Evaluate the tree without BVHs or box culling: the reference for tests.
+    pub fn value_brute_force(&self, p: DVec3) -> f64 {
+        fn rec(n: &Node, fam: Family, iso: f64, p: &P3<f64>) -> f64 {
+            match n {
+                Node::Op { op, kids, .. } => {
+                    let mut acc = Acc::new(*op, fam, iso);
+                    for k in kids {
+                        acc.push(rec(k, fam, iso, p));
+                    }
+                    acc.finish()
+                }
+                Node::Warp(w, c) => rec(c, fam, iso, &warp_point(*w, p)),
+                Node::Transform { inv, inv_t, child, .. } => rec(child, fam, iso, &affine_c(p, inv, *inv_t)),
+                leaf => leaf.eval(fam, iso, *p),
+            }
+        }
+        rec(&self.root, self.family, self.iso, &p.to_array())
+    }
+}
+
+impl Field for Model {
+    fn value(&self, p: DVec3) -> f64 {
+        if self.family == Family::Blob && !self.bounds.contains(p) {
+            return 0.0;
+        }
+        self.root.eval(self.family, self.iso, p.to_array())
+    }
+    fn jet(&self, p: DVec3) -> Jet {
+        if self.family == Family::Blob && !self.bounds.contains(p) {
+            return Jet::cst(0.0);
+        }
+        self.root.eval(self.family, self.iso, Jet::point(p))
+    }
+    fn bounds(&self) -> Aabb {
+        self.bounds
+    }
+    fn iso(&self) -> f64 {
+        self.iso
+    }
+    fn inside(&self) -> Inside {
+        match self.family {
+            Family::Blob => Inside::Above,
+            Family::Sdf => Inside::Below,
+        }
+    }
+    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        let mut pts = [[0.0; 3]; LANES];
+        for (c, chunk) in out.chunks_mut(LANES).enumerate() {
+            let o = c * LANES;
+            for (l, p) in pts.iter_mut().enumerate().take(chunk.len()) {
+                *p = [xs[o + l], ys[o + l], zs[o + l]];
+            }
+            self.root.eval_chunk(self.family, self.iso, &pts[..chunk.len()], chunk);
+        }
+    }
+    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
+        let mut pts = [[Jet::cst(0.0); 3]; LANES];
+        for (c, chunk) in out.chunks_mut(LANES).enumerate() {
+            let o = c * LANES;
+            for (l, p) in pts.iter_mut().enumerate().take(chunk.len()) {
+                *p = Jet::point(DVec3::new(xs[o + l], ys[o + l], zs[o + l]));
+            }
+            self.root.eval_chunk(self.family, self.iso, &pts[..chunk.len()], chunk);
+        }
+    }
+}
