@@ -1,1 +1,240 @@
-//! placeholder
+//! The nib pen-and-ink pipeline for implicit surfaces ([F05], [FT] Ch. 4).
+//!
+//! ```text
+//! Field ──► particles (§4) ──► silhouette seeds + fallback ──► trace (§5) ──► link
+//!                 ▲ persist across frames                                     │
+//!                 └────────────── relax each frame ◄──────────────────────────┤
+//!                                                   visibility (§9.2) ◄───────┘
+//!                                                        │
+//!                                              stylize (§8) ──► Drawing ──► writers
+//! ```
+//!
+//! [`render`] is the whole pipeline for one view; [`Renderer`] keeps the particles between
+//! frames of an animation. The pipeline sees the model only through [`nib_field::Field`].
+#![warn(missing_docs)]
+
+pub mod camera;
+pub mod drawing;
+pub mod particles;
+pub mod raycast;
+pub mod reference;
+pub mod silhouette;
+pub mod stylize;
+pub mod visibility;
+
+pub use camera::{Camera, Projection};
+pub use drawing::{Drawing, Stroke, StrokeClass};
+
+use glam::DVec3;
+use nib_field::{Field, Surface};
+use particles::{ParticleConfig, Particles};
+use raycast::MarchConfig;
+use serde::Serialize;
+use silhouette::{SilhouetteConfig, SilhouetteStats};
+use std::sync::Arc;
+use std::time::Instant;
+use stylize::{StrokeStyle, WidthMode};
+use visibility::VisibilityConfig;
+
+/// A point light ([F05] Eq. 20).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Light {
+    /// Position.
+    pub position: DVec3,
+    /// Intensity in `[0, 1]`.
+    pub intensity: f64,
+}
+
+/// What to draw and how: every knob of the pipeline, with the papers' defaults.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct RenderConfig {
+    /// Particles ([F05] §4).
+    pub particles: ParticleConfig,
+    /// Silhouette tracing ([F05] §5).
+    pub silhouette: SilhouetteConfig,
+    /// Ray-cast hidden lines ([F05] §9.2).
+    pub visibility: VisibilityConfig,
+    /// Silhouette stroke style ([F05] §8).
+    pub style: StrokeStyle,
+    /// Ray-marching step; `None` = 1/400 of the model's diagonal.
+    pub march_step: Option<f64>,
+}
+
+/// Everything a scene file describes.
+#[derive(Clone)]
+pub struct Scene {
+    /// The surface.
+    pub model: Arc<dyn Field>,
+    /// The camera.
+    pub camera: Camera,
+    /// Point lights.
+    pub lights: Vec<Light>,
+    /// Pipeline settings.
+    pub config: RenderConfig,
+    /// Seed of every random choice.
+    pub seed: u64,
+    /// Number of nodes in the model tree (for reports).
+    pub nodes: usize,
+}
+
+/// Wall times (seconds) and counts of one frame.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FrameStats {
+    /// Seconds per stage.
+    pub seconds: StageTimes,
+    /// Particles on the surface.
+    pub particles: usize,
+    /// Whether particle initialisation hit its line cap.
+    pub particles_capped: bool,
+    /// Silhouette chains.
+    pub chains: usize,
+    /// Chain points (after visibility refinement).
+    pub points: usize,
+    /// Fraction of silhouette length (in the image) that is visible.
+    pub visible_fraction: f64,
+    /// Silhouette tracing counts per seeding.
+    pub silhouette: SilhouetteStats,
+}
+
+/// Seconds per pipeline stage.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct StageTimes {
+    /// Particle initialisation or relaxation.
+    pub particles: f64,
+    /// Silhouette seeding and tracing.
+    pub silhouettes: f64,
+    /// Hidden-line removal.
+    pub visibility: f64,
+    /// Stroke widths and outlines.
+    pub stylize: f64,
+}
+
+/// A renderer that keeps its particles between frames (an orbit relaxes them, it does not
+/// start over).
+pub struct Renderer {
+    scene: Scene,
+    particles: Option<Particles>,
+}
+
+impl Renderer {
+    /// A renderer for a scene.
+    pub fn new(scene: Scene) -> Renderer {
+        Renderer { scene, particles: None }
+    }
+
+    /// The scene.
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    /// The particles, once the first frame has created them.
+    pub fn particles(&self) -> Option<&Particles> {
+        self.particles.as_ref()
+    }
+
+    /// Draw one view.
+    pub fn frame(&mut self, cam: &Camera) -> (Drawing, FrameStats) {
+        let sc = &self.scene;
+        let cfg = &sc.config;
+        let s = Surface::new(&*sc.model);
+        let mut march = MarchConfig::for_bounds(&s.bounds());
+        if let Some(step) = cfg.march_step {
+            march.step = step;
+        }
+        let mut st = FrameStats::default();
+
+        let t = Instant::now();
+        match &mut self.particles {
+            None => self.particles = Some(Particles::init(&s, cam, &cfg.particles, &march, sc.seed)),
+            Some(p) => (0..cfg.particles.steps_per_frame).for_each(|_| p.relax(&s, cam, &cfg.particles)),
+        }
+        let parts = self.particles.as_ref().unwrap();
+        st.seconds.particles = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let (chains, sil) = silhouette::trace_silhouettes(&s, cam, &cfg.silhouette, &march, &parts.pos);
+        st.seconds.silhouettes = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let mut strokes: Vec<Stroke> = chains
+            .iter()
+            .map(|c| {
+                let (pts, vis) = visibility::chain_visibility(&s, cam, &march, &cfg.visibility, &c.points, c.closed);
+                Stroke {
+                    class: Some(StrokeClass::Silhouette),
+                    points: pts.iter().map(|&x| cam.project(x).px).collect(),
+                    points3: pts,
+                    width: vec![],
+                    visible: vis,
+                    closed: c.closed,
+                    fills: vec![],
+                }
+            })
+            .collect();
+        st.seconds.visibility = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let (dnear, dfar) = depth_range(&s, cam);
+        for stroke in &mut strokes {
+            let weight = width_weights(&s, cam, stroke, &cfg.style, dnear, dfar);
+            stylize::set_widths(stroke, &cfg.style, &weight);
+            stylize::outline(stroke, &cfg.style);
+        }
+        st.seconds.stylize = t.elapsed().as_secs_f64();
+
+        st.particles = parts.pos.len();
+        st.particles_capped = parts.init_capped;
+        st.chains = strokes.len();
+        st.points = strokes.iter().map(|s| s.points.len()).sum();
+        let (vis, hid): (f64, f64) =
+            strokes.iter().fold((0.0, 0.0), |(a, b), s| (a + s.length_px(true), b + s.length_px(false)));
+        st.visible_fraction = if vis + hid > 0.0 { vis / (vis + hid) } else { 0.0 };
+        st.silhouette = sil;
+        (Drawing { camera: Some(*cam), strokes }, st)
+    }
+}
+
+/// Depth range of the model's bounding sphere as seen from the camera.
+fn depth_range(s: &Surface, cam: &Camera) -> (f64, f64) {
+    let b = s.bounds();
+    let c = cam.project(b.center()).depth;
+    let r = 0.5 * b.diagonal();
+    ((c - r).max(1e-9), c + r)
+}
+
+/// Per-vertex width parameter in `[0, 1]` for the style's width rule.
+fn width_weights(s: &Surface, cam: &Camera, stroke: &Stroke, style: &StrokeStyle, dnear: f64, dfar: f64) -> Vec<f64> {
+    match style.mode {
+        WidthMode::Constant => vec![1.0; stroke.points3.len()],
+        WidthMode::Depth => stroke
+            .points3
+            .iter()
+            .map(|&x| 1.0 - (cam.project(x).depth - dnear) / (dfar - dnear).max(1e-300))
+            .collect(),
+        WidthMode::Curvature => {
+            let size = s.bounds().diagonal();
+            stroke
+                .points3
+                .iter()
+                .map(|&x| {
+                    // Radial curvature: normal curvature along the view direction's tangent
+                    // part. Broad (flat) forms get the full width.
+                    let k = s
+                        .curvature(x)
+                        .map(|c| {
+                            let v = cam.view_dir(x);
+                            let t = v - c.normal * v.dot(c.normal);
+                            c.normal_curvature(t.normalize_or(c.d1)).abs()
+                        })
+                        .unwrap_or(0.0);
+                    1.0 / (1.0 + 0.1 * k * size)
+                })
+                .collect()
+        }
+    }
+}
+
+/// Draw one view of a scene with fresh particles.
+pub fn render(scene: &Scene) -> (Drawing, FrameStats) {
+    Renderer::new(scene.clone()).frame(&scene.camera)
+}

@@ -1,0 +1,190 @@
+//! Pinhole (perspective) and orthographic cameras.
+//!
+//! Image coordinates are pixels with the origin at the top-left corner and y pointing down;
+//! pixel (i, j) covers `[i, i+1) × [j, j+1)`, so its centre is `(i + 0.5, j + 0.5)`.
+//! The view vector of [F05] Eq. 9 is [`Camera::view_dir`]: from the eye towards the point
+//! (perspective) or the constant forward axis (orthographic).
+
+use glam::{DVec2, DVec3};
+use serde::{Deserialize, Serialize};
+
+/// Projection kind.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase", tag = "kind")]
+pub enum Projection {
+    /// Perspective with a vertical field of view in degrees.
+    Perspective {
+        /// Vertical field of view, degrees.
+        fov_y_deg: f64,
+    },
+    /// Orthographic with the visible height in world units.
+    Orthographic {
+        /// Height of the view in world units.
+        height: f64,
+    },
+}
+
+/// A camera.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Camera {
+    /// Eye position (for orthographic: a point on the view axis behind the scene).
+    pub eye: DVec3,
+    /// Looked-at point.
+    pub target: DVec3,
+    /// Up hint.
+    pub up: DVec3,
+    /// Projection.
+    pub projection: Projection,
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+}
+
+/// A projected point: image position and depth along the view axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Projected {
+    /// Image position, pixels.
+    pub px: DVec2,
+    /// Distance in front of the eye along the forward axis (world units).
+    pub depth: f64,
+}
+
+impl Default for Camera {
+    fn default() -> Camera {
+        Camera {
+            eye: DVec3::new(0.0, 0.0, 5.0),
+            target: DVec3::ZERO,
+            up: DVec3::Y,
+            projection: Projection::Perspective { fov_y_deg: 35.0 },
+            width: 800,
+            height: 600,
+        }
+    }
+}
+
+impl Camera {
+    /// Unit forward, right and (true) up axes.
+    pub fn basis(&self) -> (DVec3, DVec3, DVec3) {
+        let f = (self.target - self.eye).normalize_or(DVec3::NEG_Z);
+        let mut r = f.cross(self.up);
+        if r.length_squared() < 1e-20 {
+            r = f.cross(if f.x.abs() < 0.9 { DVec3::X } else { DVec3::Y });
+        }
+        let r = r.normalize();
+        let u = r.cross(f);
+        (f, r, u)
+    }
+
+    /// True for a perspective camera.
+    pub fn is_perspective(&self) -> bool {
+        matches!(self.projection, Projection::Perspective { .. })
+    }
+
+    /// World units per pixel on the image plane at unit depth (perspective) or everywhere
+    /// (orthographic).
+    fn scale(&self) -> f64 {
+        match self.projection {
+            Projection::Perspective { fov_y_deg } => 2.0 * (0.5 * fov_y_deg.to_radians()).tan() / self.height as f64,
+            Projection::Orthographic { height } => height / self.height as f64,
+        }
+    }
+
+    /// World size of one pixel at a point.
+    pub fn world_per_px(&self, x: DVec3) -> f64 {
+        match self.projection {
+            Projection::Perspective { .. } => self.scale() * self.project(x).depth.max(1e-9),
+            Projection::Orthographic { .. } => self.scale(),
+        }
+    }
+
+    /// The view vector `V` at `x` ([F05] Eq. 9): unit, from the eye towards `x`.
+    #[inline]
+    pub fn view_dir(&self, x: DVec3) -> DVec3 {
+        match self.projection {
+            Projection::Perspective { .. } => (x - self.eye).normalize_or(DVec3::NEG_Z),
+            Projection::Orthographic { .. } => self.basis().0,
+        }
+    }
+
+    /// The unnormalised view vector used by the silhouette equation `∇φ·w = 0`: `x − eye`
+    /// (perspective) or the forward axis (orthographic). Its derivative is `I` or `0`.
+    #[inline]
+    pub fn view_vec(&self, x: DVec3) -> DVec3 {
+        match self.projection {
+            Projection::Perspective { .. } => x - self.eye,
+            Projection::Orthographic { .. } => self.basis().0,
+        }
+    }
+
+    /// Project a world point.
+    pub fn project(&self, x: DVec3) -> Projected {
+        let (f, r, u) = self.basis();
+        let d = x - self.eye;
+        let depth = d.dot(f);
+        let s = self.scale();
+        let (sx, sy) = match self.projection {
+            Projection::Perspective { .. } => {
+                let z = depth.max(1e-12);
+                (d.dot(r) / (z * s), d.dot(u) / (z * s))
+            }
+            Projection::Orthographic { .. } => (d.dot(r) / s, d.dot(u) / s),
+        };
+        Projected {
+            px: DVec2::new(0.5 * self.width as f64 + sx, 0.5 * self.height as f64 - sy),
+            depth,
+        }
+    }
+
+    /// The camera ray through image position `px`: origin and unit direction.
+    pub fn ray(&self, px: DVec2) -> (DVec3, DVec3) {
+        let (f, r, u) = self.basis();
+        let s = self.scale();
+        let sx = (px.x - 0.5 * self.width as f64) * s;
+        let sy = (0.5 * self.height as f64 - px.y) * s;
+        match self.projection {
+            Projection::Perspective { .. } => (self.eye, (f + r * sx + u * sy).normalize()),
+            Projection::Orthographic { .. } => (self.eye + r * sx + u * sy, f),
+        }
+    }
+
+    /// The point from which `x` is seen and the unit direction from `x` towards it: the eye
+    /// (perspective) or straight back along the axis (orthographic).
+    pub fn towards_eye(&self, x: DVec3) -> (DVec3, f64) {
+        match self.projection {
+            Projection::Perspective { .. } => {
+                let d = self.eye - x;
+                let l = d.length();
+                (d / l.max(1e-300), l)
+            }
+            Projection::Orthographic { .. } => (-self.basis().0, f64::INFINITY),
+        }
+    }
+
+    /// This camera rotated by `angle_rad` about the up axis through the target (an orbit).
+    pub fn orbit(&self, angle_rad: f64) -> Camera {
+        let axis = self.up.normalize_or(DVec3::Y);
+        let q = glam::DQuat::from_axis_angle(axis, angle_rad);
+        Camera { eye: self.target + q * (self.eye - self.target), ..*self }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn project_inverts_ray() {
+        for cam in [
+            Camera::default(),
+            Camera { projection: Projection::Orthographic { height: 3.0 }, ..Camera::default() },
+            Camera { eye: DVec3::new(3.0, 2.0, -4.0), target: DVec3::new(0.1, 0.2, 0.3), ..Camera::default() },
+        ] {
+            let px = DVec2::new(123.25, 456.5);
+            let (o, d) = cam.ray(px);
+            let x = o + d * 4.0;
+            let p = cam.project(x);
+            assert!((p.px - px).length() < 1e-9, "{:?}", p.px);
+        }
+    }
+}

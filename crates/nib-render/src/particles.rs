@@ -1,0 +1,248 @@
+//! Particles on the surface: Witkin–Heckbert style sampling ([F05] §4, Eqs. 2–8).
+//!
+//! Initialisation casts random isotropic lines through the model's bounding sphere and keeps
+//! every surface crossing. By Cauchy–Crofton those crossings are uniformly distributed over the
+//! surface, and their mean count per line gives the area estimate `A = (crossings / lines / 2)
+//! · 4πR²`, from which the repulsion radius is set: `r = 2·sqrt(A / (π n))`.
+//!
+//! Each relaxation step moves particle i by `κ_adhere F_i + κ_repel r R'_i` (Eq. 8) with
+//! - attraction `F_i` the robust Newton step `−φ ∇φ/|∇φ|²` (the DIGEST's reading of Eqs. 2 and
+//!   14: it moves onto the surface whatever the field's scale or orientation);
+//! - repulsion `R_i = Σ_j δ_i (r − d_ij)(x_i − x_j)/(r d_ij)` over neighbours within r (Eq. 3),
+//!   projected onto the tangent plane (Eq. 7). The paper's κ_repel = 0.5 is in model units; here
+//!   it multiplies r so that the defaults work at every model scale.
+//! - density `δ_i`: uniform 1, curvature `1 − |γ_i|/γ_max` (Eq. 4) or depth `|x_i − e|/maxDepth`
+//!   (Eq. 6), clamped to [0.05, 1].
+//!
+//! Neighbours come from a uniform grid of cell size r. A step is a pure function of the
+//! previous positions, computed in parallel and written in index order: deterministic.
+
+use crate::camera::Camera;
+use crate::raycast::{crossings, MarchConfig};
+use glam::DVec3;
+use nib_field::Surface;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// How particle density varies over the surface.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Density {
+    /// Uniform (δ = 1).
+    #[default]
+    Uniform,
+    /// Denser where the mean curvature is large ([F05] Eq. 4).
+    Curvature,
+    /// Denser near the eye ([F05] Eq. 6).
+    Depth,
+}
+
+/// Particle system settings.
+#[derive(Clone, Copy, Debug)]
+pub struct ParticleConfig {
+    /// Number of particles.
+    pub count: usize,
+    /// Attraction gain κ_adhere ([F05]: 0.85).
+    pub adhere: f64,
+    /// Repulsion gain κ_repel, in units of the repulsion radius ([F05]: 0.5).
+    pub repel: f64,
+    /// Density mode.
+    pub density: Density,
+    /// Relaxation steps run when the particles are created.
+    pub init_steps: usize,
+    /// Relaxation steps run each frame.
+    pub steps_per_frame: usize,
+    /// Cap on random lines cast during initialisation, as a multiple of `count`.
+    pub max_lines_per_particle: usize,
+}
+
+impl Default for ParticleConfig {
+    fn default() -> Self {
+        ParticleConfig {
+            count: 3000,
+            adhere: 0.85,
+            repel: 0.5,
+            density: Density::Uniform,
+            init_steps: 10,
+            steps_per_frame: 1,
+            max_lines_per_particle: 50,
+        }
+    }
+}
+
+/// Particles that persist across frames.
+#[derive(Clone, Debug, Default)]
+pub struct Particles {
+    /// Positions.
+    pub pos: Vec<DVec3>,
+    /// Repulsion radius r.
+    pub radius: f64,
+    /// Estimated surface area.
+    pub area: f64,
+    /// Lines cast during initialisation.
+    pub lines_cast: usize,
+    /// True when initialisation hit its line cap before reaching `count`.
+    pub init_capped: bool,
+}
+
+/// A seeded random generator (all randomness in nib flows from the scene's seed).
+pub fn rng(seed: u64, stream: u64) -> fastrand::Rng {
+    fastrand::Rng::with_seed(seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+}
+
+fn random_unit(r: &mut fastrand::Rng) -> DVec3 {
+    let z = 2.0 * r.f64() - 1.0;
+    let phi = std::f64::consts::TAU * r.f64();
+    let s = (1.0 - z * z).max(0.0).sqrt();
+    DVec3::new(s * phi.cos(), s * phi.sin(), z)
+}
+
+impl Particles {
+    /// Scatter `cfg.count` particles on the surface from random lines, then relax them.
+    pub fn init(s: &Surface, cam: &Camera, cfg: &ParticleConfig, march: &MarchConfig, seed: u64) -> Particles {
+        let b = s.bounds();
+        let c = b.center();
+        let big_r = 0.5 * b.diagonal() * 1.001;
+        let mut pos = vec![];
+        let mut lines = 0usize;
+        let mut hits = 0usize;
+        let cap = cfg.count.max(1) * cfg.max_lines_per_particle;
+        // Lines are generated from the seed in fixed batches and marched in parallel; the
+        // crossings are gathered in line order, so the result does not depend on threads.
+        let mut r = rng(seed, 1);
+        let batch = 256;
+        while pos.len() < cfg.count && lines < cap {
+            let ls: Vec<(DVec3, DVec3)> = (0..batch)
+                .map(|_| {
+                    let d = random_unit(&mut r);
+                    let (t1, t2) = nib_field::curvature::tangent_basis(d);
+                    // Uniform point on the disc of radius R perpendicular to d.
+                    let rad = big_r * r.f64().sqrt();
+                    let a = std::f64::consts::TAU * r.f64();
+                    (c + (t1 * a.cos() + t2 * a.sin()) * rad - d * big_r, d)
+                })
+                .collect();
+            let found: Vec<Vec<DVec3>> = ls
+                .par_iter()
+                .map(|&(o, d)| crossings(s, march, o, d, 0.0, 2.0 * big_r).into_iter().map(|t| o + d * t).collect())
+                .collect();
+            for f in found {
+                lines += 1;
+                hits += f.len();
+                for p in f {
+                    if pos.len() < cfg.count {
+                        pos.push(p);
+                    }
+                }
+            }
+        }
+        let area = if lines > 0 { hits as f64 / lines as f64 / 2.0 * 4.0 * std::f64::consts::PI * big_r * big_r } else { 0.0 };
+        let n = pos.len().max(1) as f64;
+        let radius = 2.0 * (area / (std::f64::consts::PI * n)).sqrt();
+        let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap };
+        for _ in 0..cfg.init_steps {
+            p.relax(s, cam, cfg);
+        }
+        p
+    }
+
+    /// One relaxation step ([F05] Eq. 8).
+    pub fn relax(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
+        let r = self.radius;
+        if self.pos.is_empty() || !(r > 0.0) {
+            return;
+        }
+        let grid = Grid::new(&self.pos, r);
+        let deltas = self.density_factors(s, cam, cfg.density);
+        let old = &self.pos;
+        let new: Vec<DVec3> = (0..old.len())
+            .into_par_iter()
+            .map(|i| {
+                let x = old[i];
+                let l = s.local(x);
+                let g2 = l.grad.length_squared();
+                if !(g2 > 1e-300) || !g2.is_finite() {
+                    return x;
+                }
+                let attract = -l.phi / g2 * l.grad;
+                let mut rep = DVec3::ZERO;
+                grid.for_neighbours(x, |j| {
+                    if j == i {
+                        return;
+                    }
+                    let d = x - old[j];
+                    let dl = d.length();
+                    if dl < r && dl > 1e-12 * r {
+                        rep += d * ((r - dl) / (r * dl));
+                    }
+                });
+                rep *= deltas[i];
+                let n = l.grad / g2.sqrt();
+                let rep_t = rep - n * rep.dot(n);
+                let mut step = cfg.adhere * attract + cfg.repel * r * rep_t;
+                // Never jump further than the radius in one step.
+                let sl = step.length();
+                if sl > r {
+                    step *= r / sl;
+                }
+                // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
+                // afterwards keep every particle on the surface between frames, which the
+                // silhouette seeds and interior measures rely on.
+                s.project(x + step, 1e-12 * r, 2, r).0
+            })
+            .collect();
+        self.pos = new;
+    }
+
+    fn density_factors(&self, s: &Surface, cam: &Camera, mode: Density) -> Vec<f64> {
+        match mode {
+            Density::Uniform => vec![1.0; self.pos.len()],
+            Density::Curvature => {
+                let g: Vec<f64> =
+                    self.pos.par_iter().map(|&x| s.curvature(x).map(|c| c.mean().abs()).unwrap_or(0.0)).collect();
+                let gmax = g.iter().cloned().fold(0.0, f64::max);
+                g.iter().map(|&gi| if gmax > 0.0 { (1.0 - gi / gmax).clamp(0.05, 1.0) } else { 1.0 }).collect()
+            }
+            Density::Depth => {
+                let d: Vec<f64> = self.pos.iter().map(|&x| (x - cam.eye).length()).collect();
+                let dmax = d.iter().cloned().fold(0.0, f64::max);
+                d.iter().map(|&di| if dmax > 0.0 { (di / dmax).clamp(0.05, 1.0) } else { 1.0 }).collect()
+            }
+        }
+    }
+}
+
+/// A uniform spatial grid over points: cell size `h`, neighbours in the 27 surrounding cells.
+pub struct Grid {
+    h: f64,
+    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+}
+
+impl Grid {
+    /// Bucket `pts` into cells of size `h` (each cell lists indices in increasing order).
+    pub fn new(pts: &[DVec3], h: f64) -> Grid {
+        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::with_capacity(pts.len());
+        for (i, &p) in pts.iter().enumerate() {
+            cells.entry(Self::key_of(p, h)).or_default().push(i as u32);
+        }
+        Grid { h, cells }
+    }
+    fn key_of(p: DVec3, h: f64) -> (i64, i64, i64) {
+        let q = (p / h).floor();
+        (q.x as i64, q.y as i64, q.z as i64)
+    }
+    /// Calls `f(j)` for every point in the 3×3×3 cells around `p`, in a fixed order.
+    pub fn for_neighbours(&self, p: DVec3, mut f: impl FnMut(usize)) {
+        let (x, y, z) = Self::key_of(p, self.h);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    if let Some(v) = self.cells.get(&(x + dx, y + dy, z + dz)) {
+                        for &j in v {
+                            f(j as usize);
+                        }
+                    }
+                }
+            }
+        }
+    }
+}

@@ -1,0 +1,202 @@
+//! Ground truth: a ray-cast reference and the metric that scores a drawing against it.
+//!
+//! The reference casts one ray per pixel at `supersample`× the drawing's resolution, keeping
+//! depth, hit point and normal. Its visible occluding contours lie between neighbouring rays
+//! where one hits and the other misses, or where both hit different sheets or one sheet folds
+//! between them ([`crate::silhouette::depth_jump`]); each such pair gives one
+//! reference point at the midpoint, within ¼ pixel of the true contour at 2×.
+//!
+//! The metric resamples the drawing's visible silhouette strokes every 0.25 px and reports
+//! - recall: the fraction of reference points with drawn ink within `tol_px`;
+//! - precision: the fraction of drawn visible length within `tol_px` of a reference point;
+//! - hidden ink: the fraction of drawn visible length that the reference says is hidden (the
+//!   surface is nearer than the ink by more than 1 % of the model size at the ink's pixel and
+//!   all its neighbours).
+
+use crate::camera::Camera;
+use crate::drawing::{Drawing, StrokeClass};
+use crate::raycast::{first_hit, MarchConfig};
+use crate::silhouette::depth_jump;
+use glam::{DVec2, DVec3};
+use nib_field::Surface;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// The reference images and contours.
+pub struct Reference {
+    /// Supersampling factor.
+    pub ss: u32,
+    /// Reference image width (pixels at `ss`×).
+    pub width: usize,
+    /// Reference image height.
+    pub height: usize,
+    /// Camera depth per reference pixel (`f64::INFINITY` for a miss).
+    pub depth: Vec<f64>,
+    /// Outward normal per pixel (zero for a miss).
+    pub normal: Vec<DVec3>,
+    /// Visible occluding contour points, in the drawing's pixel coordinates.
+    pub contours: Vec<DVec2>,
+    /// Model size the depth tolerance scales with.
+    pub size: f64,
+}
+
+/// Sphere-trace (march) the reference for `cam` at `ss`× resolution.
+pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Reference {
+    let ss = ss.max(1);
+    let hi = Camera { width: cam.width * ss, height: cam.height * ss, ..*cam };
+    let (w, h) = (hi.width as usize, hi.height as usize);
+    let hits: Vec<Option<(f64, DVec3)>> = (0..w * h)
+        .into_par_iter()
+        .map(|k| {
+            let px = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+            let (o, d) = hi.ray(px);
+            first_hit(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
+        })
+        .collect();
+    let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
+    let normal: Vec<DVec3> = hits
+        .par_iter()
+        .map(|h| h.and_then(|(_, p)| s.local(p).normal()).unwrap_or(DVec3::ZERO))
+        .collect();
+    let contours: Vec<DVec2> = (0..w * h)
+        .into_par_iter()
+        .flat_map_iter(|k| {
+            let (i, j) = (k % w, k / w);
+            let mut out = Vec::new();
+            for (di, dj) in [(1usize, 0usize), (0, 1)] {
+                let (i2, j2) = (i + di, j + dj);
+                if i2 >= w || j2 >= h {
+                    continue;
+                }
+                let k2 = i2 + j2 * w;
+                let edge = match (hits[k], hits[k2]) {
+                    (Some(_), None) | (None, Some(_)) => true,
+                    (Some(a), Some(b)) => depth_jump(s, cam, a.1, b.1),
+                    _ => false,
+                };
+                if edge {
+                    let m = DVec2::new(i as f64 + 0.5 + 0.5 * di as f64, j as f64 + 0.5 + 0.5 * dj as f64);
+                    out.push(m / ss as f64);
+                }
+            }
+            out
+        })
+        .collect();
+    Reference { ss, width: w, height: h, depth, normal, contours, size: s.bounds().diagonal() }
+}
+
+/// Scores of a drawing against the reference.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Fraction of reference contour points covered by drawn visible silhouettes.
+    pub recall: f64,
+    /// Fraction of drawn visible silhouette length near a reference contour.
+    pub precision: f64,
+    /// Fraction of drawn visible silhouette length that is hidden in the reference.
+    pub hidden_ink: f64,
+    /// Reference contour points.
+    pub reference_points: usize,
+    /// Drawn visible silhouette length, pixels.
+    pub drawn_px: f64,
+    /// Drawn visible length the reference says is hidden, pixels.
+    pub hidden_px: f64,
+    /// Distance tolerance, pixels.
+    pub tol_px: f64,
+}
+
+struct Hash2 {
+    h: f64,
+    cells: HashMap<(i64, i64), Vec<DVec2>>,
+}
+
+impl Hash2 {
+    fn new(pts: &[DVec2], h: f64) -> Hash2 {
+        let mut cells: HashMap<(i64, i64), Vec<DVec2>> = HashMap::new();
+        for &p in pts {
+            cells.entry(((p.x / h).floor() as i64, (p.y / h).floor() as i64)).or_default().push(p);
+        }
+        Hash2 { h, cells }
+    }
+    fn any_within(&self, p: DVec2, r: f64) -> bool {
+        let (cx, cy) = ((p.x / self.h).floor() as i64, (p.y / self.h).floor() as i64);
+        let reach = (r / self.h).ceil() as i64;
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                if let Some(v) = self.cells.get(&(cx + dx, cy + dy)) {
+                    if v.iter().any(|q| (*q - p).length() <= r) {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+}
+
+/// Resample the visible segments of the drawing's silhouette strokes every `spacing` pixels:
+/// (image point, world point, segment length share).
+fn visible_samples(d: &Drawing, spacing: f64) -> Vec<(DVec2, DVec3, f64)> {
+    let mut out = vec![];
+    for s in d.of_class(StrokeClass::Silhouette) {
+        let n = s.points.len();
+        let segs = if s.closed { n } else { n.saturating_sub(1) };
+        for i in 0..segs {
+            let j = (i + 1) % n;
+            if !(s.visible[i] && s.visible[j]) {
+                continue;
+            }
+            let (a, b) = (s.points[i], s.points[j]);
+            let l = (b - a).length();
+            if l == 0.0 {
+                continue;
+            }
+            let k = (l / spacing).ceil().max(1.0) as usize;
+            for m in 0..k {
+                let u = (m as f64 + 0.5) / k as f64;
+                out.push((a.lerp(b, u), s.points3[i].lerp(s.points3[j], u), l / k as f64));
+            }
+        }
+    }
+    out
+}
+
+/// Score a drawing's visible silhouettes against the reference.
+pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
+    let cam = d.camera.unwrap_or_default();
+    let samples = visible_samples(d, 0.25);
+    let pts: Vec<DVec2> = samples.iter().map(|s| s.0).collect();
+    let drawn = Hash2::new(&pts, 1.0);
+    let refs = Hash2::new(&r.contours, 1.0);
+    let covered = r.contours.par_iter().filter(|&&p| drawn.any_within(p, tol_px)).count();
+    let near: f64 = samples.par_iter().filter(|s| refs.any_within(s.0, tol_px)).map(|s| s.2).sum();
+    let total: f64 = samples.iter().map(|s| s.2).sum();
+    let tol_depth = 0.01 * r.size;
+    let hidden: f64 = samples
+        .par_iter()
+        .filter(|(p, x, _)| {
+            let depth = cam.project(*x).depth;
+            let ci = (p.x * r.ss as f64).floor() as i64;
+            let cj = (p.y * r.ss as f64).floor() as i64;
+            (-1..=1).all(|dj| {
+                (-1..=1).all(|di| {
+                    let (i, j) = (ci + di, cj + dj);
+                    if i < 0 || j < 0 || i >= r.width as i64 || j >= r.height as i64 {
+                        return false;
+                    }
+                    r.depth[i as usize + j as usize * r.width] < depth - tol_depth
+                })
+            })
+        })
+        .map(|s| s.2)
+        .sum();
+    EvalReport {
+        recall: if r.contours.is_empty() { 1.0 } else { covered as f64 / r.contours.len() as f64 },
+        precision: if total > 0.0 { (near / total).min(1.0) } else { 1.0 },
+        hidden_ink: if total > 0.0 { (hidden / total).clamp(0.0, 1.0) } else { 0.0 },
+        reference_points: r.contours.len(),
+        drawn_px: total,
+        hidden_px: hidden.max(0.0),
+        tol_px,
+    }
+}

@@ -1,0 +1,620 @@
+//! Silhouette tracing on the surface ([F05] §5, Eqs. 10–16).
+//!
+//! The silhouette (contour generator) is the curve where `φ = 0` and `∇φ·V = 0` (Eqs. 10–11).
+//! We use the unnormalised form `h(x) = ∇φ(x)·w(x)` with `w = x − eye` (perspective) or the
+//! forward axis (orthographic): same zero set, and its gradient is exact from the Hessian,
+//! `∇h = Hφ w + ∇φ` (perspective) or `Hφ w`.
+//!
+//! - Seeds: particles with `|n·V| < κ_threshold` (Eq. 12), and — because the paper concedes
+//!   that silhouettes are missed where no particle lands — a fallback that scans camera rays on a
+//!   coarse image grid and seeds wherever neighbouring rays go from hit to miss or jump in depth
+//!   (an occluding contour lies between them). Every visible contour whose image is longer than
+//!   the fallback grid spacing is found; counts per seeding are reported.
+//! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
+//!   [`Tracer`]'s notes), then a corrector. The
+//!   paper's two correctors (Eqs. 14–16) are damped steps along `∇φ` and along `U × ∇φ`; we take
+//!   the minimum-norm Newton step on both constraints at once, which is their undamped form and
+//!   converges quadratically, so chain points satisfy both equations to ~1e-10 of the model size.
+//!   The step is `step_px` pixels in the image at the point's depth (bounded in 3D).
+//! - A fine spatial grid of traced points stops re-tracing and detects ends: a chain closes when
+//!   it returns to its start heading towards it, ends when it meets another chain, and stops at an
+//!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced both
+//!   ways. Then chain ends closer than `link_px` are linked, and chains that ended because the
+//!   corrector failed are retried from that end with a quarter of the step.
+//! - Every walk has a point cap ([`SilhouetteConfig::max_points`]); hitting it is reported.
+
+use crate::camera::Camera;
+use crate::raycast::{first_hit, MarchConfig};
+use glam::{DVec2, DVec3};
+use nib_field::Surface;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// Silhouette settings.
+#[derive(Clone, Copy, Debug)]
+pub struct SilhouetteConfig {
+    /// Seed test `|n·V| < threshold` for particles ([F05] Eq. 12: 0.05).
+    pub seed_threshold: f64,
+    /// Target step along the silhouette, in image pixels.
+    pub step_px: f64,
+    /// Largest 3D step, as a fraction of the model's diagonal.
+    pub max_step_frac: f64,
+    /// Newton iterations per corrector.
+    pub newton_iters: usize,
+    /// Point cap per chain.
+    pub max_points: usize,
+    /// Chain ends closer than this (pixels, at their depth) are linked.
+    pub link_px: f64,
+    /// Spacing of the fallback seed grid in pixels (0 disables the fallback).
+    pub fallback_px: f64,
+    /// Normal change between consecutive points (degrees) taken as a CSG junction.
+    pub junction_deg: f64,
+    /// Retries with a smaller step for chains whose corrector failed.
+    pub retries: usize,
+}
+
+impl Default for SilhouetteConfig {
+    fn default() -> Self {
+        SilhouetteConfig {
+            seed_threshold: 0.05,
+            step_px: 2.0,
+            max_step_frac: 0.01,
+            newton_iters: 12,
+            max_points: 200_000,
+            link_px: 3.0,
+            fallback_px: 4.0,
+            junction_deg: 25.0,
+            retries: 2,
+        }
+    }
+}
+
+/// How a chain end came about.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The chain closed on itself.
+    Loop,
+    /// It met another chain.
+    Joined,
+    /// It reached an abrupt normal change (CSG junction / feature).
+    Junction,
+    /// The corrector failed even at the smallest step.
+    Stuck,
+    /// It left the model's bounds.
+    Bounds,
+    /// It hit the point cap.
+    Cap,
+}
+
+/// Which seeding found a chain.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Seeding {
+    /// A particle near the silhouette.
+    Particle,
+    /// The image-space fallback.
+    Fallback,
+}
+
+/// A traced silhouette chain in world space.
+#[derive(Clone, Debug)]
+pub struct Chain {
+    /// Points along the chain.
+    pub points: Vec<DVec3>,
+    /// True when the chain is a closed loop.
+    pub closed: bool,
+    /// How each end came about (`[start, end]`).
+    pub ends: [End; 2],
+    /// Which seeding found it.
+    pub seeding: Seeding,
+}
+
+/// Counts reported per frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SilhouetteStats {
+    /// Particles that passed the seed test.
+    pub particle_seeds: usize,
+    /// Chains traced from particle seeds.
+    pub particle_chains: usize,
+    /// Fallback seeds found by the image scan.
+    pub fallback_seeds: usize,
+    /// Chains traced from fallback seeds (silhouettes the particles missed).
+    pub fallback_chains: usize,
+    /// Chain-end links made.
+    pub links: usize,
+    /// Retries with smaller steps.
+    pub retries: usize,
+    /// Walks that hit the point cap.
+    pub capped: usize,
+    /// Seeds whose corrector did not converge.
+    pub seed_failures: usize,
+}
+
+/// Context for tracing in one view.
+pub struct Tracer<'a> {
+    s: &'a Surface<'a>,
+    cam: &'a Camera,
+    cfg: &'a SilhouetteConfig,
+    diag: f64,
+    tol: f64,
+    max_step: f64,
+    nominal: f64,
+    grid: HashMap<(i64, i64, i64), Vec<(u32, u32)>>,
+    chains: Vec<Chain>,
+}
+
+impl<'a> Tracer<'a> {
+    /// A tracer for one view.
+    pub fn new(s: &'a Surface<'a>, cam: &'a Camera, cfg: &'a SilhouetteConfig) -> Tracer<'a> {
+        let b = s.bounds();
+        let diag = b.diagonal();
+        let max_step = cfg.max_step_frac * diag;
+        let nominal = (cfg.step_px * cam.world_per_px(b.center())).min(max_step);
+        Tracer { s, cam, cfg, diag, tol: 1e-11 * diag, max_step, nominal, grid: HashMap::new(), chains: vec![] }
+    }
+
+    fn step_at(&self, x: DVec3) -> f64 {
+        (self.cfg.step_px * self.cam.world_per_px(x)).clamp(1e-6 * self.diag, self.max_step)
+    }
+
+    /// Newton projection onto `φ = 0, ∇φ·w = 0` (minimum-norm step). `None` if it fails.
+    pub fn correct(&self, mut x: DVec3, max_move: f64) -> Option<DVec3> {
+        let persp = self.cam.is_perspective();
+        let start = x;
+        for _ in 0..self.cfg.newton_iters {
+            let l = self.s.local(x);
+            let w = self.cam.view_vec(x);
+            let j1 = l.grad;
+            let j2 = l.hess * w + if persp { l.grad } else { DVec3::ZERO };
+            let (c1, c2) = (l.phi, l.grad.dot(w));
+            let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
+            let det = a11 * a22 - a12 * a12;
+            if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
+                return None;
+            }
+            let l1 = (-c1 * a22 + c2 * a12) / det;
+            let l2 = (-c2 * a11 + c1 * a12) / det;
+            let mut d = j1 * l1 + j2 * l2;
+            let dl = d.length();
+            if dl > 0.5 * max_move {
+                d *= 0.5 * max_move / dl;
+            }
+            x += d;
+            if (x - start).length() > 2.0 * max_move {
+                return None;
+            }
+            if dl < self.tol {
+                return Some(x);
+            }
+        }
+        // Accept if the residuals are tiny even without a tiny last step.
+        let l = self.s.local(x);
+        let g = l.grad.length();
+        let w = self.cam.view_vec(x);
+        let ok = l.phi.abs() < 1e-9 * self.diag * g && l.grad.dot(w).abs() < 1e-9 * g * w.length();
+        ok.then_some(x)
+    }
+
+    /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
+    /// image direction, but in 3D the curve runs conjugate to V and leaves `∇φ × V` by a wide
+    /// angle in hyperbolic regions near cusps, where the paper's predictor stalls.
+    fn tangent(&self, l: &nib_field::Local, x: DVec3, n: DVec3) -> DVec3 {
+        let w = self.cam.view_vec(x);
+        let gh = l.hess * w + if self.cam.is_perspective() { l.grad } else { DVec3::ZERO };
+        let t = l.grad.cross(gh);
+        if t.length_squared() > 1e-30 * (l.grad.length_squared() * gh.length_squared()) {
+            t
+        } else {
+            n.cross(self.cam.view_dir(x))
+        }
+    }
+
+    fn key(&self, x: DVec3) -> (i64, i64, i64) {
+        let q = (x / (2.0 * self.nominal)).floor();
+        (q.x as i64, q.y as i64, q.z as i64)
+    }
+
+    /// Nearest traced point of a chain other than `skip` within `r` of `x`.
+    fn near_other(&self, x: DVec3, r: f64, skip: Option<u32>) -> Option<(u32, u32)> {
+        let (kx, ky, kz) = self.key(x);
+        let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
+        let mut best: Option<((u32, u32), f64)> = None;
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
+                        for &(c, i) in v {
+                            if Some(c) == skip {
+                                continue;
+                            }
+                            let d = (self.chains[c as usize].points[i as usize] - x).length();
+                            if d < r && best.is_none_or(|(_, bd)| d < bd) {
+                                best = Some(((c, i), d));
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        best.map(|b| b.0)
+    }
+
+    fn insert(&mut self, c: u32, i: u32) {
+        let k = self.key(self.chains[c as usize].points[i as usize]);
+        self.grid.entry(k).or_default().push((c, i));
+    }
+
+    /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
+    /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops).
+    fn walk(&self, x0: DVec3, dir: f64, own: u32, own_start: DVec3, scale: f64, stats: &mut SilhouetteStats) -> (Vec<DVec3>, End) {
+        let mut pts = vec![];
+        let mut x = x0;
+        let mut prev_t: Option<DVec3> = None;
+        let cos_junction = self.cfg.junction_deg.to_radians().cos();
+        let bounds = self.s.bounds().expand(0.01 * self.diag);
+        let mut travelled = 0.0;
+        for _ in 0..self.cfg.max_points {
+            let l = self.s.local(x);
+            let n = match l.normal() {
+                Some(n) => n,
+                None => return (pts, End::Stuck),
+            };
+            let mut t = self.tangent(&l, x, n);
+            let tl = t.length();
+            if tl < 1e-12 {
+                return (pts, End::Stuck);
+            }
+            t /= tl;
+            t *= match prev_t {
+                Some(p) => {
+                    if t.dot(p) < 0.0 {
+                        -1.0
+                    } else {
+                        1.0
+                    }
+                }
+                None => dir,
+            };
+            let mut s = self.step_at(x) * scale;
+            let mut next = None;
+            for _ in 0..6 {
+                if let Some(y) = self.correct(x + t * s, s) {
+                    let chord = y - x;
+                    if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
+                        next = Some(y);
+                        break;
+                    }
+                }
+                s *= 0.5;
+            }
+            let Some(y) = next else { return (pts, End::Stuck) };
+            if !bounds.contains(y) {
+                return (pts, End::Bounds);
+            }
+            if let Some(ny) = self.s.local(y).normal() {
+                if ny.dot(n) < cos_junction {
+                    return (pts, End::Junction);
+                }
+            }
+            let step = (y - x).length();
+            travelled += step;
+            // Loop: back near the start, after leaving it, heading towards it.
+            let to_start = own_start - y;
+            if travelled > 4.0 * step && to_start.length() < 1.5 * step.max(self.nominal * scale) && to_start.dot(y - x) > 0.0 {
+                return (pts, End::Loop);
+            }
+            if self.near_other(y, 0.75 * step, Some(own)).is_some() {
+                return (pts, End::Joined);
+            }
+            prev_t = Some((y - x) / step);
+            pts.push(y);
+            x = y;
+        }
+        stats.capped += 1;
+        (pts, End::Cap)
+    }
+
+    /// Trace a whole chain from a seed already on the silhouette; `None` if it is already
+    /// covered by a traced chain.
+    fn trace_from(&mut self, seed: DVec3, seeding: Seeding, stats: &mut SilhouetteStats) -> Option<usize> {
+        if self.near_other(seed, 2.0 * self.step_at(seed), None).is_some() {
+            return None;
+        }
+        let id = self.chains.len() as u32;
+        self.chains.push(Chain { points: vec![seed], closed: false, ends: [End::Stuck; 2], seeding });
+        self.insert(id, 0);
+        let (fwd, end_f) = self.walk(seed, 1.0, id, seed, 1.0, stats);
+        let mut chain = Chain { points: vec![seed], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
+        chain.points.extend(fwd);
+        chain.ends[1] = end_f;
+        if !chain.closed {
+            // Make the forward half visible to the backward walk as "own" points so that it
+            // does not stop on them; then walk the other way from the seed.
+            self.chains[id as usize] = chain.clone();
+            let (bwd, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, stats);
+            let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
+            pts.extend(chain.points);
+            chain.points = pts;
+            chain.ends[0] = end_b;
+            if end_b == End::Loop {
+                chain.closed = true;
+            }
+        }
+        self.chains[id as usize] = chain;
+        self.reindex(id);
+        Some(id as usize)
+    }
+
+    fn reindex(&mut self, id: u32) {
+        for v in self.grid.values_mut() {
+            v.retain(|&(c, _)| c != id);
+        }
+        for i in 0..self.chains[id as usize].points.len() {
+            self.insert(id, i as u32);
+        }
+    }
+
+    /// Extend chain `id` at one end (0 = start, 1 = end) with smaller steps.
+    fn retry_end(&mut self, id: usize, end: usize, stats: &mut SilhouetteStats) {
+        let c = &self.chains[id];
+        if c.closed || c.points.len() < 2 {
+            return;
+        }
+        let (x, prev) = if end == 1 {
+            (c.points[c.points.len() - 1], c.points[c.points.len() - 2])
+        } else {
+            (c.points[0], c.points[1])
+        };
+        let l = self.s.local(x);
+        let n = l.normal().unwrap_or(DVec3::Z);
+        let t = self.tangent(&l, x, n);
+        let dir = if t.dot(x - prev) >= 0.0 { 1.0 } else { -1.0 };
+        let start = if end == 1 { c.points[0] } else { *c.points.last().unwrap() };
+        let (more, e) = self.walk(x, dir, id as u32, start, 0.25, stats);
+        stats.retries += 1;
+        let c = &mut self.chains[id];
+        if end == 1 {
+            c.points.extend(more);
+            c.ends[1] = e;
+        } else {
+            let mut pts: Vec<DVec3> = more.into_iter().rev().collect();
+            pts.extend(c.points.drain(..));
+            c.points = pts;
+            c.ends[0] = e;
+        }
+        if e == End::Loop {
+            c.closed = true;
+        }
+        self.reindex(id as u32);
+    }
+
+    /// Link open chain ends closer than `link_px` (greedy, closest pairs first).
+    fn link(&mut self, stats: &mut SilhouetteStats) {
+        loop {
+            let open: Vec<usize> = (0..self.chains.len())
+                .filter(|&i| !self.chains[i].closed && !self.chains[i].points.is_empty())
+                .collect();
+            let mut best: Option<(f64, usize, usize, usize, usize)> = None;
+            for (ai, &a) in open.iter().enumerate() {
+                for &b in &open[ai..] {
+                    for ea in 0..2 {
+                        for eb in 0..2 {
+                            if a == b && ea >= eb {
+                                continue;
+                            }
+                            let pa = end_point(&self.chains[a], ea);
+                            let pb = end_point(&self.chains[b], eb);
+                            let lim = self.cfg.link_px * self.cam.world_per_px(pa);
+                            let d = (pa - pb).length();
+                            if a == b && self.chains[a].points.len() < 4 {
+                                continue;
+                            }
+                            if d < lim && best.is_none_or(|bb| d < bb.0) {
+                                best = Some((d, a, ea, b, eb));
+                            }
+                        }
+                    }
+                }
+            }
+            let Some((_, a, ea, b, eb)) = best else { break };
+            stats.links += 1;
+            if a == b {
+                self.chains[a].closed = true;
+                continue;
+            }
+            let mut cb = std::mem::replace(&mut self.chains[b].points, vec![]);
+            let ends_b = self.chains[b].ends;
+            let ca = &mut self.chains[a];
+            if ea == 0 {
+                ca.points.reverse();
+                ca.ends.swap(0, 1);
+            }
+            let mut far_end_b = ends_b[1];
+            if eb == 1 {
+                cb.reverse();
+                far_end_b = ends_b[0];
+            }
+            ca.points.extend(cb);
+            ca.ends[1] = far_end_b;
+            self.chains[b].ends = [End::Joined; 2];
+        }
+        self.chains.retain(|c| !c.points.is_empty());
+    }
+}
+
+fn end_point(c: &Chain, e: usize) -> DVec3 {
+    if e == 0 {
+        c.points[0]
+    } else {
+        *c.points.last().unwrap()
+    }
+}
+
+/// Seeds from the image-space fallback: points on the surface next to hit/miss and depth
+/// transitions between neighbouring rays of a grid with spacing `px`.
+pub fn fallback_seeds(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -> Vec<DVec3> {
+    if !(px > 0.0) {
+        return vec![];
+    }
+    let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
+    let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
+    let pos = |i: usize, j: usize| DVec2::new((i as f64 + 0.5) * px, (j as f64 + 0.5) * px);
+    let cast = |p: DVec2| -> Option<(f64, DVec3)> {
+        let (o, d) = cam.ray(p);
+        first_hit(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
+    };
+    let hits: Vec<Option<(f64, DVec3)>> = (0..nx * ny).into_par_iter().map(|k| cast(pos(k % nx, k / nx))).collect();
+    let mut pairs = vec![];
+    for j in 0..ny {
+        for i in 0..nx {
+            if i + 1 < nx {
+                pairs.push((i + j * nx, i + 1 + j * nx));
+            }
+            if j + 1 < ny {
+                pairs.push((i + j * nx, i + (j + 1) * nx));
+            }
+        }
+    }
+    let seeds: Vec<Option<DVec3>> = pairs
+        .par_iter()
+        .map(|&(a, b)| {
+            let (pa, pb) = (pos(a % nx, a / nx), pos(b % nx, b / nx));
+            match (hits[a], hits[b]) {
+                (Some(ha), None) => Some(bisect_transition(pa, pb, ha, None, &cast)),
+                (None, Some(hb)) => Some(bisect_transition(pb, pa, hb, None, &cast)),
+                (Some(ha), Some(hb)) if depth_jump(s, cam, ha.1, hb.1) => {
+                    if ha.0 < hb.0 {
+                        Some(bisect_transition(pa, pb, ha, Some(hb), &cast))
+                    } else {
+                        Some(bisect_transition(pb, pa, hb, Some(ha), &cast))
+                    }
+                }
+                _ => None,
+            }
+        })
+        .collect();
+    seeds.into_iter().flatten().collect()
+}
+
+/// True when an occluding contour lies between two neighbouring rays' hit points `a`, `b`
+/// (on different sheets of the surface, or on one sheet folding over a contour).
+///
+/// Two tests: the chord between the hits leaves the surface by more than a smooth sheet would
+/// (`|φ|/|∇φ| > 0.1·|b − a|` at a quarter, half or three quarters); or — for the shallow folds
+/// near the end of a visible contour, where the depth gap vanishes — the chord's points, projected
+/// onto the surface, reach a back-facing part (`n·V > 0`) between two front-facing hits. The
+/// second test runs only where one hit is nearly grazing (`|n·V| < 0.3`), where folds can be.
+pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
+    let l = (b - a).length();
+    if l == 0.0 {
+        return false;
+    }
+    let gap = [0.25, 0.5, 0.75].iter().any(|&u| {
+        let loc = s.local(a.lerp(b, u));
+        let g = loc.grad.length().max(1e-300);
+        (loc.phi / g).abs() > 0.1 * l
+    });
+    if gap {
+        return true;
+    }
+    let ndv = |x: DVec3| s.local(x).normal().map_or(0.0, |n| n.dot(cam.view_dir(x)));
+    if ndv(a).abs() >= 0.3 && ndv(b).abs() >= 0.3 {
+        return false;
+    }
+    (1..6).any(|k| {
+        let (p, ok) = s.project(a.lerp(b, k as f64 / 6.0), 1e-9 * l, 6, l);
+        ok && ndv(p) > 0.0
+    })
+}
+
+/// Bisect on the image segment from `near_px` (hits the near sheet at `near`) towards
+/// `far_px` for the last ray still on the near sheet; return its hit point.
+fn bisect_transition(
+    near_px: DVec2,
+    far_px: DVec2,
+    near: (f64, DVec3),
+    far: Option<(f64, DVec3)>,
+    cast: &impl Fn(DVec2) -> Option<(f64, DVec3)>,
+) -> DVec3 {
+    let (mut a, mut b) = (near_px, far_px);
+    let mut best = near.1;
+    let mut best_t = near.0;
+    for _ in 0..12 {
+        let m = 0.5 * (a + b);
+        let on_near = match (cast(m), far) {
+            (None, _) => false,
+            (Some((t, _)), Some((tf, _))) => (t - best_t).abs() < (t - tf).abs(),
+            (Some(_), None) => true,
+        };
+        if on_near {
+            if let Some((t, p)) = cast(m) {
+                best = p;
+                best_t = t;
+            }
+            a = m;
+        } else {
+            b = m;
+        }
+    }
+    best
+}
+
+/// Trace all silhouettes of one view.
+pub fn trace_silhouettes(
+    s: &Surface,
+    cam: &Camera,
+    cfg: &SilhouetteConfig,
+    march: &MarchConfig,
+    particles: &[DVec3],
+) -> (Vec<Chain>, SilhouetteStats) {
+    let mut stats = SilhouetteStats::default();
+    let mut tr = Tracer::new(s, cam, cfg);
+    // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
+    let cands: Vec<DVec3> = particles
+        .iter()
+        .copied()
+        .filter(|&x| {
+            s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold)
+        })
+        .collect();
+    stats.particle_seeds = cands.len();
+    let corrected: Vec<Option<DVec3>> = cands.par_iter().map(|&x| tr.correct(x, 4.0 * tr.step_at(x))).collect();
+    for c in corrected {
+        match c {
+            Some(x) => {
+                if tr.trace_from(x, Seeding::Particle, &mut stats).is_some() {
+                    stats.particle_chains += 1;
+                }
+            }
+            None => stats.seed_failures += 1,
+        }
+    }
+    // Fallback seeds: only those not already covered start new chains.
+    let fb = fallback_seeds(s, cam, march, cfg.fallback_px);
+    stats.fallback_seeds = fb.len();
+    let corrected: Vec<Option<DVec3>> =
+        fb.par_iter().map(|&x| tr.correct(x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
+    for c in corrected {
+        match c {
+            Some(x) => {
+                if tr.trace_from(x, Seeding::Fallback, &mut stats).is_some() {
+                    stats.fallback_chains += 1;
+                }
+            }
+            None => stats.seed_failures += 1,
+        }
+    }
+    for _ in 0..cfg.retries {
+        let stuck: Vec<(usize, usize)> = (0..tr.chains.len())
+            .flat_map(|i| (0..2).map(move |e| (i, e)))
+            .filter(|&(i, e)| !tr.chains[i].closed && tr.chains[i].ends[e] == End::Stuck)
+            .collect();
+        if stuck.is_empty() {
+            break;
+        }
+        for (i, e) in stuck {
+            tr.retry_end(i, e, &mut stats);
+        }
+    }
+    tr.link(&mut stats);
+    (tr.chains, stats)
+}

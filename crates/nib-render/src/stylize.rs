@@ -1,0 +1,218 @@
+//! Ink strokes of smoothly varying width ([F05] §8, after Northrup & Markosian 2000).
+//!
+//! Width per vertex comes from depth (near = thick) or curvature (broad forms thick, tight
+//! turns thin), is smoothed along the stroke, and tapers to a point at the ends of open
+//! chains. The outline offsets each vertex along the bisector of its two segments by
+//! `w/2 / cos(θ/2)` (the "angled bisector"), with the factor capped by a miter limit so sharp
+//! turns give no spikes. A visible run of an open stroke becomes one closed polygon; a fully
+//! visible closed stroke becomes two rings of opposite orientation (fill with non-zero rule).
+
+use crate::drawing::Stroke;
+use glam::DVec2;
+
+/// How stroke width is chosen.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum WidthMode {
+    /// Constant `width_px`.
+    Constant,
+    /// From `width_px` at the nearest depth of the model to `min_width_px` at the farthest.
+    #[default]
+    Depth,
+    /// From the normal curvature along the stroke: broad forms thick, tight turns thin.
+    Curvature,
+}
+
+/// Stroke style.
+#[derive(Clone, Copy, Debug)]
+pub struct StrokeStyle {
+    /// Largest width, pixels.
+    pub width_px: f64,
+    /// Smallest width, pixels.
+    pub min_width_px: f64,
+    /// Width rule.
+    pub mode: WidthMode,
+    /// Taper length at the ends of open strokes, pixels.
+    pub taper_px: f64,
+    /// Half-window (vertices) of the moving average applied to widths.
+    pub smooth: usize,
+    /// Cap on the bisector offset factor `1/cos(θ/2)`.
+    pub miter_limit: f64,
+}
+
+impl Default for StrokeStyle {
+    fn default() -> Self {
+        StrokeStyle {
+            width_px: 2.4,
+            min_width_px: 0.8,
+            mode: WidthMode::Depth,
+            taper_px: 10.0,
+            smooth: 4,
+            miter_limit: 2.0,
+        }
+    }
+}
+
+/// Set widths from per-vertex parameters in `[0, 1]` (1 = widest), smooth them, taper ends.
+pub fn set_widths(stroke: &mut Stroke, style: &StrokeStyle, weight: &[f64]) {
+    let n = stroke.points.len();
+    let raw: Vec<f64> = (0..n)
+        .map(|i| match style.mode {
+            WidthMode::Constant => style.width_px,
+            _ => style.min_width_px + (style.width_px - style.min_width_px) * weight[i].clamp(0.0, 1.0),
+        })
+        .collect();
+    let k = style.smooth as isize;
+    let mut w: Vec<f64> = (0..n as isize)
+        .map(|i| {
+            let (mut s, mut c) = (0.0, 0.0);
+            for d in -k..=k {
+                let j = i + d;
+                let j = if stroke.closed {
+                    j.rem_euclid(n as isize)
+                } else if j < 0 || j >= n as isize {
+                    continue;
+                } else {
+                    j
+                };
+                s += raw[j as usize];
+                c += 1.0;
+            }
+            s / c
+        })
+        .collect();
+    if !stroke.closed && n > 1 && style.taper_px > 0.0 {
+        let mut arc = vec![0.0; n];
+        for i in 1..n {
+            arc[i] = arc[i - 1] + (stroke.points[i] - stroke.points[i - 1]).length();
+        }
+        let total = arc[n - 1];
+        for i in 0..n {
+            let e = arc[i].min(total - arc[i]) / style.taper_px;
+            let t = e.clamp(0.0, 1.0);
+            // smoothstep, but never thinner than a hairline at the very tip
+            w[i] *= (t * t * (3.0 - 2.0 * t)).max(0.15);
+        }
+    }
+    stroke.width = w;
+}
+
+/// Remove consecutive points closer than `eps` (keeping first and last), with their widths.
+fn dedupe(pts: &[DVec2], w: &[f64], eps: f64) -> (Vec<DVec2>, Vec<f64>) {
+    let mut p: Vec<DVec2> = Vec::with_capacity(pts.len());
+    let mut ww: Vec<f64> = Vec::with_capacity(pts.len());
+    for (i, (&q, &wi)) in pts.iter().zip(w).enumerate() {
+        if let Some(&last) = p.last() {
+            if (q - last).length() < eps && i + 1 != pts.len() {
+                continue;
+            }
+            if (q - last).length() < eps {
+                p.pop();
+                ww.pop();
+            }
+        }
+        p.push(q);
+        ww.push(wi);
+    }
+    (p, ww)
+}
+
+fn perp(v: DVec2) -> DVec2 {
+    DVec2::new(-v.y, v.x)
+}
+
+/// Offset a polyline by half its widths on both sides with angled bisectors.
+/// Returns (left, right) sides, vertex for vertex.
+pub fn offset_sides(pts: &[DVec2], w: &[f64], closed: bool, miter_limit: f64) -> (Vec<DVec2>, Vec<DVec2>) {
+    let n = pts.len();
+    let mut left = Vec::with_capacity(n);
+    let mut right = Vec::with_capacity(n);
+    for i in 0..n {
+        let prev = if i > 0 {
+            Some(pts[i - 1])
+        } else if closed {
+            Some(pts[n - 1])
+        } else {
+            None
+        };
+        let next = if i + 1 < n {
+            Some(pts[i + 1])
+        } else if closed {
+            Some(pts[0])
+        } else {
+            None
+        };
+        let d0 = prev.map(|p| (pts[i] - p).normalize_or_zero());
+        let d1 = next.map(|q| (q - pts[i]).normalize_or_zero());
+        let (nrm, factor) = match (d0, d1) {
+            (Some(a), Some(b)) => {
+                let bis = perp(a + b);
+                if bis.length_squared() < 1e-18 {
+                    (perp(a), 1.0)
+                } else {
+                    let nb = bis.normalize();
+                    let c = nb.dot(perp(a)).abs().max(1e-9);
+                    (nb, (1.0 / c).min(miter_limit))
+                }
+            }
+            (Some(a), None) => (perp(a), 1.0),
+            (None, Some(b)) => (perp(b), 1.0),
+            (None, None) => (DVec2::Y, 1.0),
+        };
+        let h = 0.5 * w[i] * factor;
+        left.push(pts[i] + nrm * h);
+        right.push(pts[i] - nrm * h);
+    }
+    (left, right)
+}
+
+/// Filled outlines of the visible runs of a stroke (call after [`set_widths`]).
+pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
+    stroke.fills.clear();
+    for run in stroke.runs(true) {
+        let idx = stroke.run_indices(run);
+        let full_loop = stroke.closed && run.0 == 0 && run.1 == stroke.points.len() - 1;
+        let pts: Vec<DVec2> = idx.iter().map(|&i| stroke.points[i]).collect();
+        let ws: Vec<f64> = idx.iter().map(|&i| stroke.width[i]).collect();
+        let (mut pts, mut ws) = dedupe(&pts, &ws, 1e-3);
+        if full_loop && pts.len() > 2 && (pts[0] - *pts.last().unwrap()).length() < 1e-3 {
+            pts.pop();
+            ws.pop();
+        }
+        if pts.len() < 2 {
+            continue;
+        }
+        let (l, mut r) = offset_sides(&pts, &ws, full_loop, style.miter_limit);
+        if full_loop {
+            r.reverse();
+            stroke.fills.push(l);
+            stroke.fills.push(r);
+        } else {
+            let mut poly = l;
+            r.reverse();
+            poly.extend(r);
+            stroke.fills.push(poly);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_line_outline_has_exact_width() {
+        let pts: Vec<DVec2> = (0..5).map(|i| DVec2::new(i as f64, 0.0)).collect();
+        let (l, r) = offset_sides(&pts, &[2.0; 5], false, 2.0);
+        for (a, b) in l.iter().zip(&r) {
+            assert!(((*a - *b).length() - 2.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn right_angle_uses_bisector_length() {
+        let pts = [DVec2::new(0.0, 0.0), DVec2::new(1.0, 0.0), DVec2::new(1.0, 1.0)];
+        let (l, _) = offset_sides(&pts, &[2.0; 3], false, 4.0);
+        // At the corner the offset is w/2 / cos(45°) = sqrt(2) along the bisector.
+        assert!(((l[1] - pts[1]).length() - 2f64.sqrt()).abs() < 1e-12);
+    }
+}

@@ -1,0 +1,126 @@
+//! Hidden-line removal by ray casting ([F05] §9.2).
+//!
+//! Every `every`-th point of a chain (and its last point) casts a ray towards the eye; the ray
+//! stops at the first sample inside the solid (no exact hit is needed). Between two tested
+//! points that disagree every point is tested, and each remaining change of visibility is
+//! bisected along the chain to its exact place, where a visible and a hidden copy of the
+//! crossing point are inserted so both runs end exactly there. Visibility is per vertex, so a
+//! chain can be partly visible.
+//!
+//! A ray starting on the surface must not hit its own neighbourhood: it starts a tiny distance
+//! out along the outward normal and skips a short stretch. At a silhouette the view ray is
+//! tangent to the surface; it then stays outside exactly when the radial curvature is positive
+//! — the classical condition for a visible contour — so no larger skip is needed.
+
+use crate::camera::Camera;
+use crate::raycast::{blocked, MarchConfig};
+use glam::DVec3;
+use nib_field::Surface;
+use rayon::prelude::*;
+
+/// Visibility settings.
+#[derive(Clone, Copy, Debug)]
+pub struct VisibilityConfig {
+    /// Test one chain point in this many ([F05]: every 4th).
+    pub every: usize,
+    /// Start offset along the outward normal, as a fraction of the model diagonal.
+    pub normal_offset: f64,
+    /// Length of ray skipped at the start, as a fraction of the model diagonal.
+    pub skip: f64,
+    /// Bisection steps for a visibility change.
+    pub refine_iters: u32,
+}
+
+impl Default for VisibilityConfig {
+    fn default() -> Self {
+        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 24 }
+    }
+}
+
+/// Ray-cast visibility of one surface point.
+pub fn point_visible(s: &Surface, cam: &Camera, march: &MarchConfig, cfg: &VisibilityConfig, x: DVec3) -> bool {
+    let diag = s.bounds().diagonal();
+    let n = s.local(x).normal().unwrap_or(DVec3::ZERO);
+    let start = x + n * (cfg.normal_offset * diag);
+    let (d, dist) = cam.towards_eye(start);
+    !blocked(s, march, start, d, cfg.skip * diag, dist)
+}
+
+/// Visibility of a chain's points. Returns the chain with crossing points inserted and the
+/// per-vertex flags.
+pub fn chain_visibility(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    cfg: &VisibilityConfig,
+    pts: &[DVec3],
+    closed: bool,
+) -> (Vec<DVec3>, Vec<bool>) {
+    let n = pts.len();
+    if n == 0 {
+        return (vec![], vec![]);
+    }
+    let every = cfg.every.max(1);
+    let vis_at = |i: usize| point_visible(s, cam, march, cfg, pts[i]);
+    let mut tested: Vec<usize> = (0..n).step_by(every).collect();
+    if *tested.last().unwrap() != n - 1 {
+        tested.push(n - 1);
+    }
+    let tv: Vec<bool> = tested.par_iter().map(|&i| vis_at(i)).collect();
+    let mut vis: Vec<Option<bool>> = vec![None; n];
+    for (&i, &v) in tested.iter().zip(&tv) {
+        vis[i] = Some(v);
+    }
+    // Where two tested points disagree, test everything between them; where they agree, the
+    // points between take their answer.
+    let mut to_test = vec![];
+    for w in 0..tested.len() - 1 {
+        let (a, b) = (tested[w], tested[w + 1]);
+        if tv[w] != tv[w + 1] {
+            to_test.extend(a + 1..b);
+        } else {
+            for v in vis.iter_mut().take(b).skip(a + 1) {
+                *v = Some(tv[w]);
+            }
+        }
+    }
+    let extra: Vec<bool> = to_test.par_iter().map(|&i| vis_at(i)).collect();
+    for (&i, v) in to_test.iter().zip(extra) {
+        vis[i] = Some(v);
+    }
+    let vis: Vec<bool> = vis.into_iter().map(|v| v.unwrap_or(true)).collect();
+    // Bisect each change to its exact place.
+    let segs = if closed { n } else { n - 1 };
+    let changes: Vec<usize> = (0..segs).filter(|&i| vis[i] != vis[(i + 1) % n]).collect();
+    let crossings: Vec<DVec3> = changes
+        .par_iter()
+        .map(|&i| {
+            let (mut a, mut b) = (pts[i], pts[(i + 1) % n]);
+            let va = vis[i];
+            for _ in 0..cfg.refine_iters {
+                let m = s.project(0.5 * (a + b), 1e-12 * s.bounds().diagonal(), 8, (b - a).length()).0;
+                if point_visible(s, cam, march, cfg, m) == va {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            0.5 * (a + b)
+        })
+        .collect();
+    let mut out_p = Vec::with_capacity(n + 2 * changes.len());
+    let mut out_v = Vec::with_capacity(n + 2 * changes.len());
+    let mut ci = 0;
+    for i in 0..n {
+        out_p.push(pts[i]);
+        out_v.push(vis[i]);
+        if ci < changes.len() && changes[ci] == i {
+            out_p.push(crossings[ci]);
+            out_v.push(vis[i]);
+            out_p.push(crossings[ci]);
+            out_v.push(!vis[i]);
+            ci += 1;
+        }
+    }
+    (out_p, out_v)
+}

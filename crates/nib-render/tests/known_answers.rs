@@ -1,0 +1,150 @@
+//! Known answers for the pipeline: analytic silhouettes, visibility, determinism, metric.
+
+use glam::{DVec2, DVec3};
+use nib_field::model::*;
+use nib_field::{Field, Surface};
+use nib_render::reference::{evaluate, reference};
+use nib_render::raycast::MarchConfig;
+use nib_render::{render, Camera, Projection, RenderConfig, Renderer, Scene, StrokeClass};
+use std::sync::Arc;
+
+fn scene(model: Model, cam: Camera) -> Scene {
+    let nodes = model.root().count();
+    let mut config = RenderConfig::default();
+    config.particles.count = 800;
+    Scene { model: Arc::new(model), camera: cam, lights: vec![], config, seed: 7, nodes }
+}
+
+fn blob_sphere(big_r: f64) -> (Model, f64) {
+    let r = big_r * (1.0 - 0.5f64.powf(1.0 / 3.0)).sqrt();
+    let n = Node::Blob(BlobPrim { skeleton: Skeleton::Point(DVec3::ZERO), radius: big_r, strength: 1.0, falloff: Falloff::Wyvill });
+    (Model::new(n, Family::Blob, None), r)
+}
+
+fn cam(eye: DVec3, w: u32, h: u32) -> Camera {
+    Camera { eye, target: DVec3::ZERO, up: DVec3::Y, projection: Projection::Perspective { fov_y_deg: 30.0 }, width: w, height: h }
+}
+
+#[test]
+fn sphere_silhouette_is_the_analytic_circle() {
+    let (m, r) = blob_sphere(1.5);
+    let d = 4.0;
+    let c = cam(DVec3::new(0.0, 0.0, d), 400, 300);
+    let sc = scene(m, c);
+    let (drawing, stats) = render(&sc);
+    let sil: Vec<_> = drawing.of_class(StrokeClass::Silhouette).collect();
+    assert_eq!(sil.len(), 1, "one chain, stats {stats:?}");
+    let s = sil[0];
+    assert!(s.closed, "the circle closes");
+    assert!(s.visible.iter().all(|&v| v), "a sphere's silhouette is entirely visible");
+    // Image of a sphere centred on the axis: radius f·tan(asin(r/d)), f = (H/2)/tan(fov/2).
+    let f = 150.0 / (15f64.to_radians()).tan();
+    let want = f * (r / d).asin().tan();
+    let centre = DVec2::new(200.0, 150.0);
+    let rms = (s.points.iter().map(|p| ((*p - centre).length() - want).powi(2)).sum::<f64>() / s.points.len() as f64).sqrt();
+    assert!(rms <= 0.25, "rms {rms} px");
+    // Every point satisfies both silhouette equations.
+    let surf = Surface::new(&*sc.model);
+    for &x in &s.points3 {
+        let l = surf.local(x);
+        let n = l.normal().unwrap();
+        assert!(l.phi.abs() / l.grad.length() < 1e-9);
+        assert!(n.dot(c.view_dir(x)).abs() < 1e-8);
+    }
+    // The chain goes around: its points cover all directions.
+    let total: f64 = s.length_px(true);
+    assert!((total - std::f64::consts::TAU * want).abs() < 0.01 * total, "length {total}");
+}
+
+#[test]
+fn orthographic_sphere_silhouette_radius() {
+    let m = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
+    let c = Camera {
+        eye: DVec3::new(3.0, 2.0, 4.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Orthographic { height: 3.0 },
+        width: 300,
+        height: 300,
+    };
+    let (drawing, _) = render(&scene(m, c));
+    let s = drawing.of_class(StrokeClass::Silhouette).next().unwrap();
+    let want = 100.0; // 1 world unit = 100 px
+    let rms = (s.points.iter().map(|p| ((*p - DVec2::new(150.0, 150.0)).length() - want).powi(2)).sum::<f64>()
+        / s.points.len() as f64)
+        .sqrt();
+    assert!(rms <= 0.25, "rms {rms}");
+}
+
+/// A torus seen obliquely: the outer contour is fully visible; the inner contour is partly
+/// hidden by the near part of the tube, and what is hidden is what a ray caster hides.
+#[test]
+fn oblique_torus_contours_and_hidden_parts() {
+    let m = Model::new(Node::Sdf(SdfPrim::Torus { center: DVec3::ZERO, major: 1.0, minor: 0.35 }), Family::Sdf, None);
+    let c = cam(DVec3::new(0.0, 2.2, 4.2), 400, 300);
+    let sc = scene(m, c);
+    let (drawing, stats) = render(&sc);
+    let sil: Vec<_> = drawing.of_class(StrokeClass::Silhouette).collect();
+    assert!(sil.len() >= 2, "outer and inner contours: {stats:?}");
+    let hidden: f64 = sil.iter().map(|s| s.length_px(false)).sum();
+    let visible: f64 = sil.iter().map(|s| s.length_px(true)).sum();
+    assert!(hidden > 0.02 * visible, "part of the inner contour is hidden ({hidden} vs {visible})");
+    assert!(sil.iter().any(|s| s.closed && s.visible.iter().all(|&v| v)), "the outer contour is a visible loop");
+    let surf = Surface::new(&*sc.model);
+    let march = MarchConfig::for_bounds(&surf.bounds());
+    // Visibility agrees with an independent ray cast from the eye at each vertex.
+    for s in &sil {
+        for (x, &v) in s.points3.iter().zip(&s.visible) {
+            let (o, _) = (c.eye, ());
+            let d = (*x - o).normalize();
+            // A grazing ray to a contour point may miss the surface altogether: then nothing
+            // is in front of the point either.
+            let hit = nib_render::raycast::first_hit(&surf, &march, o, d, 0.0, f64::INFINITY);
+            let reached = hit.is_none_or(|t| t >= (*x - o).length() - 1e-3);
+            if reached != v {
+                // Allow disagreement only right at a visibility change.
+                let i = s.points3.iter().position(|p| p == x).unwrap();
+                let near_change = (i.saturating_sub(3)..(i + 4).min(s.visible.len())).any(|j| s.visible[j] != v);
+                assert!(near_change, "vertex {i} visible={v} but eye ray says {reached}");
+            }
+        }
+    }
+    let rf = reference(&surf, &c, &march, 2);
+    let ev = evaluate(&rf, &drawing, 1.0);
+    assert!(ev.recall >= 0.99 && ev.precision >= 0.99 && ev.hidden_ink <= 0.005, "{ev:?}");
+}
+
+#[test]
+fn same_seed_same_drawing_and_particles_persist() {
+    let (m, _) = blob_sphere(1.0);
+    let c = cam(DVec3::new(1.0, 0.5, 3.0), 200, 150);
+    let sc = scene(m, c);
+    let (a, _) = render(&sc);
+    let (b, _) = render(&sc);
+    assert_eq!(a, b);
+    let mut r = Renderer::new(sc.clone());
+    r.frame(&c);
+    let before = r.particles().unwrap().pos.clone();
+    r.frame(&c.orbit(0.1));
+    let after = &r.particles().unwrap().pos;
+    assert_eq!(before.len(), after.len());
+    // Relaxed, not re-created: each particle moved by far less than the repulsion radius.
+    let rad = r.particles().unwrap().radius;
+    assert!(before.iter().zip(after).all(|(p, q)| (*p - *q).length() < rad));
+}
+
+#[test]
+fn particles_lie_on_the_surface_and_estimate_the_area() {
+    let (m, r) = blob_sphere(1.0);
+    let surf = Surface::new(&m);
+    let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
+    let cfg = nib_render::particles::ParticleConfig { count: 2000, ..Default::default() };
+    let march = MarchConfig::for_bounds(&m.bounds());
+    let p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 3);
+    assert_eq!(p.pos.len(), 2000);
+    let area = 4.0 * std::f64::consts::PI * r * r;
+    assert!((p.area - area).abs() < 0.08 * area, "area {} vs {area}", p.area);
+    for x in &p.pos {
+        assert!((x.length() - r).abs() < 1e-6 * r);
+    }
+}
