@@ -1,1 +1,260 @@
-fn main() {}
+//! `nib`: the command-line pen-and-ink renderer. Parses arguments, reads and writes files, and
+//! prints; everything else lives in the library crates.
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use nib_io::{Format, WriteOptions};
+use nib_render::{reference, Renderer, Scene};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+const EXAMPLES: &str = "Examples:
+  nib render examples/peanut.rhai -o peanut.svg -o peanut.png
+  nib render examples/torus.rhai -o torus.pdf --hidden --stats stats.json
+  nib render examples/pear.rhai -o orbit.svg --frames 36
+  nib render examples/peanut.rhai -o peanut.json && nib eval examples/peanut.rhai peanut.json";
+
+/// nib — pen-and-ink illustrations of implicit surfaces.
+#[derive(Parser)]
+#[command(name = "nib", version, about, after_help = EXAMPLES)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// Render a scene to SVG, PNG, PDF or JSON (the format follows each output's extension).
+    #[command(after_help = "Examples:
+  nib render examples/goblet.rhai -o goblet.svg
+  nib render examples/goblet.rhai -o goblet.png -o goblet.pdf --seed 3
+  nib render examples/torus.rhai -o t.svg --frames 12   # writes t_0000.svg … t_0011.svg")]
+    Render {
+        /// Scene file (a Rhai script; see docs/scene-format.md).
+        scene: PathBuf,
+        /// Output file(s): .svg, .png, .pdf or .json. Repeat for several formats.
+        #[arg(short, long = "output", required = true)]
+        output: Vec<PathBuf>,
+        /// Override the scene's random seed.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Write per-stage wall times and counts as JSON.
+        #[arg(long)]
+        stats: Option<PathBuf>,
+        /// Render N frames orbiting the target (particles persist); files get a _NNNN suffix.
+        #[arg(long, default_value_t = 1)]
+        frames: usize,
+        /// Total orbit angle in degrees for --frames.
+        #[arg(long, default_value_t = 360.0)]
+        orbit_deg: f64,
+        /// Also draw hidden lines, dashed and grey, in their own layer.
+        #[arg(long)]
+        hidden: bool,
+        /// Write centre-lines (for pen plotters) instead of filled ink outlines.
+        #[arg(long)]
+        centerline: bool,
+    },
+    /// Score a drawing's silhouettes against a ray-cast reference of the same scene.
+    #[command(after_help = "Example:
+  nib render examples/peanut.rhai -o p.json && nib eval examples/peanut.rhai p.json --json")]
+    Eval {
+        /// Scene file.
+        scene: PathBuf,
+        /// Drawing exported by `nib render -o FILE.json`.
+        drawing: PathBuf,
+        /// Print the figures as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Reference supersampling factor (≥ 2 recommended).
+        #[arg(long, default_value_t = 2)]
+        supersample: u32,
+        /// Distance tolerance in pixels.
+        #[arg(long, default_value_t = 1.0)]
+        tol: f64,
+    },
+}
+
+/// Bad input (exit code 2) versus a failure (exit code 1).
+enum Failure {
+    Input(String),
+    Other(anyhow::Error),
+}
+
+impl From<anyhow::Error> for Failure {
+    fn from(e: anyhow::Error) -> Self {
+        Failure::Other(e)
+    }
+}
+
+fn input<T>(msg: String) -> Result<T, Failure> {
+    Err(Failure::Input(msg))
+}
+
+fn load_scene(path: &Path) -> Result<Scene, Failure> {
+    let src = match std::fs::read_to_string(path) {
+        Ok(s) => s,
+        Err(e) => return input(format!("{}: cannot read scene: {e}", path.display())),
+    };
+    nib_scene::load_str(&src, &path.display().to_string(), &nib_scene::Limits::default())
+        .map_err(|e| Failure::Input(e.to_string()))
+}
+
+/// Write bytes to `path` via a temporary file in the same folder and a rename, so a reader
+/// never sees a half-written file.
+fn write_atomic(path: &Path, bytes: &[u8]) -> anyhow::Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().context("output path has no file name")?;
+    let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
+    std::fs::write(&tmp, bytes).with_context(|| format!("{}: cannot write", tmp.display()))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        anyhow::anyhow!("{}: cannot rename into place: {e}", path.display())
+    })
+}
+
+fn numbered(path: &Path, frame: usize, frames: usize) -> PathBuf {
+    if frames <= 1 {
+        return path.to_path_buf();
+    }
+    let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let ext = path.extension().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!("{stem}_{frame:04}.{ext}"))
+}
+
+#[derive(Serialize)]
+struct FrameReport {
+    frame: usize,
+    #[serde(flatten)]
+    stats: nib_render::FrameStats,
+    write_seconds: f64,
+}
+
+#[derive(Serialize)]
+struct StatsReport {
+    scene: String,
+    nodes: usize,
+    seed: u64,
+    threads: usize,
+    frames: Vec<FrameReport>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn cmd_render(
+    scene_path: &Path,
+    outputs: &[PathBuf],
+    seed: Option<u64>,
+    stats: Option<&Path>,
+    frames: usize,
+    orbit_deg: f64,
+    hidden: bool,
+    centerline: bool,
+) -> Result<(), Failure> {
+    let mut formats = vec![];
+    for o in outputs {
+        let ext = o.extension().and_then(|e| e.to_str()).unwrap_or("");
+        match Format::from_extension(ext) {
+            Some(f) => formats.push(f),
+            None => return input(format!("{}: unknown output format `.{ext}` (expected .svg, .png, .pdf or .json)", o.display())),
+        }
+    }
+    if frames == 0 {
+        return input("--frames: expected at least 1".into());
+    }
+    let mut scene = load_scene(scene_path)?;
+    if let Some(s) = seed {
+        scene.seed = s;
+    }
+    let report_base = (scene_path.display().to_string(), scene.nodes, scene.seed);
+    let cam0 = scene.camera;
+    let mut renderer = Renderer::new(scene);
+    let opts = WriteOptions { hidden, centerline, ..WriteOptions::default() };
+    let bar = indicatif::ProgressBar::new(frames as u64);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} frames ({elapsed})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_message(scene_path.display().to_string());
+    bar.enable_steady_tick(std::time::Duration::from_millis(120));
+    let mut reports = vec![];
+    for f in 0..frames {
+        let cam = cam0.orbit((orbit_deg * f as f64 / frames as f64).to_radians());
+        let (drawing, st) = renderer.frame(&cam);
+        let t = Instant::now();
+        for (o, fmt) in outputs.iter().zip(&formats) {
+            let bytes = nib_io::write(&drawing, *fmt, &opts).map_err(|e| anyhow::anyhow!("{}: {e}", o.display()))?;
+            write_atomic(&numbered(o, f, frames), &bytes)?;
+        }
+        reports.push(FrameReport { frame: f, stats: st, write_seconds: t.elapsed().as_secs_f64() });
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    if let Some(p) = stats {
+        let r = StatsReport {
+            scene: report_base.0,
+            nodes: report_base.1,
+            seed: report_base.2,
+            threads: rayon::current_num_threads(),
+            frames: reports,
+        };
+        let mut bytes = serde_json::to_vec_pretty(&r).context("stats")?;
+        bytes.push(b'\n');
+        write_atomic(p, &bytes)?;
+    }
+    Ok(())
+}
+
+fn cmd_eval(scene_path: &Path, drawing: &Path, json: bool, ss: u32, tol: f64) -> Result<(), Failure> {
+    let scene = load_scene(scene_path)?;
+    let bytes = match std::fs::read(drawing) {
+        Ok(b) => b,
+        Err(e) => return input(format!("{}: cannot read drawing: {e}", drawing.display())),
+    };
+    let d = nib_io::json::from_json(&bytes).map_err(|e| Failure::Input(format!("{}: {e}", drawing.display())))?;
+    let cam = d.camera.unwrap_or(scene.camera);
+    let s = nib_field::Surface::new(&*scene.model);
+    let mut march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
+    if let Some(step) = scene.config.march_step {
+        march.step = step;
+    }
+    let rf = reference::reference(&s, &cam, &march, ss);
+    let ev = reference::evaluate(&rf, &d, tol);
+    if json {
+        println!("{}", serde_json::to_string_pretty(&ev).context("report")?);
+    } else {
+        println!("silhouette recall    {:7.3} %  ({} reference points)", 100.0 * ev.recall, ev.reference_points);
+        println!("silhouette precision {:7.3} %  ({:.1} px drawn)", 100.0 * ev.precision, ev.drawn_px);
+        println!("hidden ink           {:7.3} %  ({:.1} px)", 100.0 * ev.hidden_ink, ev.hidden_px);
+        println!("tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let code = if e.use_stderr() { 2 } else { 0 };
+            let _ = e.print();
+            return ExitCode::from(code);
+        }
+    };
+    let r = match &cli.cmd {
+        Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline } => {
+            cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline)
+        }
+        Cmd::Eval { scene, drawing, json, supersample, tol } => cmd_eval(scene, drawing, *json, *supersample, *tol),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}

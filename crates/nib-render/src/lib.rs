@@ -77,6 +77,18 @@ pub struct Scene {
     pub nodes: usize,
 }
 
+impl std::fmt::Debug for Scene {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Scene")
+            .field("bounds", &self.model.bounds())
+            .field("camera", &self.camera)
+            .field("lights", &self.lights)
+            .field("seed", &self.seed)
+            .field("nodes", &self.nodes)
+            .finish_non_exhaustive()
+    }
+}
+
 /// Wall times (seconds) and counts of one frame.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct FrameStats {

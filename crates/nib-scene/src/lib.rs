@@ -1,1 +1,644 @@
-//! placeholder
+//! nib scene files: a sandboxed [Rhai](https://rhai.rs) script that describes a scene.
+//!
+//! A scene file is a short program: variables, loops and functions build the model (so a
+//! 13,000-primitive stalagmite is a few lines), and its last expression is `scene(#{ ... })`.
+//! The full reference is `docs/scene-format.md`. Example:
+//!
+//! ```text
+//! // A peanut: two points blended ([F05] Table 1, 3 nodes).
+//! let model = blend([point([-0.45, 0, 0], 1.0), point([0.45, 0, 0], 1.0)]);
+//! scene(#{
+//!     model: model,
+//!     camera: camera(#{ eye: [0, 0.8, 4], target: [0, 0, 0], fov: 35, width: 800, height: 600 }),
+//!     seed: 1,
+//! })
+//! ```
+//!
+//! Sandbox: the engine has no module loading (`import` is compiled out), no `eval`, and
+//! nothing in it can reach files, the network or the clock. Run time is bounded by an
+//! operation budget and a wall-clock limit, memory by caps on strings, arrays, maps, call depth
+//! and the number of model nodes. Every error names the file, line and column.
+#![warn(missing_docs)]
+
+use glam::{DMat3, DQuat, DVec3};
+use nib_field::model::{BlobPrim, Falloff, Family, Model, Node, Op, SdfPrim, Skeleton, Warp};
+use nib_render::particles::Density;
+use nib_render::stylize::WidthMode;
+use nib_render::{Camera, Light, Projection, RenderConfig, Scene};
+use rhai::{Array, Dynamic, Engine, EvalAltResult, Map, Position};
+use std::cell::Cell;
+use std::rc::Rc;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// A scene-file error with its place.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{file}:{line}:{column}: {message}")]
+pub struct SceneError {
+    /// File name as given.
+    pub file: String,
+    /// 1-based line (0 when unknown).
+    pub line: usize,
+    /// 1-based column (0 when unknown).
+    pub column: usize,
+    /// What went wrong and what was expected.
+    pub message: String,
+}
+
+/// Sandbox limits.
+#[derive(Clone, Copy, Debug)]
+pub struct Limits {
+    /// Script operations (Rhai's step counter).
+    pub max_operations: u64,
+    /// Wall-clock time for running the script.
+    pub max_time: Duration,
+    /// Model nodes the script may create.
+    pub max_nodes: usize,
+    /// Elements in one array.
+    pub max_array: usize,
+    /// Function call depth.
+    pub max_call_depth: usize,
+}
+
+impl Default for Limits {
+    fn default() -> Self {
+        Limits {
+            max_operations: 200_000_000,
+            max_time: Duration::from_secs(20),
+            max_nodes: 2_000_000,
+            max_array: 2_000_000,
+            max_call_depth: 64,
+        }
+    }
+}
+
+/// A model subtree as the script sees it.
+#[derive(Clone)]
+pub struct SNode {
+    node: Rc<Node>,
+    family: Family,
+}
+
+impl SNode {
+    fn take(self) -> Node {
+        Rc::try_unwrap(self.node).unwrap_or_else(|rc| (*rc).clone())
+    }
+}
+
+/// The value of `scene(#{...})`.
+#[derive(Clone)]
+pub struct SceneSpec {
+    scene: Rc<Scene>,
+}
+
+/// A camera value made by `camera(#{...})`.
+#[derive(Clone)]
+pub struct SCamera(Camera);
+
+/// A light value made by `light(...)`.
+#[derive(Clone)]
+pub struct SLight(Light);
+
+type R<T> = Result<T, Box<EvalAltResult>>;
+
+fn err<T>(msg: impl Into<String>) -> R<T> {
+    Err(msg.into().into())
+}
+
+fn num(d: &Dynamic, what: &str) -> R<f64> {
+    if let Some(f) = d.clone().try_cast::<f64>() {
+        if f.is_finite() {
+            return Ok(f);
+        }
+        return err(format!("{what}: expected a finite number, found {f}"));
+    }
+    if let Some(i) = d.clone().try_cast::<i64>() {
+        return Ok(i as f64);
+    }
+    err(format!("{what}: expected a number, found {}", d.type_name()))
+}
+
+fn positive(d: &Dynamic, what: &str) -> R<f64> {
+    let v = num(d, what)?;
+    if v > 0.0 {
+        Ok(v)
+    } else {
+        err(format!("{what}: expected a positive number, found {v}"))
+    }
+}
+
+fn vec3(d: &Dynamic, what: &str) -> R<DVec3> {
+    let Some(a) = d.clone().try_cast::<Array>() else {
+        return err(format!("{what}: expected [x, y, z], found {}", d.type_name()));
+    };
+    if a.len() != 3 {
+        return err(format!("{what}: expected [x, y, z] (3 numbers), found {} elements", a.len()));
+    }
+    Ok(DVec3::new(num(&a[0], what)?, num(&a[1], what)?, num(&a[2], what)?))
+}
+
+fn unit(d: &Dynamic, what: &str) -> R<DVec3> {
+    let v = vec3(d, what)?;
+    let l = v.length();
+    if l > 1e-12 {
+        Ok(v / l)
+    } else {
+        err(format!("{what}: expected a non-zero direction"))
+    }
+}
+
+fn string(d: &Dynamic, what: &str) -> R<String> {
+    d.clone().into_immutable_string().map(|s| s.to_string()).or_else(|t| err(format!("{what}: expected a string, found {t}")))
+}
+
+fn int(d: &Dynamic, what: &str, lo: i64, hi: i64) -> R<i64> {
+    let Some(i) = d.clone().try_cast::<i64>() else {
+        return err(format!("{what}: expected an integer, found {}", d.type_name()));
+    };
+    if i < lo || i > hi {
+        return err(format!("{what}: expected an integer in {lo}..={hi}, found {i}"));
+    }
+    Ok(i)
+}
+
+/// Checks a map's keys against the allowed ones.
+fn check_keys(m: &Map, what: &str, allowed: &[&str]) -> R<()> {
+    for k in m.keys() {
+        if !allowed.contains(&k.as_str()) {
+            return err(format!("{what}: unknown field `{k}` (expected one of: {})", allowed.join(", ")));
+        }
+    }
+    Ok(())
+}
+
+fn node_of(d: &Dynamic, what: &str) -> R<SNode> {
+    d.clone().try_cast::<SNode>().map_or_else(|| err(format!("{what}: expected a model node, found {}", d.type_name())), Ok)
+}
+
+struct Ctx {
+    nodes: Cell<usize>,
+    max_nodes: usize,
+}
+
+impl Ctx {
+    fn count(&self, n: usize) -> R<()> {
+        let c = self.nodes.get() + n;
+        self.nodes.set(c);
+        if c > self.max_nodes {
+            return err(format!("model too large: more than {} nodes", self.max_nodes));
+        }
+        Ok(())
+    }
+}
+
+fn blob(ctx: &Ctx, skeleton: Skeleton, r: &Dynamic, opts: Option<&Map>) -> R<SNode> {
+    ctx.count(1)?;
+    let radius = positive(r, "radius of influence")?;
+    let mut p = BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill };
+    if let Some(m) = opts {
+        check_keys(m, "primitive options", &["strength", "falloff"])?;
+        if let Some(s) = m.get("strength") {
+            p.strength = num(s, "strength")?;
+        }
+        if let Some(f) = m.get("falloff") {
+            p.falloff = match string(f, "falloff")?.as_str() {
+                "wyvill" => Falloff::Wyvill,
+                "soft" => Falloff::Soft,
+                other => return err(format!("falloff: expected \"wyvill\" or \"soft\", found \"{other}\"")),
+            };
+        }
+    }
+    Ok(SNode { node: Rc::new(Node::Blob(p)), family: Family::Blob })
+}
+
+fn sdf(ctx: &Ctx, p: SdfPrim) -> R<SNode> {
+    ctx.count(1)?;
+    Ok(SNode { node: Rc::new(Node::Sdf(p)), family: Family::Sdf })
+}
+
+fn kids_of(list: &Array, what: &str) -> R<(Vec<Node>, Family)> {
+    if list.is_empty() {
+        return err(format!("{what}: expected at least one child"));
+    }
+    let mut fam = None;
+    let mut out = Vec::with_capacity(list.len());
+    for (i, d) in list.iter().enumerate() {
+        let n = node_of(d, &format!("{what} child {i}"))?;
+        match fam {
+            None => fam = Some(n.family),
+            Some(f) if f != n.family => {
+                return err(format!(
+                    "{what}: cannot combine BlobTree and SDF nodes in one operator (child {i} differs from child 0)"
+                ))
+            }
+            _ => {}
+        }
+        out.push(n.take());
+    }
+    Ok((out, fam.unwrap()))
+}
+
+fn op(ctx: &Ctx, o: Op, list: &Array, what: &str, only: Option<Family>) -> R<SNode> {
+    let (kids, fam) = kids_of(list, what)?;
+    if let Some(f) = only {
+        if f != fam {
+            let want = if f == Family::Blob { "BlobTree" } else { "SDF" };
+            return err(format!("{what}: only combines {want} nodes"));
+        }
+    }
+    ctx.count(1)?;
+    let iso = if fam == Family::Blob { 0.5 } else { 0.0 };
+    Ok(SNode { node: Rc::new(Node::op(o, kids, fam, iso)), family: fam })
+}
+
+fn transform(ctx: &Ctx, n: SNode, m: DMat3, t: DVec3, what: &str) -> R<SNode> {
+    ctx.count(1)?;
+    let fam = n.family;
+    match Node::transform(m, t, n.take()) {
+        Some(node) => Ok(SNode { node: Rc::new(node), family: fam }),
+        None => err(format!("{what}: the transform is singular")),
+    }
+}
+
+fn warp(ctx: &Ctx, n: SNode, w: Warp) -> R<SNode> {
+    ctx.count(1)?;
+    let fam = n.family;
+    Ok(SNode { node: Rc::new(Node::Warp(w, Box::new(n.take()))), family: fam })
+}
+
+fn camera(m: &Map) -> R<SCamera> {
+    check_keys(m, "camera", &["eye", "target", "up", "fov", "width", "height", "projection", "view_height"])?;
+    let mut c = Camera::default();
+    let get = |k: &str| m.get(k);
+    match get("eye") {
+        Some(v) => c.eye = vec3(v, "camera.eye")?,
+        None => return err("camera: missing field `eye` (expected [x, y, z])"),
+    }
+    if let Some(v) = get("target") {
+        c.target = vec3(v, "camera.target")?;
+    }
+    if let Some(v) = get("up") {
+        c.up = unit(v, "camera.up")?;
+    }
+    if let Some(v) = get("width") {
+        c.width = int(v, "camera.width", 1, 16384)? as u32;
+    }
+    if let Some(v) = get("height") {
+        c.height = int(v, "camera.height", 1, 16384)? as u32;
+    }
+    let proj = match get("projection") {
+        Some(v) => string(v, "camera.projection")?,
+        None => "perspective".into(),
+    };
+    c.projection = match proj.as_str() {
+        "perspective" => {
+            let fov = match get("fov") {
+                Some(v) => num(v, "camera.fov")?,
+                None => 35.0,
+            };
+            if !(fov > 0.0 && fov < 179.0) {
+                return err(format!("camera.fov: expected degrees in (0, 179), found {fov}"));
+            }
+            Projection::Perspective { fov_y_deg: fov }
+        }
+        "orthographic" => {
+            let h = match get("view_height") {
+                Some(v) => positive(v, "camera.view_height")?,
+                None => return err("camera: orthographic projection needs `view_height` (world units)"),
+            };
+            Projection::Orthographic { height: h }
+        }
+        other => return err(format!("camera.projection: expected \"perspective\" or \"orthographic\", found \"{other}\"")),
+    };
+    if (c.eye - c.target).length() < 1e-12 {
+        return err("camera: `eye` and `target` must differ");
+    }
+    Ok(SCamera(c))
+}
+
+const SCENE_KEYS: &[&str] = &[
+    "model",
+    "camera",
+    "lights",
+    "seed",
+    "iso",
+    "particles",
+    "density",
+    "relax_steps",
+    "seed_threshold",
+    "step_px",
+    "fallback_px",
+    "link_px",
+    "width",
+    "min_width",
+    "width_mode",
+    "taper",
+    "march_step",
+];
+
+fn scene(m: &Map) -> R<SceneSpec> {
+    check_keys(m, "scene", SCENE_KEYS)?;
+    let model = match m.get("model") {
+        Some(d) => node_of(d, "scene.model")?,
+        None => return err("scene: missing field `model` (expected a model node)"),
+    };
+    let camera = match m.get("camera") {
+        Some(d) => d
+            .clone()
+            .try_cast::<SCamera>()
+            .map_or_else(|| err(format!("scene.camera: expected camera(#{{...}}), found {}", d.type_name())), |c| Ok(c.0))?,
+        None => return err("scene: missing field `camera` (expected camera(#{...}))"),
+    };
+    let mut lights = vec![];
+    if let Some(d) = m.get("lights") {
+        let Some(a) = d.clone().try_cast::<Array>() else {
+            return err("scene.lights: expected an array of light(...)");
+        };
+        for (i, l) in a.iter().enumerate() {
+            match l.clone().try_cast::<SLight>() {
+                Some(l) => lights.push(l.0),
+                None => return err(format!("scene.lights[{i}]: expected light(...), found {}", l.type_name())),
+            }
+        }
+    }
+    let mut cfg = RenderConfig::default();
+    let mut seed = 1u64;
+    let mut iso = None;
+    for (k, v) in m.iter() {
+        let what = format!("scene.{k}");
+        match k.as_str() {
+            "seed" => seed = int(v, &what, 0, i64::MAX)? as u64,
+            "iso" => iso = Some(num(v, &what)?),
+            "particles" => cfg.particles.count = int(v, &what, 1, 10_000_000)? as usize,
+            "relax_steps" => cfg.particles.init_steps = int(v, &what, 0, 10_000)? as usize,
+            "density" => {
+                cfg.particles.density = match string(v, &what)?.as_str() {
+                    "uniform" => Density::Uniform,
+                    "curvature" => Density::Curvature,
+                    "depth" => Density::Depth,
+                    o => return err(format!("{what}: expected \"uniform\", \"curvature\" or \"depth\", found \"{o}\"")),
+                }
+            }
+            "seed_threshold" => cfg.silhouette.seed_threshold = positive(v, &what)?,
+            "step_px" => cfg.silhouette.step_px = positive(v, &what)?,
+            "fallback_px" => {
+                let f = num(v, &what)?;
+                if f < 0.0 {
+                    return err(format!("{what}: expected ≥ 0 (0 disables the fallback), found {f}"));
+                }
+                cfg.silhouette.fallback_px = f;
+            }
+            "link_px" => cfg.silhouette.link_px = positive(v, &what)?,
+            "width" => cfg.style.width_px = positive(v, &what)?,
+            "min_width" => cfg.style.min_width_px = positive(v, &what)?,
+            "taper" => cfg.style.taper_px = num(v, &what)?.max(0.0),
+            "width_mode" => {
+                cfg.style.mode = match string(v, &what)?.as_str() {
+                    "constant" => WidthMode::Constant,
+                    "depth" => WidthMode::Depth,
+                    "curvature" => WidthMode::Curvature,
+                    o => return err(format!("{what}: expected \"constant\", \"depth\" or \"curvature\", found \"{o}\"")),
+                }
+            }
+            "march_step" => cfg.march_step = Some(positive(v, &what)?),
+            _ => {}
+        }
+    }
+    let nodes = model.node.count();
+    let family = model.family;
+    let model = Model::new(model.take(), family, iso);
+    let b = nib_field::Field::bounds(&model);
+    if b.is_empty() {
+        return err("scene.model: the model is empty (its bounds contain no point)");
+    }
+    if !b.is_finite() {
+        return err("scene.model: the model is unbounded (e.g. a bare plane); intersect it with a bounded shape");
+    }
+    Ok(SceneSpec { scene: Rc::new(Scene { model: Arc::new(model), camera, lights, config: cfg, seed, nodes }) })
+}
+
+fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
+    let mut e = Engine::new();
+    e.set_max_operations(limits.max_operations);
+    e.set_max_call_levels(limits.max_call_depth);
+    e.set_max_expr_depths(128, 128);
+    e.set_max_string_size(1 << 20);
+    e.set_max_array_size(limits.max_array);
+    e.set_max_map_size(10_000);
+    e.disable_symbol("eval");
+    e.on_print(|_| {});
+    e.on_debug(|_, _, _| {});
+    let start = Instant::now();
+    let max_time = limits.max_time;
+    e.on_progress(move |_| (start.elapsed() > max_time).then(|| Dynamic::from("time limit")));
+    e.register_type_with_name::<SNode>("Node");
+    e.register_type_with_name::<SCamera>("Camera");
+    e.register_type_with_name::<SLight>("Light");
+    e.register_type_with_name::<SceneSpec>("Scene");
+
+    macro_rules! reg {
+        ($name:expr, |$ctx:ident $(, $a:ident : $t:ty)*| $body:expr) => {{
+            let c = ctx.clone();
+            e.register_fn($name, move |$($a: $t),*| -> R<SNode> { let $ctx = &*c; $body });
+        }};
+    }
+    // BlobTree primitives.
+    reg!("point", |c, p: Dynamic, r: Dynamic| blob(c, Skeleton::Point(vec3(&p, "point centre")?), &r, None));
+    reg!("point", |c, p: Dynamic, r: Dynamic, o: Map| blob(c, Skeleton::Point(vec3(&p, "point centre")?), &r, Some(&o)));
+    reg!("ellipsoid", |c, p: Dynamic, s: Dynamic, r: Dynamic| {
+        let scale = vec3(&s, "ellipsoid scale")?;
+        if scale.min_element() <= 0.0 {
+            return err("ellipsoid scale: expected three positive numbers");
+        }
+        blob(c, Skeleton::Ellipsoid { center: vec3(&p, "ellipsoid centre")?, scale }, &r, None)
+    });
+    reg!("segment", |c, a: Dynamic, b: Dynamic, r: Dynamic| {
+        blob(c, Skeleton::Segment(vec3(&a, "segment start")?, vec3(&b, "segment end")?), &r, None)
+    });
+    reg!("segment", |c, a: Dynamic, b: Dynamic, r: Dynamic, o: Map| {
+        blob(c, Skeleton::Segment(vec3(&a, "segment start")?, vec3(&b, "segment end")?), &r, Some(&o))
+    });
+    reg!("ring", |c, p: Dynamic, n: Dynamic, rad: Dynamic, r: Dynamic| {
+        let s = Skeleton::Ring { center: vec3(&p, "ring centre")?, normal: unit(&n, "ring normal")?, radius: positive(&rad, "ring radius")? };
+        blob(c, s, &r, None)
+    });
+    reg!("disc", |c, p: Dynamic, n: Dynamic, rad: Dynamic, r: Dynamic| {
+        let s = Skeleton::Disc { center: vec3(&p, "disc centre")?, normal: unit(&n, "disc normal")?, radius: positive(&rad, "disc radius")? };
+        blob(c, s, &r, None)
+    });
+    // SDF primitives.
+    reg!("sphere", |c, p: Dynamic, r: Dynamic| sdf(c, SdfPrim::Sphere { center: vec3(&p, "sphere centre")?, radius: positive(&r, "sphere radius")? }));
+    reg!("box", |c, p: Dynamic, h: Dynamic| {
+        let half = vec3(&h, "box half extents")?;
+        if half.min_element() <= 0.0 {
+            return err("box half extents: expected three positive numbers");
+        }
+        sdf(c, SdfPrim::Box { center: vec3(&p, "box centre")?, half, round: 0.0 })
+    });
+    reg!("rounded_box", |c, p: Dynamic, h: Dynamic, r: Dynamic| {
+        let half = vec3(&h, "rounded_box half extents")?;
+        let round = positive(&r, "rounded_box radius")?;
+        if half.min_element() < round {
+            return err("rounded_box: the rounding radius must not exceed a half extent");
+        }
+        sdf(c, SdfPrim::Box { center: vec3(&p, "rounded_box centre")?, half, round })
+    });
+    reg!("torus", |c, p: Dynamic, big: Dynamic, small: Dynamic| {
+        sdf(c, SdfPrim::Torus { center: vec3(&p, "torus centre")?, major: positive(&big, "torus major radius")?, minor: positive(&small, "torus minor radius")? })
+    });
+    reg!("capsule", |c, a: Dynamic, b: Dynamic, r: Dynamic| {
+        sdf(c, SdfPrim::Capsule { a: vec3(&a, "capsule start")?, b: vec3(&b, "capsule end")?, radius: positive(&r, "capsule radius")? })
+    });
+    reg!("cylinder", |c, p: Dynamic, r: Dynamic, h: Dynamic| {
+        sdf(c, SdfPrim::Cylinder { center: vec3(&p, "cylinder centre")?, radius: positive(&r, "cylinder radius")?, half_height: positive(&h, "cylinder half height")? })
+    });
+    reg!("plane", |c, n: Dynamic, o: Dynamic| sdf(c, SdfPrim::Plane { normal: unit(&n, "plane normal")?, offset: num(&o, "plane offset")? }));
+    // Operators, over an array of children or two children.
+    reg!("blend", |c, l: Array| op(c, Op::Blend, &l, "blend", Some(Family::Blob)));
+    reg!("ricci", |c, l: Array, k: Dynamic| op(c, Op::Ricci(positive(&k, "ricci exponent")?), &l, "ricci", Some(Family::Blob)));
+    for (name, o) in [("union", Op::Union), ("intersection", Op::Intersection), ("difference", Op::Difference)] {
+        let c1 = ctx.clone();
+        e.register_fn(name, move |l: Array| -> R<SNode> { op(&c1, o, &l, name, None) });
+        let c2 = ctx.clone();
+        e.register_fn(name, move |a: Dynamic, b: Dynamic| -> R<SNode> { op(&c2, o, &vec![a, b], name, None) });
+    }
+    for (name, k) in [("smooth_union", 0), ("smooth_intersection", 1), ("smooth_difference", 2)] {
+        let c1 = ctx.clone();
+        let mk = move |r: f64| match k {
+            0 => Op::SmoothUnion(r),
+            1 => Op::SmoothIntersection(r),
+            _ => Op::SmoothDifference(r),
+        };
+        e.register_fn(name, move |l: Array, r: Dynamic| -> R<SNode> {
+            op(&c1, mk(positive(&r, "blend radius")?), &l, name, Some(Family::Sdf))
+        });
+    }
+    // Warps and transforms.
+    reg!("twist", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Twist { rate: num(&rate, "twist rate")? }));
+    reg!("taper", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Taper { rate: num(&rate, "taper rate")? }));
+    reg!("bend", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Bend { rate: num(&rate, "bend rate")? }));
+    reg!("translate", |c, n: SNode, t: Dynamic| transform(c, n, DMat3::IDENTITY, vec3(&t, "translate offset")?, "translate"));
+    reg!("rotate", |c, n: SNode, axis: Dynamic, deg: Dynamic| {
+        let q = DQuat::from_axis_angle(unit(&axis, "rotate axis")?, num(&deg, "rotate angle")?.to_radians());
+        transform(c, n, DMat3::from_quat(q), DVec3::ZERO, "rotate")
+    });
+    reg!("scale", |c, n: SNode, s: Dynamic| {
+        let v = if s.is_array() { vec3(&s, "scale factors")? } else { DVec3::splat(num(&s, "scale factor")?) };
+        transform(c, n, DMat3::from_diagonal(v), DVec3::ZERO, "scale")
+    });
+    // Scene pieces.
+    e.register_fn("camera", |m: Map| camera(&m));
+    e.register_fn("light", |p: Dynamic| -> R<SLight> { Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: 1.0 })) });
+    e.register_fn("light", |p: Dynamic, i: Dynamic| -> R<SLight> {
+        Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: num(&i, "light intensity")? }))
+    });
+    e.register_fn("scene", |m: Map| scene(&m));
+    e.register_fn("nodes", |n: SNode| n.node.count() as i64);
+    e
+}
+
+fn located(file: &str, pos: Position, message: String) -> SceneError {
+    SceneError { file: file.to_string(), line: pos.line().unwrap_or(0), column: pos.position().unwrap_or(0), message }
+}
+
+/// The innermost message and the outermost known position of a Rhai error.
+fn unwrap_error(e: &EvalAltResult) -> (Position, String) {
+    match e {
+        EvalAltResult::ErrorInFunctionCall(name, _, inner, pos) => {
+            let (ipos, msg) = unwrap_error(inner);
+            // A native function's own error has no position: use the call's.
+            let p = if ipos.is_none() { *pos } else { ipos };
+            if name.starts_with("anon$") || ipos.is_none() {
+                (p, msg)
+            } else {
+                (p, format!("{msg} (in function `{name}`)"))
+            }
+        }
+        EvalAltResult::ErrorRuntime(d, pos) => (*pos, d.to_string()),
+        EvalAltResult::ErrorTooManyOperations(pos) => (*pos, "the script ran too long (operation limit)".into()),
+        EvalAltResult::ErrorTerminated(_, pos) => (*pos, "the script ran too long (time limit)".into()),
+        other => (other.position(), other.to_string()),
+    }
+}
+
+/// Load a scene from source text; `file` names it in errors.
+pub fn load_str(src: &str, file: &str, limits: &Limits) -> Result<Scene, SceneError> {
+    let ctx = Rc::new(Ctx { nodes: Cell::new(0), max_nodes: limits.max_nodes });
+    let engine = build_engine(limits, ctx);
+    let ast = engine.compile(src).map_err(|e| located(file, e.1, e.0.to_string()))?;
+    let v = engine.eval_ast::<Dynamic>(&ast).map_err(|e| {
+        let (pos, msg) = unwrap_error(&e);
+        located(file, pos, msg)
+    })?;
+    match v.clone().try_cast::<SceneSpec>() {
+        Some(s) => Ok(Rc::try_unwrap(s.scene).unwrap_or_else(|rc| (*rc).clone())),
+        None => {
+            let lines = src.lines().count().max(1);
+            Err(SceneError {
+                file: file.into(),
+                line: lines,
+                column: 1,
+                message: format!("the scene file must end with scene(#{{ ... }}); its last value is {}", v.type_name()),
+            })
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn load(src: &str) -> Result<Scene, SceneError> {
+        load_str(src, "t.rhai", &Limits::default())
+    }
+
+    const CAM: &str = "camera(#{ eye: [0, 0, 4], width: 64, height: 48 })";
+
+    #[test]
+    fn peanut_loads_with_three_nodes() {
+        let s = load(&format!("let m = blend([point([-0.4,0,0], 1), point([0.4,0,0], 1.0)]);\nscene(#{{ model: m, camera: {CAM}, seed: 5 }})")).unwrap();
+        assert_eq!(s.nodes, 3);
+        assert_eq!(s.seed, 5);
+        assert_eq!(s.camera.width, 64);
+    }
+
+    #[test]
+    fn loops_build_big_models() {
+        let src = format!(
+            "let kids = [];\nfor i in 0..5000 {{ let a = i * 0.01; kids.push(point([a.sin(), a * 0.1, a.cos()], 0.3)); }}\nscene(#{{ model: blend(kids), camera: {CAM} }})"
+        );
+        assert_eq!(load(&src).unwrap().nodes, 5001);
+    }
+
+    #[test]
+    fn errors_name_line_and_column() {
+        let e = load(&format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}, partcles: 10 }})")).unwrap_err();
+        assert_eq!((e.file.as_str(), e.line), ("t.rhai", 2));
+        assert!(e.column >= 1);
+        assert!(e.message.contains("unknown field `partcles`"), "{}", e.message);
+        let e = load("let m = point([0,0], 1);").unwrap_err();
+        assert_eq!(e.line, 1);
+        assert_eq!(e.column, 9, "{e}");
+        assert!(e.message.contains("expected [x, y, z]"), "{}", e.message);
+        let e = load("let m = ;").unwrap_err();
+        assert_eq!((e.line, e.column), (1, 9), "{e}");
+        let e = load("let m = point([0,0,0], 1);\nm").unwrap_err();
+        assert!(e.message.contains("must end with scene"), "{e}");
+        let e = load(&format!("scene(#{{ model: union(point([0,0,0],1), sphere([0,0,0],1)), camera: {CAM} }})")).unwrap_err();
+        assert!(e.message.contains("cannot combine BlobTree and SDF"), "{e}");
+    }
+
+    #[test]
+    fn sandbox_bounds_run_time_and_has_no_eval() {
+        let limits = Limits { max_operations: 100_000, ..Limits::default() };
+        let e = load_str("let x = 0; loop { x += 1; }", "t.rhai", &limits).unwrap_err();
+        assert!(e.message.contains("too long"), "{e}");
+        let e = load("eval(\"1\")").unwrap_err();
+        assert_eq!(e.line, 1, "{e}");
+        let e = load("import \"x\" as y;").unwrap_err();
+        assert_eq!(e.line, 1, "{e}");
+        let limits = Limits { max_nodes: 10, ..Limits::default() };
+        let e = load_str("let k = []; for i in 0..20 { k.push(point([0,0,0], 1)); }", "t.rhai", &limits).unwrap_err();
+        assert!(e.message.contains("too large"), "{e}");
+    }
+}

@@ -1,0 +1,78 @@
+//! PNG writer: anti-aliased fills with tiny-skia, encoded by the `png` crate at its fast
+//! compression level (tiny-skia's own encoder uses the default level, ~10× slower at 2048²).
+
+use crate::{mean_width, run_polylines, WriteError, WriteOptions};
+use glam::DVec2;
+use nib_render::Drawing;
+use tiny_skia::{Color, FillRule, Paint, PathBuilder, Pixmap, Stroke, StrokeDash, Transform};
+
+fn path(polys: &[Vec<DVec2>], close: bool) -> Option<tiny_skia::Path> {
+    let mut pb = PathBuilder::new();
+    for p in polys {
+        for (i, q) in p.iter().enumerate() {
+            if i == 0 {
+                pb.move_to(q.x as f32, q.y as f32);
+            } else {
+                pb.line_to(q.x as f32, q.y as f32);
+            }
+        }
+        if close {
+            pb.close();
+        }
+    }
+    pb.finish()
+}
+
+/// Rasterise to RGBA pixels (premultiplied; opaque because of the white background).
+pub fn rasterize(d: &Drawing, opts: &WriteOptions) -> Result<Pixmap, WriteError> {
+    let (w, h) = d.size();
+    let mut pm = Pixmap::new(w.max(1), h.max(1)).ok_or(WriteError::Png(format!("cannot allocate {w}×{h}")))?;
+    pm.fill(Color::WHITE);
+    let mut ink = Paint::default();
+    ink.set_color_rgba8(0, 0, 0, 255);
+    ink.anti_alias = true;
+    if opts.hidden {
+        let mut grey = Paint::default();
+        grey.set_color_rgba8(140, 140, 140, 255);
+        grey.anti_alias = true;
+        let stroke = Stroke { width: 0.6, dash: StrokeDash::new(vec![3.0, 2.0], 0.0), ..Stroke::default() };
+        for st in &d.strokes {
+            if let Some(p) = path(&run_polylines(st, false), false) {
+                pm.stroke_path(&p, &grey, &stroke, Transform::identity(), None);
+            }
+        }
+    }
+    for st in &d.strokes {
+        if opts.centerline {
+            let stroke = Stroke {
+                width: mean_width(st) as f32,
+                line_cap: tiny_skia::LineCap::Round,
+                line_join: tiny_skia::LineJoin::Round,
+                ..Stroke::default()
+            };
+            if let Some(p) = path(&run_polylines(st, true), false) {
+                pm.stroke_path(&p, &ink, &stroke, Transform::identity(), None);
+            }
+        } else if let Some(p) = path(&st.fills, true) {
+            pm.fill_path(&p, &ink, FillRule::Winding, Transform::identity(), None);
+        }
+    }
+    Ok(pm)
+}
+
+/// Encode as PNG bytes (8-bit RGB).
+pub fn to_png(d: &Drawing, opts: &WriteOptions) -> Result<Vec<u8>, WriteError> {
+    let pm = rasterize(d, opts)?;
+    let (w, h) = (pm.width(), pm.height());
+    let rgb: Vec<u8> = pm.data().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
+    let mut out = Vec::new();
+    {
+        let mut enc = ::png::Encoder::new(&mut out, w, h);
+        enc.set_color(::png::ColorType::Rgb);
+        enc.set_depth(::png::BitDepth::Eight);
+        enc.set_compression(::png::Compression::Fast);
+        let mut wr = enc.write_header().map_err(|e| WriteError::Png(e.to_string()))?;
+        wr.write_image_data(&rgb).map_err(|e| WriteError::Png(e.to_string()))?;
+    }
+    Ok(out)
+}
