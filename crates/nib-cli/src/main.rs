@@ -156,7 +156,12 @@ fn cmd_render(
         let ext = o.extension().and_then(|e| e.to_str()).unwrap_or("");
         match Format::from_extension(ext) {
             Some(f) => formats.push(f),
-            None => return input(format!("{}: unknown output format `.{ext}` (expected .svg, .png, .pdf or .json)", o.display())),
+            None => {
+                return input(format!(
+                    "{}: unknown output format `.{ext}` (expected .svg, .png, .pdf or .json)",
+                    o.display()
+                ))
+            }
         }
     }
     if frames == 0 {

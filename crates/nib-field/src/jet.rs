@@ -6,6 +6,9 @@
 //! rule, so derivatives are exact to rounding — no finite differences anywhere in the core.
 //! Warps and transforms need no derivative code of their own: they map jets to jets.
 
+// Index loops over the fixed 3- and 6-element arrays read more clearly than zipped iterators.
+#![allow(clippy::needless_range_loop)]
+
 use glam::{DMat3, DVec3};
 use std::ops::{Add, Div, Mul, Neg, Sub};
 
@@ -197,11 +200,7 @@ impl Jet {
     /// The Hessian as a matrix.
     pub fn hess(&self) -> DMat3 {
         let h = &self.h;
-        DMat3::from_cols(
-            DVec3::new(h[0], h[1], h[2]),
-            DVec3::new(h[1], h[3], h[4]),
-            DVec3::new(h[2], h[4], h[5]),
-        )
+        DMat3::from_cols(DVec3::new(h[0], h[1], h[2]), DVec3::new(h[1], h[3], h[4]), DVec3::new(h[2], h[4], h[5]))
     }
     /// This jet times a constant, plus a constant: `a·self + b`.
     pub fn affine(self, a: f64, b: f64) -> Jet {

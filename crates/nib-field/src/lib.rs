@@ -19,6 +19,8 @@
 //! assert!(s.local(DVec3::new(r, 0.0, 0.0)).normal().unwrap().x > 0.99); // outward
 //! ```
 #![warn(missing_docs)]
+// `!(x > eps)` is deliberate throughout: unlike `x <= eps` it is also true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod bvh;
 pub mod curvature;

@@ -224,8 +224,8 @@ const BVH_MIN_KIDS: usize = 6;
 
 impl Node {
     /// An operator node (builds the BVH when it pays and is exact for the family).
-    pub fn op(op: Op, kids: Vec<Node>, family: Family, iso: f64) -> Node {
-        let boxes: Vec<Aabb> = kids.iter().map(|k| k.bounds(family, iso)).collect();
+    pub fn op(op: Op, kids: Vec<Node>, family: Family) -> Node {
+        let boxes: Vec<Aabb> = kids.iter().map(|k| k.bounds()).collect();
         let cullable = family == Family::Blob && matches!(op, Op::Blend | Op::Union | Op::Ricci(_));
         let bvh = (cullable && kids.len() >= BVH_MIN_KIDS).then(|| Bvh::build(&boxes));
         Node::Op { op, kids, boxes, bvh }
@@ -260,7 +260,7 @@ impl Node {
     }
 
     /// A box outside which the subtree is not inside the solid.
-    pub fn bounds(&self, family: Family, iso: f64) -> Aabb {
+    pub fn bounds(&self) -> Aabb {
         match self {
             Node::Blob(p) => p.bounds(),
             Node::Sdf(p) => p.bounds(),
@@ -282,9 +282,9 @@ impl Node {
                     b.expand(grow)
                 }
             }
-            Node::Warp(w, c) => warp_bounds(*w, &c.bounds(family, iso)),
+            Node::Warp(w, c) => warp_bounds(*w, &c.bounds()),
             Node::Transform { fwd, t, child, .. } => {
-                let b = child.bounds(family, iso);
+                let b = child.bounds();
                 if b.is_empty() || !b.is_finite() {
                     return if b.is_empty() { b } else { Aabb::ALL };
                 }
@@ -692,7 +692,7 @@ impl Model {
             Family::Blob => 0.5,
             Family::Sdf => 0.0,
         });
-        let bounds = root.bounds(family, iso);
+        let bounds = root.bounds();
         Model { root, family, iso, bounds }
     }
     /// The tree.

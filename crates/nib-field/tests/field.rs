@@ -38,7 +38,7 @@ fn blob_zoo() -> Vec<(&'static str, Model)> {
         ("intersection", Op::Intersection),
         ("difference", Op::Difference),
     ] {
-        v.push((name, Model::new(Node::op(op, vec![a(), b()], f, 0.5), f, None)));
+        v.push((name, Model::new(Node::op(op, vec![a(), b()], f), f, None)));
     }
     v.push(("twist", Model::new(Node::Warp(Warp::Twist { rate: 1.3 }, Box::new(b())), f, None)));
     v.push(("taper", Model::new(Node::Warp(Warp::Taper { rate: 0.4 }, Box::new(b())), f, None)));
@@ -57,7 +57,10 @@ fn sdf_zoo() -> Vec<(&'static str, Model)> {
         ("box", bx()),
         ("roundbox", Node::Sdf(SdfPrim::Box { center: DVec3::ZERO, half: DVec3::new(0.6, 0.5, 0.7), round: 0.15 })),
         ("torus", Node::Sdf(SdfPrim::Torus { center: DVec3::ZERO, major: 0.8, minor: 0.3 })),
-        ("capsule", Node::Sdf(SdfPrim::Capsule { a: DVec3::new(-0.4, 0.0, 0.0), b: DVec3::new(0.5, 0.2, 0.0), radius: 0.3 })),
+        (
+            "capsule",
+            Node::Sdf(SdfPrim::Capsule { a: DVec3::new(-0.4, 0.0, 0.0), b: DVec3::new(0.5, 0.2, 0.0), radius: 0.3 }),
+        ),
         ("cylinder", Node::Sdf(SdfPrim::Cylinder { center: DVec3::ZERO, radius: 0.5, half_height: 0.7 })),
         ("plane", Node::Sdf(SdfPrim::Plane { normal: DVec3::new(0.0, 0.6, 0.8), offset: 0.1 })),
     ];
@@ -69,7 +72,7 @@ fn sdf_zoo() -> Vec<(&'static str, Model)> {
         ("smooth-intersection", Op::SmoothIntersection(0.3)),
         ("smooth-difference", Op::SmoothDifference(0.3)),
     ] {
-        v.push((name, Node::op(op, vec![sph(), bx()], f, 0.0)));
+        v.push((name, Node::op(op, vec![sph(), bx()], f)));
     }
     v.into_iter().map(|(s, n)| (s, Model::new(n, f, None))).collect()
 }
@@ -162,7 +165,7 @@ fn bvh_blend_equals_brute_force() {
             blob(Skeleton::Point(c), 0.3 + 0.5 * rng())
         })
         .collect();
-    let m = Model::new(Node::op(Op::Blend, kids, Family::Blob, 0.5), Family::Blob, None);
+    let m = Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None);
     let mut xs = vec![];
     let (mut ys, mut zs) = (vec![], vec![]);
     for _ in 0..400 {

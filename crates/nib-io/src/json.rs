@@ -33,7 +33,8 @@ pub fn to_json(d: &Drawing) -> Result<Vec<u8>, WriteError> {
 
 /// Decode a JSON drawing (for `nib eval`). Checks the format name and version.
 pub fn from_json(bytes: &[u8]) -> Result<Drawing, String> {
-    let v: serde_json::Value = serde_json::from_slice(bytes).map_err(|e| format!("line {}, column {}: {e}", e.line(), e.column()))?;
+    let v: serde_json::Value =
+        serde_json::from_slice(bytes).map_err(|e| format!("line {}, column {}: {e}", e.line(), e.column()))?;
     match v.get("format").and_then(|f| f.as_str()) {
         Some(FORMAT) => {}
         other => return Err(format!("field `format`: expected \"{FORMAT}\", found {other:?}")),

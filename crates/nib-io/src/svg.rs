@@ -40,7 +40,10 @@ pub fn to_svg(d: &Drawing, opts: &WriteOptions) -> String {
         let _ = writeln!(s, r##"<rect id="background" x="0" y="0" width="{w}" height="{h}" fill="#ffffff"/>"##);
     }
     if opts.hidden {
-        let _ = writeln!(s, r##"<g inkscape:groupmode="layer" inkscape:label="hidden" id="layer-hidden" fill="none" stroke="#8c8c8c" stroke-width="0.6" stroke-dasharray="3,2">"##);
+        let _ = writeln!(
+            s,
+            r##"<g inkscape:groupmode="layer" inkscape:label="hidden" id="layer-hidden" fill="none" stroke="#8c8c8c" stroke-width="0.6" stroke-dasharray="3,2">"##
+        );
         for st in &d.strokes {
             let polys = run_polylines(st, false);
             if polys.is_empty() {
@@ -55,9 +58,15 @@ pub fn to_svg(d: &Drawing, opts: &WriteOptions) -> String {
     for c in classes(d) {
         let name = c.name();
         if opts.centerline {
-            let _ = writeln!(s, r##"<g inkscape:groupmode="layer" inkscape:label="{name}" id="layer-{name}" fill="none" stroke="#000000" stroke-linecap="round" stroke-linejoin="round">"##);
+            let _ = writeln!(
+                s,
+                r##"<g inkscape:groupmode="layer" inkscape:label="{name}" id="layer-{name}" fill="none" stroke="#000000" stroke-linecap="round" stroke-linejoin="round">"##
+            );
         } else {
-            let _ = writeln!(s, r##"<g inkscape:groupmode="layer" inkscape:label="{name}" id="layer-{name}" fill="#000000" fill-rule="nonzero" stroke="none">"##);
+            let _ = writeln!(
+                s,
+                r##"<g inkscape:groupmode="layer" inkscape:label="{name}" id="layer-{name}" fill="#000000" fill-rule="nonzero" stroke="none">"##
+            );
         }
         for st in d.of_class(c) {
             if opts.centerline {

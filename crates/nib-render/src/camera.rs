@@ -130,10 +130,7 @@ impl Camera {
             }
             Projection::Orthographic { .. } => (d.dot(r) / s, d.dot(u) / s),
         };
-        Projected {
-            px: DVec2::new(0.5 * self.width as f64 + sx, 0.5 * self.height as f64 - sy),
-            depth,
-        }
+        Projected { px: DVec2::new(0.5 * self.width as f64 + sx, 0.5 * self.height as f64 - sy), depth }
     }
 
     /// The camera ray through image position `px`: origin and unit direction.

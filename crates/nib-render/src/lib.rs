@@ -12,6 +12,8 @@
 //! [`render`] is the whole pipeline for one view; [`Renderer`] keeps the particles between
 //! frames of an animation. The pipeline sees the model only through [`nib_field::Field`].
 #![warn(missing_docs)]
+// `!(x > eps)` is deliberate throughout: unlike `x <= eps` it is also true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
 pub mod drawing;
@@ -218,11 +220,9 @@ fn depth_range(s: &Surface, cam: &Camera) -> (f64, f64) {
 fn width_weights(s: &Surface, cam: &Camera, stroke: &Stroke, style: &StrokeStyle, dnear: f64, dfar: f64) -> Vec<f64> {
     match style.mode {
         WidthMode::Constant => vec![1.0; stroke.points3.len()],
-        WidthMode::Depth => stroke
-            .points3
-            .iter()
-            .map(|&x| 1.0 - (cam.project(x).depth - dnear) / (dfar - dnear).max(1e-300))
-            .collect(),
+        WidthMode::Depth => {
+            stroke.points3.iter().map(|&x| 1.0 - (cam.project(x).depth - dnear) / (dfar - dnear).max(1e-300)).collect()
+        }
         WidthMode::Curvature => {
             let size = s.bounds().diagonal();
             stroke

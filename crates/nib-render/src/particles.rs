@@ -135,7 +135,8 @@ impl Particles {
                 }
             }
         }
-        let area = if lines > 0 { hits as f64 / lines as f64 / 2.0 * 4.0 * std::f64::consts::PI * big_r * big_r } else { 0.0 };
+        let area =
+            if lines > 0 { hits as f64 / lines as f64 / 2.0 * 4.0 * std::f64::consts::PI * big_r * big_r } else { 0.0 };
         let n = pos.len().max(1) as f64;
         let radius = 2.0 * (area / (std::f64::consts::PI * n)).sqrt();
         let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap };

@@ -5,8 +5,8 @@
 //! solid thinner than the step along the ray can be missed; the step is a documented
 //! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal.
 
-use nib_field::{Aabb, Surface, LANES};
 use glam::DVec3;
+use nib_field::{Aabb, Surface, LANES};
 
 /// Ray-marching tolerances.
 #[derive(Clone, Copy, Debug)]
@@ -33,7 +33,15 @@ pub fn clip(b: &Aabb, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<(f64
 
 /// Walks the ray in batches; calls `on(t_prev, phi_prev, t, phi)` for each sample pair and
 /// stops when it returns `true`. Returns whether it stopped early.
-fn walk(s: &Surface, o: DVec3, d: DVec3, t0: f64, t1: f64, step: f64, mut on: impl FnMut(f64, f64, f64, f64) -> bool) -> bool {
+fn walk(
+    s: &Surface,
+    o: DVec3,
+    d: DVec3,
+    t0: f64,
+    t1: f64,
+    step: f64,
+    mut on: impl FnMut(f64, f64, f64, f64) -> bool,
+) -> bool {
     let n = (((t1 - t0) / step).ceil() as usize).clamp(1, 1_000_000);
     let dt = (t1 - t0) / n as f64;
     let mut prev_t = t0;

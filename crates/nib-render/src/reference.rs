@@ -55,10 +55,8 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
         })
         .collect();
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
-    let normal: Vec<DVec3> = hits
-        .par_iter()
-        .map(|h| h.and_then(|(_, p)| s.local(p).normal()).unwrap_or(DVec3::ZERO))
-        .collect();
+    let normal: Vec<DVec3> =
+        hits.par_iter().map(|h| h.and_then(|(_, p)| s.local(p).normal()).unwrap_or(DVec3::ZERO)).collect();
     let contours: Vec<DVec2> = (0..w * h)
         .into_par_iter()
         .flat_map_iter(|k| {

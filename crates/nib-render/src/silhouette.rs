@@ -245,7 +245,15 @@ impl<'a> Tracer<'a> {
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
     /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops).
-    fn walk(&self, x0: DVec3, dir: f64, own: u32, own_start: DVec3, scale: f64, stats: &mut SilhouetteStats) -> (Vec<DVec3>, End) {
+    fn walk(
+        &self,
+        x0: DVec3,
+        dir: f64,
+        own: u32,
+        own_start: DVec3,
+        scale: f64,
+        stats: &mut SilhouetteStats,
+    ) -> (Vec<DVec3>, End) {
         let mut pts = vec![];
         let mut x = x0;
         let mut prev_t: Option<DVec3> = None;
@@ -299,7 +307,10 @@ impl<'a> Tracer<'a> {
             travelled += step;
             // Loop: back near the start, after leaving it, heading towards it.
             let to_start = own_start - y;
-            if travelled > 4.0 * step && to_start.length() < 1.5 * step.max(self.nominal * scale) && to_start.dot(y - x) > 0.0 {
+            if travelled > 4.0 * step
+                && to_start.length() < 1.5 * step.max(self.nominal * scale)
+                && to_start.dot(y - x) > 0.0
+            {
                 return (pts, End::Loop);
             }
             if self.near_other(y, 0.75 * step, Some(own)).is_some() {
@@ -377,7 +388,7 @@ impl<'a> Tracer<'a> {
             c.ends[1] = e;
         } else {
             let mut pts: Vec<DVec3> = more.into_iter().rev().collect();
-            pts.extend(c.points.drain(..));
+            pts.append(&mut c.points);
             c.points = pts;
             c.ends[0] = e;
         }
@@ -421,7 +432,7 @@ impl<'a> Tracer<'a> {
                 self.chains[a].closed = true;
                 continue;
             }
-            let mut cb = std::mem::replace(&mut self.chains[b].points, vec![]);
+            let mut cb = std::mem::take(&mut self.chains[b].points);
             let ends_b = self.chains[b].ends;
             let ca = &mut self.chains[a];
             if ea == 0 {
@@ -572,9 +583,7 @@ pub fn trace_silhouettes(
     let cands: Vec<DVec3> = particles
         .iter()
         .copied()
-        .filter(|&x| {
-            s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold)
-        })
+        .filter(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
         .collect();
     stats.particle_seeds = cands.len();
     let corrected: Vec<Option<DVec3>> = cands.par_iter().map(|&x| tr.correct(x, 4.0 * tr.step_at(x))).collect();

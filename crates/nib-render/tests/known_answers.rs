@@ -3,8 +3,8 @@
 use glam::{DVec2, DVec3};
 use nib_field::model::*;
 use nib_field::{Field, Surface};
-use nib_render::reference::{evaluate, reference};
 use nib_render::raycast::MarchConfig;
+use nib_render::reference::{evaluate, reference};
 use nib_render::{render, Camera, Projection, RenderConfig, Renderer, Scene, StrokeClass};
 use std::sync::Arc;
 
@@ -17,12 +17,24 @@ fn scene(model: Model, cam: Camera) -> Scene {
 
 fn blob_sphere(big_r: f64) -> (Model, f64) {
     let r = big_r * (1.0 - 0.5f64.powf(1.0 / 3.0)).sqrt();
-    let n = Node::Blob(BlobPrim { skeleton: Skeleton::Point(DVec3::ZERO), radius: big_r, strength: 1.0, falloff: Falloff::Wyvill });
+    let n = Node::Blob(BlobPrim {
+        skeleton: Skeleton::Point(DVec3::ZERO),
+        radius: big_r,
+        strength: 1.0,
+        falloff: Falloff::Wyvill,
+    });
     (Model::new(n, Family::Blob, None), r)
 }
 
 fn cam(eye: DVec3, w: u32, h: u32) -> Camera {
-    Camera { eye, target: DVec3::ZERO, up: DVec3::Y, projection: Projection::Perspective { fov_y_deg: 30.0 }, width: w, height: h }
+    Camera {
+        eye,
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 30.0 },
+        width: w,
+        height: h,
+    }
 }
 
 #[test]
@@ -41,7 +53,8 @@ fn sphere_silhouette_is_the_analytic_circle() {
     let f = 150.0 / (15f64.to_radians()).tan();
     let want = f * (r / d).asin().tan();
     let centre = DVec2::new(200.0, 150.0);
-    let rms = (s.points.iter().map(|p| ((*p - centre).length() - want).powi(2)).sum::<f64>() / s.points.len() as f64).sqrt();
+    let rms =
+        (s.points.iter().map(|p| ((*p - centre).length() - want).powi(2)).sum::<f64>() / s.points.len() as f64).sqrt();
     assert!(rms <= 0.25, "rms {rms} px");
     // Every point satisfies both silhouette equations.
     let surf = Surface::new(&*sc.model);

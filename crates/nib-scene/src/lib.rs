@@ -148,7 +148,10 @@ fn unit(d: &Dynamic, what: &str) -> R<DVec3> {
 }
 
 fn string(d: &Dynamic, what: &str) -> R<String> {
-    d.clone().into_immutable_string().map(|s| s.to_string()).or_else(|t| err(format!("{what}: expected a string, found {t}")))
+    d.clone()
+        .into_immutable_string()
+        .map(|s| s.to_string())
+        .or_else(|t| err(format!("{what}: expected a string, found {t}")))
 }
 
 fn int(d: &Dynamic, what: &str, lo: i64, hi: i64) -> R<i64> {
@@ -172,7 +175,9 @@ fn check_keys(m: &Map, what: &str, allowed: &[&str]) -> R<()> {
 }
 
 fn node_of(d: &Dynamic, what: &str) -> R<SNode> {
-    d.clone().try_cast::<SNode>().map_or_else(|| err(format!("{what}: expected a model node, found {}", d.type_name())), Ok)
+    d.clone()
+        .try_cast::<SNode>()
+        .map_or_else(|| err(format!("{what}: expected a model node, found {}", d.type_name())), Ok)
 }
 
 struct Ctx {
@@ -247,8 +252,7 @@ fn op(ctx: &Ctx, o: Op, list: &Array, what: &str, only: Option<Family>) -> R<SNo
         }
     }
     ctx.count(1)?;
-    let iso = if fam == Family::Blob { 0.5 } else { 0.0 };
-    Ok(SNode { node: Rc::new(Node::op(o, kids, fam, iso)), family: fam })
+    Ok(SNode { node: Rc::new(Node::op(o, kids, fam)), family: fam })
 }
 
 fn transform(ctx: &Ctx, n: SNode, m: DMat3, t: DVec3, what: &str) -> R<SNode> {
@@ -308,7 +312,9 @@ fn camera(m: &Map) -> R<SCamera> {
             };
             Projection::Orthographic { height: h }
         }
-        other => return err(format!("camera.projection: expected \"perspective\" or \"orthographic\", found \"{other}\"")),
+        other => {
+            return err(format!("camera.projection: expected \"perspective\" or \"orthographic\", found \"{other}\""))
+        }
     };
     if (c.eye - c.target).length() < 1e-12 {
         return err("camera: `eye` and `target` must differ");
@@ -343,10 +349,10 @@ fn scene(m: &Map) -> R<SceneSpec> {
         None => return err("scene: missing field `model` (expected a model node)"),
     };
     let camera = match m.get("camera") {
-        Some(d) => d
-            .clone()
-            .try_cast::<SCamera>()
-            .map_or_else(|| err(format!("scene.camera: expected camera(#{{...}}), found {}", d.type_name())), |c| Ok(c.0))?,
+        Some(d) => d.clone().try_cast::<SCamera>().map_or_else(
+            || err(format!("scene.camera: expected camera(#{{...}}), found {}", d.type_name())),
+            |c| Ok(c.0),
+        )?,
         None => return err("scene: missing field `camera` (expected camera(#{...}))"),
     };
     let mut lights = vec![];
@@ -376,7 +382,9 @@ fn scene(m: &Map) -> R<SceneSpec> {
                     "uniform" => Density::Uniform,
                     "curvature" => Density::Curvature,
                     "depth" => Density::Depth,
-                    o => return err(format!("{what}: expected \"uniform\", \"curvature\" or \"depth\", found \"{o}\"")),
+                    o => {
+                        return err(format!("{what}: expected \"uniform\", \"curvature\" or \"depth\", found \"{o}\""))
+                    }
                 }
             }
             "seed_threshold" => cfg.silhouette.seed_threshold = positive(v, &what)?,
@@ -397,7 +405,9 @@ fn scene(m: &Map) -> R<SceneSpec> {
                     "constant" => WidthMode::Constant,
                     "depth" => WidthMode::Depth,
                     "curvature" => WidthMode::Curvature,
-                    o => return err(format!("{what}: expected \"constant\", \"depth\" or \"curvature\", found \"{o}\"")),
+                    o => {
+                        return err(format!("{what}: expected \"constant\", \"depth\" or \"curvature\", found \"{o}\""))
+                    }
                 }
             }
             "march_step" => cfg.march_step = Some(positive(v, &what)?),
@@ -444,7 +454,12 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
     }
     // BlobTree primitives.
     reg!("point", |c, p: Dynamic, r: Dynamic| blob(c, Skeleton::Point(vec3(&p, "point centre")?), &r, None));
-    reg!("point", |c, p: Dynamic, r: Dynamic, o: Map| blob(c, Skeleton::Point(vec3(&p, "point centre")?), &r, Some(&o)));
+    reg!("point", |c, p: Dynamic, r: Dynamic, o: Map| blob(
+        c,
+        Skeleton::Point(vec3(&p, "point centre")?),
+        &r,
+        Some(&o)
+    ));
     reg!("ellipsoid", |c, p: Dynamic, s: Dynamic, r: Dynamic| {
         let scale = vec3(&s, "ellipsoid scale")?;
         if scale.min_element() <= 0.0 {
@@ -459,15 +474,26 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
         blob(c, Skeleton::Segment(vec3(&a, "segment start")?, vec3(&b, "segment end")?), &r, Some(&o))
     });
     reg!("ring", |c, p: Dynamic, n: Dynamic, rad: Dynamic, r: Dynamic| {
-        let s = Skeleton::Ring { center: vec3(&p, "ring centre")?, normal: unit(&n, "ring normal")?, radius: positive(&rad, "ring radius")? };
+        let s = Skeleton::Ring {
+            center: vec3(&p, "ring centre")?,
+            normal: unit(&n, "ring normal")?,
+            radius: positive(&rad, "ring radius")?,
+        };
         blob(c, s, &r, None)
     });
     reg!("disc", |c, p: Dynamic, n: Dynamic, rad: Dynamic, r: Dynamic| {
-        let s = Skeleton::Disc { center: vec3(&p, "disc centre")?, normal: unit(&n, "disc normal")?, radius: positive(&rad, "disc radius")? };
+        let s = Skeleton::Disc {
+            center: vec3(&p, "disc centre")?,
+            normal: unit(&n, "disc normal")?,
+            radius: positive(&rad, "disc radius")?,
+        };
         blob(c, s, &r, None)
     });
     // SDF primitives.
-    reg!("sphere", |c, p: Dynamic, r: Dynamic| sdf(c, SdfPrim::Sphere { center: vec3(&p, "sphere centre")?, radius: positive(&r, "sphere radius")? }));
+    reg!("sphere", |c, p: Dynamic, r: Dynamic| sdf(
+        c,
+        SdfPrim::Sphere { center: vec3(&p, "sphere centre")?, radius: positive(&r, "sphere radius")? }
+    ));
     reg!("box", |c, p: Dynamic, h: Dynamic| {
         let half = vec3(&h, "box half extents")?;
         if half.min_element() <= 0.0 {
@@ -484,18 +510,48 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
         sdf(c, SdfPrim::Box { center: vec3(&p, "rounded_box centre")?, half, round })
     });
     reg!("torus", |c, p: Dynamic, big: Dynamic, small: Dynamic| {
-        sdf(c, SdfPrim::Torus { center: vec3(&p, "torus centre")?, major: positive(&big, "torus major radius")?, minor: positive(&small, "torus minor radius")? })
+        sdf(
+            c,
+            SdfPrim::Torus {
+                center: vec3(&p, "torus centre")?,
+                major: positive(&big, "torus major radius")?,
+                minor: positive(&small, "torus minor radius")?,
+            },
+        )
     });
     reg!("capsule", |c, a: Dynamic, b: Dynamic, r: Dynamic| {
-        sdf(c, SdfPrim::Capsule { a: vec3(&a, "capsule start")?, b: vec3(&b, "capsule end")?, radius: positive(&r, "capsule radius")? })
+        sdf(
+            c,
+            SdfPrim::Capsule {
+                a: vec3(&a, "capsule start")?,
+                b: vec3(&b, "capsule end")?,
+                radius: positive(&r, "capsule radius")?,
+            },
+        )
     });
     reg!("cylinder", |c, p: Dynamic, r: Dynamic, h: Dynamic| {
-        sdf(c, SdfPrim::Cylinder { center: vec3(&p, "cylinder centre")?, radius: positive(&r, "cylinder radius")?, half_height: positive(&h, "cylinder half height")? })
+        sdf(
+            c,
+            SdfPrim::Cylinder {
+                center: vec3(&p, "cylinder centre")?,
+                radius: positive(&r, "cylinder radius")?,
+                half_height: positive(&h, "cylinder half height")?,
+            },
+        )
     });
-    reg!("plane", |c, n: Dynamic, o: Dynamic| sdf(c, SdfPrim::Plane { normal: unit(&n, "plane normal")?, offset: num(&o, "plane offset")? }));
+    reg!("plane", |c, n: Dynamic, o: Dynamic| sdf(
+        c,
+        SdfPrim::Plane { normal: unit(&n, "plane normal")?, offset: num(&o, "plane offset")? }
+    ));
     // Operators, over an array of children or two children.
     reg!("blend", |c, l: Array| op(c, Op::Blend, &l, "blend", Some(Family::Blob)));
-    reg!("ricci", |c, l: Array, k: Dynamic| op(c, Op::Ricci(positive(&k, "ricci exponent")?), &l, "ricci", Some(Family::Blob)));
+    reg!("ricci", |c, l: Array, k: Dynamic| op(
+        c,
+        Op::Ricci(positive(&k, "ricci exponent")?),
+        &l,
+        "ricci",
+        Some(Family::Blob)
+    ));
     for (name, o) in [("union", Op::Union), ("intersection", Op::Intersection), ("difference", Op::Difference)] {
         let c1 = ctx.clone();
         e.register_fn(name, move |l: Array| -> R<SNode> { op(&c1, o, &l, name, None) });
@@ -517,7 +573,13 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
     reg!("twist", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Twist { rate: num(&rate, "twist rate")? }));
     reg!("taper", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Taper { rate: num(&rate, "taper rate")? }));
     reg!("bend", |c, n: SNode, rate: Dynamic| warp(c, n, Warp::Bend { rate: num(&rate, "bend rate")? }));
-    reg!("translate", |c, n: SNode, t: Dynamic| transform(c, n, DMat3::IDENTITY, vec3(&t, "translate offset")?, "translate"));
+    reg!("translate", |c, n: SNode, t: Dynamic| transform(
+        c,
+        n,
+        DMat3::IDENTITY,
+        vec3(&t, "translate offset")?,
+        "translate"
+    ));
     reg!("rotate", |c, n: SNode, axis: Dynamic, deg: Dynamic| {
         let q = DQuat::from_axis_angle(unit(&axis, "rotate axis")?, num(&deg, "rotate angle")?.to_radians());
         transform(c, n, DMat3::from_quat(q), DVec3::ZERO, "rotate")
@@ -528,7 +590,9 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
     });
     // Scene pieces.
     e.register_fn("camera", |m: Map| camera(&m));
-    e.register_fn("light", |p: Dynamic| -> R<SLight> { Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: 1.0 })) });
+    e.register_fn("light", |p: Dynamic| -> R<SLight> {
+        Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: 1.0 }))
+    });
     e.register_fn("light", |p: Dynamic, i: Dynamic| -> R<SLight> {
         Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: num(&i, "light intensity")? }))
     });
@@ -612,7 +676,8 @@ mod tests {
 
     #[test]
     fn errors_name_line_and_column() {
-        let e = load(&format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}, partcles: 10 }})")).unwrap_err();
+        let e = load(&format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}, partcles: 10 }})"))
+            .unwrap_err();
         assert_eq!((e.file.as_str(), e.line), ("t.rhai", 2));
         assert!(e.column >= 1);
         assert!(e.message.contains("unknown field `partcles`"), "{}", e.message);
@@ -624,7 +689,8 @@ mod tests {
         assert_eq!((e.line, e.column), (1, 9), "{e}");
         let e = load("let m = point([0,0,0], 1);\nm").unwrap_err();
         assert!(e.message.contains("must end with scene"), "{e}");
-        let e = load(&format!("scene(#{{ model: union(point([0,0,0],1), sphere([0,0,0],1)), camera: {CAM} }})")).unwrap_err();
+        let e = load(&format!("scene(#{{ model: union(point([0,0,0],1), sphere([0,0,0],1)), camera: {CAM} }})"))
+            .unwrap_err();
         assert!(e.message.contains("cannot combine BlobTree and SDF"), "{e}");
     }
 

@@ -1,0 +1,171 @@
+//! End-to-end tests of the `nib` binary: outputs are valid, deterministic, and bad input gets
+//! a located error with exit code 2 and no file written.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn nib() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_nib"))
+}
+
+fn example(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../examples").join(format!("{name}.rhai"))
+}
+
+fn tmpdir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nib-cli-test-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn render(scene: &Path, outs: &[&Path], extra: &[&str]) -> std::process::Output {
+    let mut c = nib();
+    c.arg("render").arg(scene);
+    for o in outs {
+        c.arg("-o").arg(o);
+    }
+    c.args(extra).output().unwrap()
+}
+
+const EXAMPLES: &[&str] = &["peanut", "pear", "goblet", "csg", "warp", "sdf", "torus"];
+
+#[test]
+fn every_example_writes_valid_svg_png_pdf_json() {
+    let d = tmpdir("formats");
+    for e in EXAMPLES {
+        let (svg, png, pdf, json) = (
+            d.join(format!("{e}.svg")),
+            d.join(format!("{e}.png")),
+            d.join(format!("{e}.pdf")),
+            d.join(format!("{e}.json")),
+        );
+        let out = render(&example(e), &[&svg, &png, &pdf, &json], &[]);
+        assert!(out.status.success(), "{e}: {}", String::from_utf8_lossy(&out.stderr));
+        let s = std::fs::read_to_string(&svg).unwrap();
+        assert!(s.starts_with("<?xml") && s.trim_end().ends_with("</svg>"), "{e}: svg framing");
+        assert!(
+            s.contains(r#"inkscape:groupmode="layer""#) && s.contains(r#"inkscape:label="silhouette""#),
+            "{e}: layers"
+        );
+        assert_eq!(s.matches("<g ").count(), s.matches("</g>").count(), "{e}: balanced groups");
+        assert!(s.contains("<path d=\"M"), "{e}: has ink");
+        let bytes = std::fs::read(&png).unwrap();
+        let dec = png::Decoder::new(std::io::Cursor::new(bytes));
+        let reader = dec.read_info().unwrap();
+        let info = reader.info();
+        assert!(info.width > 0 && info.height > 0);
+        let p = std::fs::read(&pdf).unwrap();
+        assert!(p.starts_with(b"%PDF-") && p.windows(5).any(|w| w == b"%%EOF"), "{e}: pdf framing");
+        let j = std::fs::read(&json).unwrap();
+        let drawing = nib_io::json::from_json(&j).unwrap();
+        assert!(!drawing.strokes.is_empty(), "{e}: strokes");
+        for st in &drawing.strokes {
+            let n = st.points.len();
+            assert!(st.points3.len() == n && st.width.len() == n && st.visible.len() == n, "{e}: per-vertex arrays");
+        }
+        // No temporary files left behind.
+        let leftovers: Vec<_> = std::fs::read_dir(&d)
+            .unwrap()
+            .filter_map(|x| x.ok())
+            .filter(|x| x.file_name().to_string_lossy().contains(".tmp-"))
+            .collect();
+        assert!(leftovers.is_empty());
+    }
+}
+
+#[test]
+fn same_seed_gives_byte_identical_svg_with_any_thread_count() {
+    let d = tmpdir("determinism");
+    let (a, b, c) = (d.join("a.svg"), d.join("b.svg"), d.join("c.svg"));
+    assert!(render(&example("torus"), &[&a], &["--seed", "11"]).status.success());
+    assert!(render(&example("torus"), &[&b], &["--seed", "11"]).status.success());
+    let one = nib()
+        .env("RAYON_NUM_THREADS", "1")
+        .arg("render")
+        .arg(example("torus"))
+        .arg("-o")
+        .arg(&c)
+        .args(["--seed", "11"])
+        .output()
+        .unwrap();
+    assert!(one.status.success());
+    let (a, b, c) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap(), std::fs::read(c).unwrap());
+    assert!(a == b, "same seed, same bytes");
+    assert!(a == c, "one thread or many, same bytes");
+}
+
+#[test]
+fn malformed_scenes_give_located_errors_and_exit_2() {
+    let d = tmpdir("errors");
+    let cases = [
+        ("let m = point([0, 0], 1.0);\n", ":1:9:", "expected [x, y, z]"),
+        (
+            "let m = point([0,0,0], 1.0);\nscene(#{ model: m, camera: camera(#{ eye: [0,0,4] }), partcles: 5 })\n",
+            ":2:1:",
+            "unknown field `partcles`",
+        ),
+        ("let m = point([0,0,0], 1.0)\nscene(#{ model: m })\n", ":2:1:", ""),
+        (
+            "let m = point([0,0,0], 1.0);\nscene(#{ model: m, camera: camera(#{ target: [0,0,0] }) })\n",
+            ":2:",
+            "missing field `eye`",
+        ),
+    ];
+    for (i, (src, place, what)) in cases.iter().enumerate() {
+        let f = d.join(format!("bad{i}.rhai"));
+        std::fs::write(&f, src).unwrap();
+        let out_file = d.join(format!("bad{i}.svg"));
+        let out = render(&f, &[&out_file], &[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "case {i}: {err}");
+        assert!(err.contains(&format!("bad{i}.rhai{place}")), "case {i}: {err}");
+        assert!(err.contains(what), "case {i}: {err}");
+        assert!(!out_file.exists(), "case {i}: nothing written");
+    }
+    let out = render(&example("peanut"), &[&d.join("x.bmp")], &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("x.bmp"));
+    let out = render(&d.join("missing.rhai"), &[&d.join("x.svg")], &[]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("missing.rhai"));
+    let out = nib().args(["render"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2), "usage error");
+}
+
+#[test]
+fn frames_and_stats() {
+    let d = tmpdir("frames");
+    let svg = d.join("o.svg");
+    let stats = d.join("s.json");
+    let out = render(&example("peanut"), &[&svg], &["--frames", "3", "--stats", stats.to_str().unwrap(), "--hidden"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in 0..3 {
+        assert!(d.join(format!("o_{f:04}.svg")).exists());
+    }
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
+    let frames = v["frames"].as_array().unwrap();
+    assert_eq!(frames.len(), 3);
+    for k in ["particles", "silhouettes", "visibility", "stylize"] {
+        assert!(frames[0]["seconds"][k].as_f64().unwrap() >= 0.0);
+    }
+    assert!(frames[0]["write_seconds"].as_f64().is_some());
+    assert_eq!(frames[1]["particles"], frames[0]["particles"], "particles persist");
+    assert!(frames[0]["chains"].as_u64().unwrap() >= 1);
+}
+
+/// The quality targets of the foundation issue on the smooth examples, via `nib eval`.
+#[test]
+fn eval_meets_targets_on_smooth_examples() {
+    let d = tmpdir("eval");
+    for e in ["peanut", "pear", "warp", "sdf", "torus"] {
+        let j = d.join(format!("{e}.json"));
+        assert!(render(&example(e), &[&j], &[]).status.success());
+        let out = nib().arg("eval").arg(example(e)).arg(&j).arg("--json").output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let (r, p, h) =
+            (v["recall"].as_f64().unwrap(), v["precision"].as_f64().unwrap(), v["hidden_ink"].as_f64().unwrap());
+        assert!(r >= 0.99 && p >= 0.99 && h <= 0.005, "{e}: recall {r} precision {p} hidden {h}");
+    }
+}
