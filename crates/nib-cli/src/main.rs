@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 use nib_io::{Format, WriteOptions};
 use nib_render::{reference, Renderer, Scene};
 use serde::Serialize;
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -73,6 +74,9 @@ enum Cmd {
         /// Distance tolerance in pixels.
         #[arg(long, default_value_t = 1.0)]
         tol: f64,
+        /// Write a PNG showing missed contours (red), stray ink (blue) and hidden ink (orange).
+        #[arg(long)]
+        diff: Option<PathBuf>,
     },
 }
 
@@ -210,7 +214,15 @@ fn cmd_render(
     Ok(())
 }
 
-fn cmd_eval(scene_path: &Path, drawing: &Path, json: bool, ss: u32, tol: f64) -> Result<(), Failure> {
+fn cmd_eval(
+    scene_path: &Path,
+    drawing: &Path,
+    json: bool,
+    ss: u32,
+    tol: f64,
+    diff: Option<&Path>,
+) -> Result<(), Failure> {
+    let step_div = 4.0;
     let scene = load_scene(scene_path)?;
     let bytes = match std::fs::read(drawing) {
         Ok(b) => b,
@@ -219,19 +231,32 @@ fn cmd_eval(scene_path: &Path, drawing: &Path, json: bool, ss: u32, tol: f64) ->
     let d = nib_io::json::from_json(&bytes).map_err(|e| Failure::Input(format!("{}: {e}", drawing.display())))?;
     let cam = d.camera.unwrap_or(scene.camera);
     let s = nib_field::Surface::new(&*scene.model);
+    // Where the field has no Lipschitz bound the reference samples four times finer than the
+    // renderer, so thin parts the renderer's rays could step over are still ground truth.
     let mut march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
-    if let Some(step) = scene.config.march_step {
-        march.step = step;
-    }
+    march.step = scene.config.march_step.unwrap_or(march.step) / step_div;
     let rf = reference::reference(&s, &cam, &march, ss);
     let ev = reference::evaluate(&rf, &d, tol);
+    if let Some(p) = diff {
+        let bytes = nib_io::png::diff_png(&d, &ev.missed, &ev.stray, &ev.hidden)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", p.display()))?;
+        write_atomic(p, &bytes)?;
+    }
+    // A closed pipe (`nib eval … | head`) is not an error worth a panic: ignore write errors.
+    let mut out = std::io::stdout().lock();
     if json {
-        println!("{}", serde_json::to_string_pretty(&ev).context("report")?);
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&ev).context("report")?);
     } else {
-        println!("silhouette recall    {:7.3} %  ({} reference points)", 100.0 * ev.recall, ev.reference_points);
-        println!("silhouette precision {:7.3} %  ({:.1} px drawn)", 100.0 * ev.precision, ev.drawn_px);
-        println!("hidden ink           {:7.3} %  ({:.1} px)", 100.0 * ev.hidden_ink, ev.hidden_px);
-        println!("tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
+        let _ = writeln!(
+            out,
+            "silhouette recall    {:7.3} %  ({} reference points)",
+            100.0 * ev.recall,
+            ev.reference_points
+        );
+        let _ = writeln!(out, "silhouette precision {:7.3} %  ({:.1} px drawn)", 100.0 * ev.precision, ev.drawn_px);
+        let _ =
+            writeln!(out, "hidden ink           {:7.3} %  ({:.1} px)", 100.0 * ev.hidden_ink + 0.0, ev.hidden_px + 0.0);
+        let _ = writeln!(out, "tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
     }
     Ok(())
 }
@@ -249,7 +274,9 @@ fn main() -> ExitCode {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline)
         }
-        Cmd::Eval { scene, drawing, json, supersample, tol } => cmd_eval(scene, drawing, *json, *supersample, *tol),
+        Cmd::Eval { scene, drawing, json, supersample, tol, diff } => {
+            cmd_eval(scene, drawing, *json, *supersample, *tol, diff.as_deref())
+        }
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,

@@ -154,11 +154,11 @@ fn frames_and_stats() {
     assert!(frames[0]["chains"].as_u64().unwrap() >= 1);
 }
 
-/// The quality targets of the foundation issue on the smooth examples, via `nib eval`.
+/// The quality targets of the foundation issue on every example, via `nib eval`.
 #[test]
-fn eval_meets_targets_on_smooth_examples() {
+fn eval_meets_targets_on_every_example() {
     let d = tmpdir("eval");
-    for e in ["peanut", "pear", "warp", "sdf", "torus"] {
+    for e in EXAMPLES {
         let j = d.join(format!("{e}.json"));
         assert!(render(&example(e), &[&j], &[]).status.success());
         let out = nib().arg("eval").arg(example(e)).arg(&j).arg("--json").output().unwrap();

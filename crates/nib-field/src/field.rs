@@ -135,6 +135,22 @@ pub trait Field: Send + Sync {
     /// Which side of the iso-value is the solid.
     fn inside(&self) -> Inside;
 
+    /// Which smooth piece of the surface `p` belongs to: a signature of the branches that win at
+    /// the CSG operators (max/min) on the way down the tree, 0 where nothing distinguishes
+    /// pieces. Two surface points with different regions straddle a crease ([F05] §6: the
+    /// straddling function "implemented as a traversal of the BlobTree"). Black-box fields
+    /// keep the default and are handled by the gradient-angle test instead.
+    fn region(&self, _p: DVec3) -> u64 {
+        0
+    }
+
+    /// An upper bound of `|∇f|` over the box `b` (a Lipschitz constant there), or infinity
+    /// when the field cannot bound it. Ray marching steps `|f − iso| / L` with it and so never
+    /// steps over a part of the surface, however thin (sphere tracing, generalised).
+    fn lipschitz(&self, _b: &Aabb) -> f64 {
+        f64::INFINITY
+    }
+
     /// Values at points given as structure-of-arrays; `out.len() == xs.len()`.
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         for i in 0..out.len() {
@@ -152,6 +168,12 @@ pub trait Field: Send + Sync {
 impl<F: Field + ?Sized> Field for Box<F> {
     fn value(&self, p: DVec3) -> f64 {
         (**self).value(p)
+    }
+    fn lipschitz(&self, b: &Aabb) -> f64 {
+        (**self).lipschitz(b)
+    }
+    fn region(&self, p: DVec3) -> u64 {
+        (**self).region(p)
     }
     fn jet(&self, p: DVec3) -> Jet {
         (**self).jet(p)
@@ -176,6 +198,12 @@ impl<F: Field + ?Sized> Field for Box<F> {
 impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
     fn value(&self, p: DVec3) -> f64 {
         (**self).value(p)
+    }
+    fn lipschitz(&self, b: &Aabb) -> f64 {
+        (**self).lipschitz(b)
+    }
+    fn region(&self, p: DVec3) -> u64 {
+        (**self).region(p)
     }
     fn jet(&self, p: DVec3) -> Jet {
         (**self).jet(p)
@@ -262,6 +290,14 @@ impl<'a> Surface<'a> {
         for v in out.iter_mut() {
             *v = self.sign * (*v - self.iso);
         }
+    }
+    /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
+    pub fn lipschitz(&self, b: &Aabb) -> f64 {
+        self.field.lipschitz(b)
+    }
+    /// The CSG region of `p` (see [`Field::region`]).
+    pub fn region(&self, p: DVec3) -> u64 {
+        self.field.region(p)
     }
     /// The box outside which nothing is inside.
     pub fn bounds(&self) -> Aabb {

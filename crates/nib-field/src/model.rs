@@ -591,6 +591,210 @@ impl SdfPrim {
 }
 
 /// Map a point of warped space back to the child's space.
+impl Node {
+    /// Fold the winning branch of every CSG operator on the way down into `h`.
+    fn region(&self, family: Family, iso: f64, p: &P3<f64>, h: &mut u64) {
+        match self {
+            Node::Op { op, kids, boxes, bvh } => {
+                let blob = family == Family::Blob;
+                // Which child wins, as the operator's max/min picks it.
+                let pick_max = match op {
+                    Op::Union => blob,
+                    Op::Intersection | Op::Difference => !blob,
+                    _ => return, // blends and smooth operators have no creases
+                };
+                let value = |i: usize| {
+                    let v = if blob && !boxes[i].contains(pval(p)) { 0.0 } else { kids[i].eval(family, iso, *p) };
+                    match (op, i) {
+                        (Op::Difference, i) if i > 0 => {
+                            if blob {
+                                2.0 * iso - v
+                            } else {
+                                -v
+                            }
+                        }
+                        _ => v,
+                    }
+                };
+                let mut best: Option<(usize, f64)> = None;
+                let mut consider = |i: usize| {
+                    let v = value(i);
+                    let better = match best {
+                        None => true,
+                        Some((_, b)) => {
+                            if pick_max {
+                                v > b
+                            } else {
+                                v < b
+                            }
+                        }
+                    };
+                    if better {
+                        best = Some((i, v));
+                    }
+                };
+                match (bvh, op) {
+                    (Some(bvh), Op::Union) => bvh.query_point(pval(p), &mut consider),
+                    _ => (0..kids.len()).for_each(&mut consider),
+                }
+                if let Some((i, _)) = best {
+                    *h = h.wrapping_mul(0x100_0000_01B3).wrapping_add(i as u64 + 1);
+                    kids[i].region(family, iso, p, h);
+                }
+            }
+            Node::Warp(w, c) => c.region(family, iso, &warp_point(*w, p), h),
+            Node::Transform { inv, inv_t, child, .. } => child.region(family, iso, &affine_c(p, inv, *inv_t), h),
+            Node::Sdf(prim) => {
+                let r = prim.facet(pval(p));
+                if r != 0 {
+                    *h = h.wrapping_mul(0x100_0000_01B3).wrapping_add(r);
+                }
+            }
+            Node::Blob(_) => {}
+        }
+    }
+}
+
+/// Frobenius norm of a matrix (an upper bound of its spectral norm).
+fn frob(m: &DMat3) -> f64 {
+    (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt()
+}
+
+impl Node {
+    /// An upper bound of the gradient norm of this subtree over the box `b` (local coordinates);
+    /// infinite where no bound is known (a bend's box that contains the bend centre).
+    pub fn lipschitz(&self, family: Family, b: &Aabb) -> f64 {
+        // Outside a BlobTree subtree's bounds its field is 0, so an unbounded query box can be
+        // clipped to them; SDFs keep their slope everywhere, and their bound is box-independent
+        // except through warps and transforms, which clip below.
+        let clipped;
+        let b = if !b.is_finite() && family == Family::Blob {
+            clipped = b.intersect(&self.bounds());
+            &clipped
+        } else {
+            b
+        };
+        match self {
+            Node::Blob(p) => {
+                if !p.bounds().overlaps(b) {
+                    return 0.0;
+                }
+                // max |d/dd falloff(d²/R²)|·R: Wyvill 6/√5·(4/5)² ≈ 1.7175; soft ≈ 1.585.
+                let c = match p.falloff {
+                    Falloff::Wyvill => 1.7176,
+                    Falloff::Soft => 1.59,
+                };
+                let r = match &p.skeleton {
+                    Skeleton::Ellipsoid { scale, .. } => p.radius * scale.abs().min_element(),
+                    _ => p.radius,
+                };
+                p.strength.abs() * c / r
+            }
+            // Every SDF primitive here is an exact or bounded distance: 1-Lipschitz.
+            Node::Sdf(_) => 1.0,
+            Node::Op { op, kids, boxes, .. } => {
+                let blob = family == Family::Blob;
+                let ls = kids
+                    .iter()
+                    .zip(boxes)
+                    .filter(|(_, kb)| !blob || kb.overlaps(b))
+                    .map(|(k, _)| k.lipschitz(family, b));
+                match op {
+                    Op::Blend
+                    | Op::Ricci(_)
+                    | Op::SmoothUnion(_)
+                    | Op::SmoothIntersection(_)
+                    | Op::SmoothDifference(_) => ls.sum(),
+                    Op::Union | Op::Intersection | Op::Difference => ls.fold(0.0, f64::max),
+                }
+            }
+            Node::Warp(w, c) => {
+                if b.is_empty() {
+                    return 0.0;
+                }
+                if !b.is_finite() {
+                    return f64::INFINITY;
+                }
+                let r = b.corners().iter().map(|q| (q.x * q.x + q.y * q.y).sqrt()).fold(0.0, f64::max);
+                match *w {
+                    Warp::Twist { rate } => {
+                        let cb = Aabb::new(DVec3::new(-r, -r, b.min.z), DVec3::new(r, r, b.max.z));
+                        c.lipschitz(family, &cb) * (1.0 + rate.abs() * r)
+                    }
+                    Warp::Taper { rate } => {
+                        let s = |z: f64| (1.0 + rate * z).max(0.05);
+                        let smin = s(b.min.z).min(s(b.max.z));
+                        let rr = r / smin;
+                        let cb = Aabb::new(DVec3::new(-rr, -rr, b.min.z), DVec3::new(rr, rr, b.max.z));
+                        // Frobenius norm of the Jacobian of (x/s, y/s, z), s = 1 + rate·z.
+                        let shear = rate.abs() * r / (smin * smin);
+                        c.lipschitz(family, &cb) * (2.0 / (smin * smin) + 1.0 + shear * shear).sqrt()
+                    }
+                    Warp::Bend { rate } => {
+                        if rate.abs() < 1e-12 {
+                            return c.lipschitz(family, b);
+                        }
+                        // The inverse map is polar coordinates about the bend centre: its
+                        // Jacobian norm is at most r0/ρ + 1.5, ρ the distance to the centre.
+                        let r0 = 1.0 / rate.abs();
+                        let cy = r0 * rate.signum();
+                        let dx = (b.min.x.max(0.0) - 0.0).max(0.0 - b.max.x).max(0.0);
+                        let dy = (b.min.y - cy).max(cy - b.max.y).max(0.0);
+                        let rho = (dx * dx + dy * dy).sqrt();
+                        if rho <= 0.0 {
+                            return f64::INFINITY;
+                        }
+                        // Over the child's whole box: loose, but cheap to compute per query.
+                        c.lipschitz(family, &c.bounds()) * (r0 / rho + 1.5)
+                    }
+                }
+            }
+            Node::Transform { inv, inv_t, child, .. } => {
+                if b.is_empty() {
+                    return 0.0;
+                }
+                let cb =
+                    if b.is_finite() { Aabb::of_points(b.corners().map(|q| *inv * q + *inv_t)) } else { Aabb::ALL };
+                child.lipschitz(family, &cb) * frob(inv)
+            }
+        }
+    }
+}
+
+impl SdfPrim {
+    /// Which flat or curved facet of a primitive with sharp edges `p` is nearest to (1-based),
+    /// 0 for smooth primitives: boxes have 6 faces, capped cylinders a side and two caps.
+    fn facet(&self, p: DVec3) -> u64 {
+        match self {
+            SdfPrim::Box { center, half, round } if *round == 0.0 => {
+                let q = p - *center;
+                let d = q.abs() - *half;
+                let axis = if d.x >= d.y && d.x >= d.z {
+                    0
+                } else if d.y >= d.z {
+                    1
+                } else {
+                    2
+                };
+                1 + 2 * axis as u64 + (q[axis] < 0.0) as u64
+            }
+            SdfPrim::Cylinder { center, radius, half_height } => {
+                let q = p - *center;
+                let dr = (q.x * q.x + q.z * q.z).sqrt() - radius;
+                let dh = q.y.abs() - half_height;
+                if dr >= dh {
+                    1
+                } else if q.y >= 0.0 {
+                    2
+                } else {
+                    3
+                }
+            }
+            _ => 0,
+        }
+    }
+}
+
 fn warp_point<T: Num>(w: Warp, p: &P3<T>) -> P3<T> {
     match w {
         Warp::Twist { rate } => {
@@ -703,6 +907,13 @@ impl Model {
     pub fn family(&self) -> Family {
         self.family
     }
+    /// The CSG region signature at `p` (see [`Field::region`]).
+    pub fn region_at(&self, p: DVec3) -> u64 {
+        let mut h = 0u64;
+        self.root.region(self.family, self.iso, &p.to_array(), &mut h);
+        h
+    }
+
     /// Evaluate the tree without BVHs or box culling: the reference for tests.
     pub fn value_brute_force(&self, p: DVec3) -> f64 {
         fn rec(n: &Node, fam: Family, iso: f64, p: &P3<f64>) -> f64 {
@@ -747,6 +958,12 @@ impl Field for Model {
             Family::Blob => Inside::Above,
             Family::Sdf => Inside::Below,
         }
+    }
+    fn region(&self, p: DVec3) -> u64 {
+        self.region_at(p)
+    }
+    fn lipschitz(&self, b: &Aabb) -> f64 {
+        self.root.lipschitz(self.family, b)
     }
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         let mut pts = [[0.0; 3]; LANES];

@@ -245,3 +245,20 @@ fn singular_transform_is_refused() {
     let b = blob(Skeleton::Point(DVec3::ZERO), 1.0);
     assert!(Node::transform(DMat3::ZERO, DVec3::ZERO, b).is_none());
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+    /// The Lipschitz bound over a box is never below the gradient norm inside it.
+    #[test]
+    fn lipschitz_bounds_the_gradient(x in -1.2f64..1.2, y in -1.2f64..1.2, z in -1.2f64..1.2, h in 0.01f64..0.5) {
+        let c = DVec3::new(x, y, z);
+        let b = nib_field::Aabb::around(c, DVec3::splat(h));
+        for (name, m) in blob_zoo().iter().chain(sdf_zoo().iter()) {
+            let l = m.lipschitz(&b);
+            for p in b.corners().iter().chain(std::iter::once(&c)) {
+                let g = m.jet(*p).grad().length();
+                prop_assert!(g <= l * (1.0 + 1e-9) + 1e-12, "{name}: |grad| {g} > bound {l} at {p}");
+            }
+        }
+    }
+}

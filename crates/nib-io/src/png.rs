@@ -60,9 +60,31 @@ pub fn rasterize(d: &Drawing, opts: &WriteOptions) -> Result<Pixmap, WriteError>
     Ok(pm)
 }
 
+/// A diff image for `nib eval --diff`: the drawing with hidden lines, and marks where it
+/// disagrees with the reference — missed contour (red), stray ink (blue), hidden ink (orange).
+pub fn diff_png(d: &Drawing, missed: &[DVec2], stray: &[DVec2], hidden: &[DVec2]) -> Result<Vec<u8>, WriteError> {
+    let mut pm = rasterize(d, &WriteOptions { hidden: true, ..WriteOptions::default() })?;
+    for (pts, (r, g, b)) in [(missed, (230, 30, 30)), (stray, (30, 90, 230)), (hidden, (240, 140, 0))] {
+        let mut paint = Paint::default();
+        paint.set_color_rgba8(r, g, b, 255);
+        paint.anti_alias = true;
+        let mut pb = PathBuilder::new();
+        for p in pts {
+            pb.push_circle(p.x as f32, p.y as f32, 1.2);
+        }
+        if let Some(path) = pb.finish() {
+            pm.fill_path(&path, &paint, FillRule::Winding, Transform::identity(), None);
+        }
+    }
+    encode(&pm)
+}
+
 /// Encode as PNG bytes (8-bit RGB).
 pub fn to_png(d: &Drawing, opts: &WriteOptions) -> Result<Vec<u8>, WriteError> {
-    let pm = rasterize(d, opts)?;
+    encode(&rasterize(d, opts)?)
+}
+
+fn encode(pm: &Pixmap) -> Result<Vec<u8>, WriteError> {
     let (w, h) = (pm.width(), pm.height());
     let rgb: Vec<u8> = pm.data().chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
     let mut out = Vec::new();

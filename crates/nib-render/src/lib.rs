@@ -2,7 +2,7 @@
 //!
 //! ```text
 //! Field ──► particles (§4) ──► silhouette seeds + fallback ──► trace (§5) ──► link
-//!                 ▲ persist across frames                                     │
+//!                 ▲ persist across frames          feature lines (§6) ◄───────┤
 //!                 └────────────── relax each frame ◄──────────────────────────┤
 //!                                                   visibility (§9.2) ◄───────┘
 //!                                                        │
@@ -17,6 +17,7 @@
 
 pub mod camera;
 pub mod drawing;
+pub mod feature_lines;
 pub mod particles;
 pub mod raycast;
 pub mod reference;
@@ -54,6 +55,8 @@ pub struct RenderConfig {
     pub particles: ParticleConfig,
     /// Silhouette tracing ([F05] §5).
     pub silhouette: SilhouetteConfig,
+    /// Feature lines ([F05] §6).
+    pub features: feature_lines::FeatureConfig,
     /// Ray-cast hidden lines ([F05] §9.2).
     pub visibility: VisibilityConfig,
     /// Silhouette stroke style ([F05] §8).
@@ -108,6 +111,10 @@ pub struct FrameStats {
     pub visible_fraction: f64,
     /// Silhouette tracing counts per seeding.
     pub silhouette: SilhouetteStats,
+    /// Feature chains.
+    pub feature_chains: usize,
+    /// Feature-line counts per seeding.
+    pub features: feature_lines::FeatureStats,
 }
 
 /// Seconds per pipeline stage.
@@ -117,6 +124,8 @@ pub struct StageTimes {
     pub particles: f64,
     /// Silhouette seeding and tracing.
     pub silhouettes: f64,
+    /// Feature-line tracing.
+    pub features: f64,
     /// Hidden-line removal.
     pub visibility: f64,
     /// Stroke widths and outlines.
@@ -166,16 +175,25 @@ impl Renderer {
         st.seconds.particles = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let (chains, sil) = silhouette::trace_silhouettes(&s, cam, &cfg.silhouette, &march, &parts.pos);
+        let straddle = feature_lines::Straddle::new(&s, cfg.features.mode, cfg.features.angle_deg);
+        let (chains, sil) = silhouette::trace_silhouettes(&s, &straddle, cam, &cfg.silhouette, &march, &parts.pos);
         st.seconds.silhouettes = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let mut strokes: Vec<Stroke> = chains
+        let prev = (!parts.prev.is_empty()).then_some(&parts.prev[..]);
+        let (features, fst) = feature_lines::trace_features(&s, cam, &cfg.features, &parts.pos, prev, parts.radius);
+        st.seconds.features = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
+        let classed = chains
             .iter()
-            .map(|c| {
+            .map(|c| (StrokeClass::Silhouette, c))
+            .chain(features.iter().map(|c| (StrokeClass::Feature, c)));
+        let mut strokes: Vec<Stroke> = classed
+            .map(|(class, c)| {
                 let (pts, vis) = visibility::chain_visibility(&s, cam, &march, &cfg.visibility, &c.points, c.closed);
                 Stroke {
-                    class: Some(StrokeClass::Silhouette),
+                    class: Some(class),
                     points: pts.iter().map(|&x| cam.project(x).px).collect(),
                     points3: pts,
                     width: vec![],
@@ -198,10 +216,14 @@ impl Renderer {
 
         st.particles = parts.pos.len();
         st.particles_capped = parts.init_capped;
-        st.chains = strokes.len();
+        st.chains = chains.len();
+        st.feature_chains = features.len();
+        st.features = fst;
         st.points = strokes.iter().map(|s| s.points.len()).sum();
-        let (vis, hid): (f64, f64) =
-            strokes.iter().fold((0.0, 0.0), |(a, b), s| (a + s.length_px(true), b + s.length_px(false)));
+        let (vis, hid): (f64, f64) = strokes
+            .iter()
+            .filter(|s| s.class() == StrokeClass::Silhouette)
+            .fold((0.0, 0.0), |(a, b), s| (a + s.length_px(true), b + s.length_px(false)));
         st.visible_fraction = if vis + hid > 0.0 { vis / (vis + hid) } else { 0.0 };
         st.silhouette = sil;
         (Drawing { camera: Some(*cam), strokes }, st)

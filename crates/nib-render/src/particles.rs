@@ -82,6 +82,8 @@ pub struct Particles {
     pub lines_cast: usize,
     /// True when initialisation hit its line cap before reaching `count`.
     pub init_capped: bool,
+    /// Positions before the last relaxation step (for feature-line start pairs, [F05] §6).
+    pub prev: Vec<DVec3>,
 }
 
 /// A seeded random generator (all randomness in nib flows from the scene's seed).
@@ -139,7 +141,7 @@ impl Particles {
             if lines > 0 { hits as f64 / lines as f64 / 2.0 * 4.0 * std::f64::consts::PI * big_r * big_r } else { 0.0 };
         let n = pos.len().max(1) as f64;
         let radius = 2.0 * (area / (std::f64::consts::PI * n)).sqrt();
-        let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap };
+        let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap, prev: vec![] };
         for _ in 0..cfg.init_steps {
             p.relax(s, cam, cfg);
         }
@@ -191,7 +193,7 @@ impl Particles {
                 s.project(x + step, 1e-12 * r, 2, r).0
             })
             .collect();
-        self.pos = new;
+        self.prev = std::mem::replace(&mut self.pos, new);
     }
 
     fn density_factors(&self, s: &Surface, cam: &Camera, mode: Density) -> Vec<f64> {

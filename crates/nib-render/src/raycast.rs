@@ -1,9 +1,12 @@
 //! Ray marching against a [`Surface`]: first hits, all crossings, and occlusion tests.
 //!
-//! Fields here have no Lipschitz bound in general (BlobTree sums), so rays are sampled at a
-//! fixed step, eight samples per batch call, and sign changes are refined by bisection. A
-//! solid thinner than the step along the ray can be missed; the step is a documented
-//! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal.
+//! Where a field bounds its gradient over a box (BlobTree and SDF trees do, see
+//! [`nib_field::Field::lipschitz`]) rays stride by `|φ|/L` through empty space, which cannot
+//! step over the surface (sphere tracing generalised to any Lipschitz field); near the surface,
+//! and for fields without a useful bound, rays are sampled at a fixed step, eight samples per
+//! batch call. A solid thinner than that step can be missed there; the step is a documented
+//! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal. Sign changes
+//! are refined by bisection.
 
 use glam::DVec3;
 use nib_field::{Aabb, Surface, LANES};
@@ -31,8 +34,18 @@ pub fn clip(b: &Aabb, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<(f64
     (a < c).then_some((a, c))
 }
 
-/// Walks the ray in batches; calls `on(t_prev, phi_prev, t, phi)` for each sample pair and
-/// stops when it returns `true`. Returns whether it stopped early.
+/// Segments per ray for the Lipschitz bounds (each segment gets its own, tighter bound).
+const SEGMENTS: usize = 16;
+/// Cap on adaptive steps per ray; past it the rest of the ray is sampled at the fixed step.
+const MAX_ADAPTIVE: usize = 4_000;
+
+/// Walks the ray from `t0` to `t1`; calls `on(t_prev, phi_prev, t, phi)` for each pair of
+/// consecutive samples and stops when it returns `true`. Returns whether it stopped early.
+///
+/// Where the field bounds its gradient ([`nib_field::Field::lipschitz`]) the walk strides
+/// `|φ|/L`, which cannot step over the surface, for as long as that is longer than the fixed
+/// step; near the surface (or where the bound is loose) it samples at the fixed `step`, eight
+/// samples per batch call.
 fn walk(
     s: &Surface,
     o: DVec3,
@@ -42,10 +55,68 @@ fn walk(
     step: f64,
     mut on: impl FnMut(f64, f64, f64, f64) -> bool,
 ) -> bool {
+    let h_min = step;
+    let seg = (t1 - t0) / SEGMENTS as f64;
+    let mut t = t0;
+    let mut f = s.phi(o + d * t0);
+    let mut adaptive = 0usize;
+    for k in 0..SEGMENTS {
+        let end = if k + 1 == SEGMENTS { t1 } else { t0 + seg * (k + 1) as f64 };
+        let l = s.lipschitz(&Aabb::of_points([o + d * t, o + d * end]));
+        if l == 0.0 {
+            // The field is constant along this segment: no crossing inside it.
+            let fe = s.phi(o + d * end);
+            if on(t, f, end, fe) {
+                return true;
+            }
+            (t, f) = (end, fe);
+        } else if l.is_finite() && adaptive < MAX_ADAPTIVE && f.abs() / l > 2.0 * step {
+            // Stride while the bound allows steps longer than the fixed one; once it does not
+            // (near the surface, or a loose bound), the batched fixed steps are cheaper.
+            let mut short = 0;
+            while t < end {
+                let h = f.abs() / l;
+                short = if h < step { short + 1 } else { 0 };
+                if short > 3 {
+                    break;
+                }
+                let tn = (t + h.max(h_min)).min(end);
+                let fe = s.phi(o + d * tn);
+                if on(t, f, tn, fe) {
+                    return true;
+                }
+                (t, f) = (tn, fe);
+                adaptive += 1;
+                if adaptive >= MAX_ADAPTIVE {
+                    break;
+                }
+            }
+        }
+        if t < end {
+            match walk_fixed(s, o, d, t, f, end, step, &mut on) {
+                Ok(()) => (t, f) = (end, s.phi(o + d * end)),
+                Err(()) => return true,
+            }
+        }
+    }
+    false
+}
+
+/// Fixed-step sampling of `[t0, t1]` in batches of eight; `Err` when `on` stopped the walk.
+#[allow(clippy::too_many_arguments)]
+fn walk_fixed(
+    s: &Surface,
+    o: DVec3,
+    d: DVec3,
+    t0: f64,
+    f0: f64,
+    t1: f64,
+    step: f64,
+    on: &mut impl FnMut(f64, f64, f64, f64) -> bool,
+) -> Result<(), ()> {
     let n = (((t1 - t0) / step).ceil() as usize).clamp(1, 1_000_000);
     let dt = (t1 - t0) / n as f64;
-    let mut prev_t = t0;
-    let mut prev = s.phi(o + d * t0);
+    let (mut prev_t, mut prev) = (t0, f0);
     let (mut xs, mut ys, mut zs, mut out) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
     let mut i = 1;
     while i <= n {
@@ -60,14 +131,14 @@ fn walk(
         for (l, &v) in out[..m].iter().enumerate() {
             let t = t0 + dt * (i + l) as f64;
             if on(prev_t, prev, t, v) {
-                return true;
+                return Err(());
             }
             prev_t = t;
             prev = v;
         }
         i += m;
     }
-    false
+    Ok(())
 }
 
 /// Bisect a sign change of `φ` on `[a, b]` along the ray.

@@ -6,10 +6,13 @@
 //! between them ([`crate::silhouette::depth_jump`]); each such pair gives one
 //! reference point at the midpoint, within ¼ pixel of the true contour at 2×.
 //!
-//! The metric resamples the drawing's visible silhouette strokes every 0.25 px and reports
-//! - recall: the fraction of reference points with drawn ink within `tol_px`;
-//! - precision: the fraction of drawn visible length within `tol_px` of a reference point;
-//! - hidden ink: the fraction of drawn visible length that the reference says is hidden (the
+//! The metric resamples the drawing's visible strokes every 0.25 px and reports
+//! - recall: the fraction of reference points with drawn silhouette or feature ink within
+//!   `tol_px` (occluding CSG creases are drawn as feature lines);
+//! - precision: the fraction of drawn visible silhouette length within `tol_px` of a reference
+//!   point (interior creases are rightly drawn where no contour is, so features are left out);
+//! - hidden ink: the fraction of drawn visible silhouette length that the reference says is
+//!   hidden (the
 //!   surface is nearer than the ink by more than 1 % of the model size at the ink's pixel and
 //!   all its neighbours).
 
@@ -101,6 +104,15 @@ pub struct EvalReport {
     pub hidden_px: f64,
     /// Distance tolerance, pixels.
     pub tol_px: f64,
+    /// Reference contour points with no drawn ink near them (for diff images).
+    #[serde(skip)]
+    pub missed: Vec<DVec2>,
+    /// Drawn silhouette samples far from any reference contour.
+    #[serde(skip)]
+    pub stray: Vec<DVec2>,
+    /// Drawn silhouette samples the reference says are hidden.
+    #[serde(skip)]
+    pub hidden: Vec<DVec2>,
 }
 
 struct Hash2 {
@@ -134,9 +146,9 @@ impl Hash2 {
 
 /// Resample the visible segments of the drawing's silhouette strokes every `spacing` pixels:
 /// (image point, world point, segment length share).
-fn visible_samples(d: &Drawing, spacing: f64) -> Vec<(DVec2, DVec3, f64)> {
+fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(DVec2, DVec3, f64)> {
     let mut out = vec![];
-    for s in d.of_class(StrokeClass::Silhouette) {
+    for s in d.strokes.iter().filter(|s| classes.contains(&s.class())) {
         let n = s.points.len();
         let segs = if s.closed { n } else { n.saturating_sub(1) };
         for i in 0..segs {
@@ -162,15 +174,22 @@ fn visible_samples(d: &Drawing, spacing: f64) -> Vec<(DVec2, DVec3, f64)> {
 /// Score a drawing's visible silhouettes against the reference.
 pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     let cam = d.camera.unwrap_or_default();
-    let samples = visible_samples(d, 0.25);
-    let pts: Vec<DVec2> = samples.iter().map(|s| s.0).collect();
-    let drawn = Hash2::new(&pts, 1.0);
+    // Recall counts every outline stroke (an occluding CSG crease is drawn as a feature line);
+    // precision and hidden ink are measured on the silhouettes, since interior creases are
+    // rightly drawn where the reference has no contour.
+    let outline: Vec<DVec2> =
+        visible_samples(d, 0.25, &[StrokeClass::Silhouette, StrokeClass::Feature]).into_iter().map(|s| s.0).collect();
+    let samples = visible_samples(d, 0.25, &[StrokeClass::Silhouette]);
+    let drawn = Hash2::new(&outline, 1.0);
     let refs = Hash2::new(&r.contours, 1.0);
-    let covered = r.contours.par_iter().filter(|&&p| drawn.any_within(p, tol_px)).count();
-    let near: f64 = samples.par_iter().filter(|s| refs.any_within(s.0, tol_px)).map(|s| s.2).sum();
+    let missed: Vec<DVec2> = r.contours.par_iter().copied().filter(|&p| !drawn.any_within(p, tol_px)).collect();
+    let covered = r.contours.len() - missed.len();
+    let near_flags: Vec<bool> = samples.par_iter().map(|s| refs.any_within(s.0, tol_px)).collect();
+    let near: f64 = samples.iter().zip(&near_flags).filter(|(_, &f)| f).map(|(s, _)| s.2).sum();
+    let stray: Vec<DVec2> = samples.iter().zip(&near_flags).filter(|(_, &f)| !f).map(|(s, _)| s.0).collect();
     let total: f64 = samples.iter().map(|s| s.2).sum();
     let tol_depth = 0.01 * r.size;
-    let hidden: f64 = samples
+    let hidden_samples: Vec<&(DVec2, DVec3, f64)> = samples
         .par_iter()
         .filter(|(p, x, _)| {
             let depth = cam.project(*x).depth;
@@ -186,8 +205,8 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
                 })
             })
         })
-        .map(|s| s.2)
-        .sum();
+        .collect();
+    let hidden: f64 = hidden_samples.iter().map(|s| s.2).sum();
     EvalReport {
         recall: if r.contours.is_empty() { 1.0 } else { covered as f64 / r.contours.len() as f64 },
         precision: if total > 0.0 { (near / total).min(1.0) } else { 1.0 },
@@ -196,5 +215,8 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         drawn_px: total,
         hidden_px: hidden.max(0.0),
         tol_px,
+        hidden: hidden_samples.iter().map(|s| s.0).collect(),
+        missed,
+        stray,
     }
 }

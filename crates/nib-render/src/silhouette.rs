@@ -24,6 +24,7 @@
 //! - Every walk has a point cap ([`SilhouetteConfig::max_points`]); hitting it is reported.
 
 use crate::camera::Camera;
+use crate::feature_lines::Straddle;
 use crate::raycast::{first_hit, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -47,8 +48,6 @@ pub struct SilhouetteConfig {
     pub link_px: f64,
     /// Spacing of the fallback seed grid in pixels (0 disables the fallback).
     pub fallback_px: f64,
-    /// Normal change between consecutive points (degrees) taken as a CSG junction.
-    pub junction_deg: f64,
     /// Retries with a smaller step for chains whose corrector failed.
     pub retries: usize,
 }
@@ -63,7 +62,6 @@ impl Default for SilhouetteConfig {
             max_points: 200_000,
             link_px: 3.0,
             fallback_px: 4.0,
-            junction_deg: 25.0,
             retries: 2,
         }
     }
@@ -132,6 +130,7 @@ pub struct SilhouetteStats {
 /// Context for tracing in one view.
 pub struct Tracer<'a> {
     s: &'a Surface<'a>,
+    straddle: &'a Straddle<'a>,
     cam: &'a Camera,
     cfg: &'a SilhouetteConfig,
     diag: f64,
@@ -144,12 +143,28 @@ pub struct Tracer<'a> {
 
 impl<'a> Tracer<'a> {
     /// A tracer for one view.
-    pub fn new(s: &'a Surface<'a>, cam: &'a Camera, cfg: &'a SilhouetteConfig) -> Tracer<'a> {
+    pub fn new(
+        s: &'a Surface<'a>,
+        straddle: &'a Straddle<'a>,
+        cam: &'a Camera,
+        cfg: &'a SilhouetteConfig,
+    ) -> Tracer<'a> {
         let b = s.bounds();
         let diag = b.diagonal();
         let max_step = cfg.max_step_frac * diag;
         let nominal = (cfg.step_px * cam.world_per_px(b.center())).min(max_step);
-        Tracer { s, cam, cfg, diag, tol: 1e-11 * diag, max_step, nominal, grid: HashMap::new(), chains: vec![] }
+        Tracer {
+            s,
+            straddle,
+            cam,
+            cfg,
+            diag,
+            tol: 1e-11 * diag,
+            max_step,
+            nominal,
+            grid: HashMap::new(),
+            chains: vec![],
+        }
     }
 
     fn step_at(&self, x: DVec3) -> f64 {
@@ -257,7 +272,6 @@ impl<'a> Tracer<'a> {
         let mut pts = vec![];
         let mut x = x0;
         let mut prev_t: Option<DVec3> = None;
-        let cos_junction = self.cfg.junction_deg.to_radians().cos();
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let mut travelled = 0.0;
         for _ in 0..self.cfg.max_points {
@@ -298,10 +312,14 @@ impl<'a> Tracer<'a> {
             if !bounds.contains(y) {
                 return (pts, End::Bounds);
             }
-            if let Some(ny) = self.s.local(y).normal() {
-                if ny.dot(n) < cos_junction {
-                    return (pts, End::Junction);
+            if self.straddle.straddles(x, y) {
+                // The silhouette of one piece ends at the crease: finish exactly on it so the
+                // chain meets the feature line there.
+                let (a, b) = self.straddle.tighten(x, y, 1e-6 * self.diag, 40);
+                if let Some(c) = self.straddle.crease_point(a, b).filter(|c| (*c - x).length() < 2.0 * s) {
+                    pts.push(c);
                 }
+                return (pts, End::Junction);
             }
             let step = (y - x).length();
             travelled += step;
@@ -572,13 +590,14 @@ fn bisect_transition(
 /// Trace all silhouettes of one view.
 pub fn trace_silhouettes(
     s: &Surface,
+    straddle: &Straddle,
     cam: &Camera,
     cfg: &SilhouetteConfig,
     march: &MarchConfig,
     particles: &[DVec3],
 ) -> (Vec<Chain>, SilhouetteStats) {
     let mut stats = SilhouetteStats::default();
-    let mut tr = Tracer::new(s, cam, cfg);
+    let mut tr = Tracer::new(s, straddle, cam, cfg);
     // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
     let cands: Vec<DVec3> = particles
         .iter()

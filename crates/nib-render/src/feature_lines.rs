@@ -1,0 +1,430 @@
+//! Feature lines at CSG junctions and abrupt blends: the dual tracking algorithm ([F05] §6,
+//! Eqs. 17–19).
+//!
+//! A *straddling* test `t(a, b)` says whether two surface points lie on different smooth
+//! pieces: by tree traversal (the CSG branch that wins differs, [`nib_field::Field::region`]) or
+//! as a black box (the angle between the normals exceeds a threshold). Start pairs come from
+//! particles that straddle before/after a relaxation step (the paper's seeds) and, for
+//! completeness, from neighbouring particles that straddle.
+//!
+//! Each pair is tightened by the Shrinkwrap-like bisection of §6.1 (midpoint, project, keep the
+//! side it belongs to) until the two points are `δ` from the crease. Tracking then keeps one
+//! point on each side:
+//! - direction `D = ∇φ(x_left) × ∇φ(x_right)` (Eq. 17), oriented along the walk;
+//! - the feature point `x_f` is where the two sides' tangent planes meet nearest the pair's
+//!   midpoint (error `O(κδ²)`, ~1e-8 of the model size with the default δ);
+//! - both side points are re-placed half a step from `x_f + s·D` along their own surface,
+//!   perpendicular to D — this is the straddle corrector W (Eq. 18) together with the racetrack
+//!   fix (both points stay in the plane through `x_f` perpendicular to D), projected back onto the
+//!   surface as in Eq. 19 — then tightened by bisection to `δ` from the crease;
+//! - crossing fix: if a side point lands on the wrong piece, the step is halved and retried.
+//!
+//! Traced feature points go into a fine grid so no crease is traced twice; chains close into
+//! loops or end where the crease ends (a triple junction or a crease that fades out).
+
+use crate::camera::Camera;
+use crate::silhouette::{Chain, End, Seeding};
+use glam::DVec3;
+use nib_field::Surface;
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// How straddling is decided.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum StraddleMode {
+    /// The CSG branch that wins differs (exact for model trees; falls back to the angle test
+    /// for fields that report no regions).
+    #[default]
+    Tree,
+    /// The angle between the normals exceeds [`FeatureConfig::angle_deg`].
+    BlackBox,
+}
+
+/// Feature-line settings.
+#[derive(Clone, Copy, Debug)]
+pub struct FeatureConfig {
+    /// Trace feature lines at all.
+    pub enabled: bool,
+    /// Straddle test.
+    pub mode: StraddleMode,
+    /// Normal angle (degrees) for the black-box test.
+    pub angle_deg: f64,
+    /// Target step along the line, pixels.
+    pub step_px: f64,
+    /// Largest 3D step as a fraction of the model diagonal.
+    pub max_step_frac: f64,
+    /// Distance δ of the side points from the crease, as a fraction of the model diagonal.
+    pub side_frac: f64,
+    /// Point cap per chain.
+    pub max_points: usize,
+}
+
+impl Default for FeatureConfig {
+    fn default() -> Self {
+        FeatureConfig {
+            enabled: true,
+            mode: StraddleMode::Tree,
+            angle_deg: 30.0,
+            step_px: 2.0,
+            max_step_frac: 0.01,
+            side_frac: 2e-4,
+            max_points: 200_000,
+        }
+    }
+}
+
+/// Counts reported per frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize)]
+pub struct FeatureStats {
+    /// Straddling pairs from particle positions before/after the last relaxation step.
+    pub step_pairs: usize,
+    /// Straddling pairs of neighbouring particles.
+    pub neighbour_pairs: usize,
+    /// Chains started from before/after pairs.
+    pub step_chains: usize,
+    /// Chains started from neighbour pairs.
+    pub neighbour_chains: usize,
+    /// Walks that lost the crease (ended open).
+    pub lost: usize,
+    /// Walks that hit the point cap.
+    pub capped: usize,
+}
+
+/// The surface point on the line `p + t·dir`, `|t| ≤ range`, nearest to `p`: a sign change of
+/// `φ` found by sampling outwards from `t = 0`, then bisected. Unlike Newton's method this never
+/// ping-pongs between the two pieces of a sharp crease, whose gradients disagree.
+pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
+    let f0 = s.phi(p);
+    if f0 == 0.0 {
+        return Some(p);
+    }
+    let n = 16;
+    let mut prev = (0.0, f0, 0.0, f0);
+    for k in 1..=n {
+        let t = range * k as f64 / n as f64;
+        let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
+        for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.2, prev.3, -t, fm)] {
+            if (f0 < 0.0) != (f1 < 0.0) {
+                let (mut a, mut b, mut fa) = (t0, t1, f0);
+                for _ in 0..48 {
+                    let m = 0.5 * (a + b);
+                    let fm = s.phi(p + dir * m);
+                    if (fm < 0.0) == (fa < 0.0) {
+                        a = m;
+                        fa = fm;
+                    } else {
+                        b = m;
+                    }
+                }
+                return Some(p + dir * (0.5 * (a + b)));
+            }
+        }
+        prev = (t, fp, t, fm);
+    }
+    None
+}
+
+/// The straddling function `t(a, b)` of [F05] §6.
+#[derive(Clone, Copy)]
+pub struct Straddle<'a> {
+    s: &'a Surface<'a>,
+    tree: bool,
+    cos_thr: f64,
+}
+
+impl<'a> Straddle<'a> {
+    /// A straddle test on a surface.
+    pub fn new(s: &'a Surface<'a>, mode: StraddleMode, angle_deg: f64) -> Straddle<'a> {
+        let b = s.bounds();
+        // Tree mode needs a field that reports regions; probe it once.
+        let tree = mode == StraddleMode::Tree && {
+            let c = b.center();
+            let h = 0.25 * b.size();
+            [c, c + h, c - h, c + DVec3::new(h.x, -h.y, h.z), c + DVec3::new(-h.x, h.y, -h.z)]
+                .iter()
+                .any(|&p| s.region(p) != 0)
+        };
+        Straddle { s, tree, cos_thr: angle_deg.to_radians().cos() }
+    }
+
+    fn normal(&self, x: DVec3) -> DVec3 {
+        self.s.local(x).normal().unwrap_or(DVec3::ZERO)
+    }
+
+    /// True when `a` and `b` lie on different smooth pieces.
+    pub fn straddles(&self, a: DVec3, b: DVec3) -> bool {
+        if self.tree {
+            self.s.region(a) != self.s.region(b)
+        } else {
+            self.normal(a).dot(self.normal(b)) < self.cos_thr
+        }
+    }
+
+    /// True when `m` is on the same piece as `a` (rather than `b`).
+    pub fn on_side_of(&self, m: DVec3, a: DVec3, b: DVec3) -> bool {
+        if self.tree {
+            let r = self.s.region(m);
+            r == self.s.region(a) || r != self.s.region(b)
+        } else {
+            let n = self.normal(m);
+            n.dot(self.normal(a)) >= n.dot(self.normal(b))
+        }
+    }
+
+    /// Shrinkwrap-like bisection ([F05] §6.1): tighten a straddling pair `(a, b)` until the
+    /// points are closer than `tol`, keeping each on its own piece. Returns the tightened pair.
+    pub fn tighten(&self, mut a: DVec3, mut b: DVec3, tol: f64, iters: usize) -> (DVec3, DVec3) {
+        let (a0, b0) = (a, b);
+        let diag = self.s.bounds().diagonal();
+        for _ in 0..iters {
+            if (a - b).length() < tol {
+                break;
+            }
+            let l = (a - b).length();
+            let n = (self.normal(a) + self.normal(b)).normalize_or(self.normal(a));
+            let Some(m) = project_along(self.s, 0.5 * (a + b), n, 2.0 * l + 1e-9 * diag) else { break };
+            if self.on_side_of(m, a0, b0) {
+                a = m;
+            } else {
+                b = m;
+            }
+        }
+        (a, b)
+    }
+
+    /// The crease point nearest the pair's midpoint: where the tangent planes at `a` and `b`
+    /// meet. `None` when the planes are (nearly) parallel.
+    pub fn crease_point(&self, a: DVec3, b: DVec3) -> Option<DVec3> {
+        let (la, lb) = (self.s.local(a), self.s.local(b));
+        let (ga, gb) = (la.grad, lb.grad);
+        let m = 0.5 * (a + b);
+        let (a11, a12, a22) = (ga.dot(ga), ga.dot(gb), gb.dot(gb));
+        let det = a11 * a22 - a12 * a12;
+        if !(det > 1e-6 * a11 * a22) {
+            return None;
+        }
+        let r1 = -la.phi - ga.dot(m - a);
+        let r2 = -lb.phi - gb.dot(m - b);
+        let l1 = (r1 * a22 - r2 * a12) / det;
+        let l2 = (r2 * a11 - r1 * a12) / det;
+        Some(m + ga * l1 + gb * l2)
+    }
+}
+
+struct Tracker<'a> {
+    s: &'a Surface<'a>,
+    cam: &'a Camera,
+    st: Straddle<'a>,
+    cfg: &'a FeatureConfig,
+    diag: f64,
+    delta: f64,
+    nominal: f64,
+    grid: HashMap<(i64, i64, i64), Vec<DVec3>>,
+}
+
+impl Tracker<'_> {
+    fn step_at(&self, x: DVec3) -> f64 {
+        (self.cfg.step_px * self.cam.world_per_px(x)).clamp(1e-6 * self.diag, self.cfg.max_step_frac * self.diag)
+    }
+    fn key(&self, x: DVec3) -> (i64, i64, i64) {
+        let q = (x / (2.0 * self.nominal)).floor();
+        (q.x as i64, q.y as i64, q.z as i64)
+    }
+    fn near(&self, x: DVec3, r: f64) -> bool {
+        let (kx, ky, kz) = self.key(x);
+        let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
+                        if v.iter().any(|p| (*p - x).length() < r) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+    fn insert_all(&mut self, pts: &[DVec3]) {
+        for &p in pts {
+            let k = self.key(p);
+            self.grid.entry(k).or_default().push(p);
+        }
+    }
+
+    /// Re-place a side point: `δ` from `xf` along its own surface, perpendicular to `d`,
+    /// on the side of `old`.
+    fn side_point(&self, xf: DVec3, d: DVec3, old: DVec3, dist: f64) -> DVec3 {
+        let n = self.s.local(old).normal().unwrap_or(DVec3::Z);
+        let mut u = n.cross(d).normalize_or_zero();
+        if u.dot(old - xf) < 0.0 {
+            u = -u;
+        }
+        let p = xf + u * dist;
+        project_along(self.s, p, n, 2.0 * dist).unwrap_or(p)
+    }
+
+    /// Walk along the crease from the tightened pair in direction sign `dir`.
+    fn walk(
+        &self,
+        mut a: DVec3,
+        mut b: DVec3,
+        xf0: DVec3,
+        dir: f64,
+        start: DVec3,
+        stats: &mut FeatureStats,
+    ) -> (Vec<DVec3>, End) {
+        let mut pts = vec![];
+        let mut xf = xf0;
+        let mut prev_d: Option<DVec3> = None;
+        let mut travelled = 0.0;
+        let bounds = self.s.bounds().expand(0.01 * self.diag);
+        for _ in 0..self.cfg.max_points {
+            let (ga, gb) = (self.s.local(a).grad, self.s.local(b).grad);
+            let mut d = ga.cross(gb).normalize_or_zero();
+            if d == DVec3::ZERO {
+                return (pts, End::Stuck);
+            }
+            d *= match prev_d {
+                Some(p) if d.dot(p) < 0.0 => -1.0,
+                Some(_) => 1.0,
+                None => dir,
+            };
+            let mut s = self.step_at(xf);
+            let mut next = None;
+            for _ in 0..6 {
+                // Side points half a step from the predicted crease point (robust against the
+                // predictor's error), checked, then tightened to δ for an accurate crease point.
+                let target = xf + d * s;
+                let wide = (0.5 * s).max(2.0 * self.delta);
+                let a2 = self.side_point(target, d, a, wide);
+                let b2 = self.side_point(target, d, b, wide);
+                if self.st.straddles(a2, b2) && self.st.on_side_of(a2, a, b) && !self.st.on_side_of(b2, a, b) {
+                    let (a3, b3) = self.st.tighten(a2, b2, 2.0 * self.delta, 24);
+                    if let Some(x2) = self.st.crease_point(a3, b3) {
+                        let chord = x2 - xf;
+                        if chord.dot(d) > 0.25 * s && chord.length() < 2.0 * s {
+                            next = Some((a3, b3, x2));
+                            break;
+                        }
+                    }
+                }
+                s *= 0.5;
+            }
+            let Some((a2, b2, x2)) = next else {
+                stats.lost += 1;
+                return (pts, End::Stuck);
+            };
+            if !bounds.contains(x2) {
+                return (pts, End::Bounds);
+            }
+            let step = (x2 - xf).length();
+            travelled += step;
+            let to_start = start - x2;
+            if travelled > 4.0 * step && to_start.length() < 1.5 * step && to_start.dot(x2 - xf) > 0.0 {
+                return (pts, End::Loop);
+            }
+            if self.near(x2, 0.75 * step) {
+                return (pts, End::Joined);
+            }
+            prev_d = Some(d);
+            pts.push(x2);
+            (a, b, xf) = (a2, b2, x2);
+        }
+        stats.capped += 1;
+        (pts, End::Cap)
+    }
+
+    fn trace_pair(&mut self, p: DVec3, q: DVec3, seeding: Seeding, stats: &mut FeatureStats) -> Option<Chain> {
+        if self.near(0.5 * (p + q), 2.0 * self.step_at(p)) {
+            return None;
+        }
+        let (a, b) = self.st.tighten(p, q, 2.0 * self.delta, 60);
+        if (a - b).length() > 4.0 * self.delta {
+            return None;
+        }
+        let xf = self.st.crease_point(a, b)?;
+        if self.near(xf, 2.0 * self.step_at(xf)) {
+            return None;
+        }
+        let (fwd, end_f) = self.walk(a, b, xf, 1.0, xf, stats);
+        let mut chain = Chain { points: vec![xf], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
+        chain.points.extend(fwd);
+        chain.ends[1] = end_f;
+        if !chain.closed {
+            let last = *chain.points.last().unwrap();
+            let (bwd, end_b) = self.walk(a, b, xf, -1.0, last, stats);
+            let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
+            pts.append(&mut chain.points);
+            chain.points = pts;
+            chain.ends[0] = end_b;
+            chain.closed = end_b == End::Loop;
+        }
+        self.insert_all(&chain.points);
+        Some(chain)
+    }
+}
+
+/// Trace all feature lines. `prev` holds the particle positions before the last relaxation
+/// step (same indices as `particles`), if there was one.
+pub fn trace_features(
+    s: &Surface,
+    cam: &Camera,
+    cfg: &FeatureConfig,
+    particles: &[DVec3],
+    prev: Option<&[DVec3]>,
+    radius: f64,
+) -> (Vec<Chain>, FeatureStats) {
+    let mut stats = FeatureStats::default();
+    if !cfg.enabled || particles.is_empty() {
+        return (vec![], stats);
+    }
+    let st = Straddle::new(s, cfg.mode, cfg.angle_deg);
+    let diag = s.bounds().diagonal();
+    let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
+    let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: HashMap::new() };
+    // Before/after pairs (the paper's seeds).
+    let step_pairs: Vec<(DVec3, DVec3)> = match prev {
+        Some(prev) if prev.len() == particles.len() => (0..particles.len())
+            .into_par_iter()
+            .filter(|&i| (prev[i] - particles[i]).length() > 0.0 && st.straddles(prev[i], particles[i]))
+            .map(|i| (prev[i], particles[i]))
+            .collect(),
+        _ => vec![],
+    };
+    stats.step_pairs = step_pairs.len();
+    // Neighbour pairs (completeness): each particle with its nearest straddling neighbour.
+    let grid = crate::particles::Grid::new(particles, radius);
+    let neighbour_pairs: Vec<(DVec3, DVec3)> = (0..particles.len())
+        .into_par_iter()
+        .filter_map(|i| {
+            let x = particles[i];
+            let mut best: Option<(usize, f64)> = None;
+            grid.for_neighbours(x, |j| {
+                if j > i {
+                    let d = (particles[j] - x).length();
+                    if d < radius && best.is_none_or(|(_, bd)| d < bd) && st.straddles(x, particles[j]) {
+                        best = Some((j, d));
+                    }
+                }
+            });
+            best.map(|(j, _)| (x, particles[j]))
+        })
+        .collect();
+    stats.neighbour_pairs = neighbour_pairs.len();
+    let mut chains = vec![];
+    for (p, q) in step_pairs {
+        if let Some(c) = tr.trace_pair(p, q, Seeding::Particle, &mut stats) {
+            stats.step_chains += 1;
+            chains.push(c);
+        }
+    }
+    for (p, q) in neighbour_pairs {
+        if let Some(c) = tr.trace_pair(p, q, Seeding::Fallback, &mut stats) {
+            stats.neighbour_chains += 1;
+            chains.push(c);
+        }
+    }
+    (chains, stats)
+}

@@ -1,0 +1,105 @@
+//! Known answers for feature lines ([F05] §6): CSG junctions of analytic shapes.
+
+use glam::DVec3;
+use nib_field::model::*;
+use nib_field::{Field, Surface};
+use nib_render::feature_lines::{trace_features, FeatureConfig, StraddleMode};
+use nib_render::particles::{ParticleConfig, Particles};
+use nib_render::raycast::MarchConfig;
+use nib_render::{Camera, Projection};
+
+fn cam() -> Camera {
+    Camera {
+        eye: DVec3::new(0.5, 2.0, 4.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 35.0 },
+        width: 500,
+        height: 400,
+    }
+}
+
+fn sphere(c: DVec3, r: f64) -> Node {
+    Node::Sdf(SdfPrim::Sphere { center: c, radius: r })
+}
+
+/// Trace the features of `m`; return the chains.
+fn features(m: &Model, mode: StraddleMode) -> Vec<nib_render::silhouette::Chain> {
+    let s = Surface::new(m);
+    let c = cam();
+    let march = MarchConfig::for_bounds(&m.bounds());
+    let p = Particles::init(&s, &c, &ParticleConfig { count: 2000, ..Default::default() }, &march, 5);
+    let cfg = FeatureConfig { mode, ..Default::default() };
+    trace_features(&s, &c, &cfg, &p.pos, Some(&p.prev), p.radius).0
+}
+
+/// Two spheres (centres ±0.5 on x, radii 1 and 0.8) meet in the circle x = 0.18, ρ = 0.7332.
+fn check_circle(chains: &[nib_render::silhouette::Chain], what: &str) {
+    let (x0, rho) = (0.18, (1.0f64 - 0.68 * 0.68).sqrt());
+    let size = 2.0 * 1.8; // model extent, for the tolerance
+    let mut covered = vec![false; 720];
+    for c in chains {
+        for p in &c.points {
+            assert!((p.x - x0).abs() < 1e-4 * size, "{what}: x {} vs {x0}", p.x);
+            let r = (p.y * p.y + p.z * p.z).sqrt();
+            assert!((r - rho).abs() < 1e-4 * size, "{what}: radius {r} vs {rho}");
+        }
+        for w in c.points.windows(2) {
+            let a0 = w[0].z.atan2(w[0].y);
+            let a1 = w[1].z.atan2(w[1].y);
+            let mut da = a1 - a0;
+            if da > std::f64::consts::PI {
+                da -= std::f64::consts::TAU;
+            }
+            if da < -std::f64::consts::PI {
+                da += std::f64::consts::TAU;
+            }
+            let n = 8;
+            for k in 0..=n {
+                let a = a0 + da * k as f64 / n as f64;
+                let bin = ((a.rem_euclid(std::f64::consts::TAU)) / std::f64::consts::TAU * 720.0) as usize % 720;
+                covered[bin] = true;
+            }
+        }
+    }
+    let frac = covered.iter().filter(|&&c| c).count() as f64 / 720.0;
+    assert!(frac >= 0.98, "{what}: {:.1} % of the junction circle traced in {} chains", 100.0 * frac, chains.len());
+}
+
+#[test]
+fn union_and_intersection_of_two_spheres_meet_in_the_known_circle() {
+    for (name, op) in [("union", Op::Union), ("intersection", Op::Intersection)] {
+        for mode in [StraddleMode::Tree, StraddleMode::BlackBox] {
+            let n = Node::op(
+                op,
+                vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
+                Family::Sdf,
+            );
+            let m = Model::new(n, Family::Sdf, None);
+            check_circle(&features(&m, mode), &format!("{name} {mode:?}"));
+        }
+    }
+}
+
+#[test]
+fn cylinder_minus_box_has_all_its_edge_loops() {
+    // A cylinder (radius 0.6, half height 0.8, axis y) with a box notch cut from its top: the
+    // crease set is the bottom rim, the top rim, and the notch's edges — the rims are circles of
+    // radius 0.6 at y = ±0.8 (the notch removes a part of the top rim).
+    let cyl = Node::Sdf(SdfPrim::Cylinder { center: DVec3::ZERO, radius: 0.6, half_height: 0.8 });
+    let notch =
+        Node::Sdf(SdfPrim::Box { center: DVec3::new(0.6, 0.8, 0.0), half: DVec3::new(0.3, 0.3, 0.3), round: 0.0 });
+    let m = Model::new(Node::op(Op::Difference, vec![cyl, notch], Family::Sdf), Family::Sdf, None);
+    let chains = features(&m, StraddleMode::Tree);
+    let on_bottom = |p: &DVec3| (p.y + 0.8).abs() < 1e-3 && ((p.x * p.x + p.z * p.z).sqrt() - 0.6).abs() < 1e-3;
+    let bottom: Vec<_> = chains.iter().filter(|c| c.points.iter().all(on_bottom)).collect();
+    assert_eq!(bottom.len(), 1, "one bottom rim loop");
+    assert!(bottom[0].closed, "the bottom rim closes");
+    let on_top_rim = |p: &DVec3| (p.y - 0.8).abs() < 1e-3 && ((p.x * p.x + p.z * p.z).sqrt() - 0.6).abs() < 1e-3;
+    assert!(chains.iter().any(|c| c.points.iter().filter(|p| on_top_rim(p)).count() > 20), "top rim found");
+    // The notch's vertical edges inside the cylinder (x = 0.3, z = ±0.3) are found.
+    for z in [0.3, -0.3] {
+        let on_edge = |p: &DVec3| (p.x - 0.3).abs() < 1e-3 && (p.z - z).abs() < 1e-3 && p.y > 0.5 && p.y < 0.8;
+        assert!(chains.iter().any(|c| c.points.iter().filter(|p| on_edge(p)).count() > 5), "notch edge at z = {z}");
+    }
+}
