@@ -1,8 +1,8 @@
 // Peanut — [F05] Table 1, 3 nodes: two point primitives in a summation blend.
 // Wyvill falloff (1 - d²/R²)³ with R = 1.1; the iso-surface f = 0.5 joins the two lobes
 // with a smooth waist.
-let lobe = |x| point([x, 0.0, 0.0], 1.1);
-let model = blend([lobe.call(-0.42), lobe.call(0.42)]);
+let lobe = |x| point([x, 0.0, 0.0], 1.0);
+let model = blend([lobe.call(-0.5), lobe.call(0.5)]);
 
 scene(#{
     model: model,

@@ -18,6 +18,7 @@
 pub mod camera;
 pub mod drawing;
 pub mod feature_lines;
+pub mod interior;
 pub mod particles;
 pub mod raycast;
 pub mod reference;
@@ -32,6 +33,7 @@ use glam::DVec3;
 use nib_field::{Field, Surface};
 use particles::{ParticleConfig, Particles};
 use raycast::MarchConfig;
+use rayon::prelude::*;
 use serde::Serialize;
 use silhouette::{SilhouetteConfig, SilhouetteStats};
 use std::sync::Arc;
@@ -57,6 +59,8 @@ pub struct RenderConfig {
     pub silhouette: SilhouetteConfig,
     /// Feature lines ([F05] §6).
     pub features: feature_lines::FeatureConfig,
+    /// Interior marks ([F05] §7).
+    pub interior: interior::InteriorConfig,
     /// Ray-cast hidden lines ([F05] §9.2).
     pub visibility: VisibilityConfig,
     /// Silhouette stroke style ([F05] §8).
@@ -115,6 +119,10 @@ pub struct FrameStats {
     pub feature_chains: usize,
     /// Feature-line counts per seeding.
     pub features: feature_lines::FeatureStats,
+    /// Interior marks drawn.
+    pub interior_marks: usize,
+    /// Rays cast for particle visibility (one per grid cell plus disputed cells).
+    pub particle_rays: usize,
 }
 
 /// Seconds per pipeline stage.
@@ -126,6 +134,8 @@ pub struct StageTimes {
     pub silhouettes: f64,
     /// Feature-line tracing.
     pub features: f64,
+    /// Interior-mark selection and placement (with particle visibility).
+    pub interior: f64,
     /// Hidden-line removal.
     pub visibility: f64,
     /// Stroke widths and outlines.
@@ -185,6 +195,31 @@ impl Renderer {
         st.seconds.features = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
+        let (dnear, dfar) = depth_range(&s, cam);
+        let marks = if cfg.interior.enabled {
+            let front: Vec<bool> = parts
+                .pos
+                .par_iter()
+                .map(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0))
+                .collect();
+            let (vis, rays) = visibility::particle_visibility(
+                &s,
+                cam,
+                &march,
+                &cfg.visibility,
+                &parts.pos,
+                &front,
+                2.0 * parts.radius,
+            );
+            st.particle_rays = rays;
+            interior::interior_marks(&s, cam, &sc.lights, &cfg.interior, &parts.pos, &vis, dnear, dfar)
+        } else {
+            vec![]
+        };
+        st.interior_marks = marks.len();
+        st.seconds.interior = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
         let classed = chains
             .iter()
             .map(|c| (StrokeClass::Silhouette, c))
@@ -206,12 +241,44 @@ impl Renderer {
         st.seconds.visibility = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let (dnear, dfar) = depth_range(&s, cam);
         for stroke in &mut strokes {
             let weight = width_weights(&s, cam, stroke, &cfg.style, dnear, dfar);
             stylize::set_widths(stroke, &cfg.style, &weight);
             stylize::outline(stroke, &cfg.style);
         }
+        let mark_style = StrokeStyle {
+            width_px: cfg.interior.width_px,
+            min_width_px: cfg.interior.width_px,
+            mode: WidthMode::Constant,
+            taper_px: 0.3 * cfg.interior.length_px,
+            smooth: 0,
+            ..cfg.style
+        };
+        let mut interior_strokes: Vec<Stroke> = marks
+            .iter()
+            .map(|m| {
+                let n = m.points.len();
+                let mut st = Stroke {
+                    class: Some(if n == 1 { StrokeClass::Stipple } else { StrokeClass::Interior }),
+                    points: m.points.iter().map(|&x| cam.project(x).px).collect(),
+                    points3: m.points.clone(),
+                    width: vec![cfg.interior.width_px; n],
+                    visible: vec![true; n],
+                    closed: false,
+                    fills: vec![],
+                };
+                if n == 1 {
+                    st.fills.push(stylize::dot(st.points[0], 0.5 * cfg.interior.width_px));
+                } else {
+                    stylize::set_widths(&mut st, &mark_style, &vec![1.0; n]);
+                    stylize::outline(&mut st, &mark_style);
+                }
+                st
+            })
+            .collect();
+        // Marks under the outlines: draw them first.
+        interior_strokes.append(&mut strokes);
+        let strokes = interior_strokes;
         st.seconds.stylize = t.elapsed().as_secs_f64();
 
         st.particles = parts.pos.len();

@@ -165,6 +165,16 @@ pub fn offset_sides(pts: &[DVec2], w: &[f64], closed: bool, miter_limit: f64) ->
     (left, right)
 }
 
+/// A filled dot (stipple) of radius `r` pixels, as a 12-gon.
+pub fn dot(c: DVec2, r: f64) -> Vec<DVec2> {
+    (0..12)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 12.0;
+            c + DVec2::new(a.cos(), a.sin()) * r
+        })
+        .collect()
+}
+
 /// Filled outlines of the visible runs of a stroke (call after [`set_widths`]).
 pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
     stroke.fills.clear();

@@ -124,3 +124,79 @@ pub fn chain_visibility(
     }
     (out_p, out_v)
 }
+
+/// Visibility of particles by one test ray per grid cell with the 3×3×3 consensus of [F05]
+/// §9.2: a cell whose neighbourhood's test rays all agree takes their answer; otherwise each of
+/// its particles casts its own ray. Particles with `wanted[i] == false` are not tested (false).
+/// Returns the flags and the number of rays cast.
+pub fn particle_visibility(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    cfg: &VisibilityConfig,
+    particles: &[DVec3],
+    wanted: &[bool],
+    cell: f64,
+) -> (Vec<bool>, usize) {
+    use std::collections::HashMap;
+    let key = |p: DVec3| {
+        let q = (p / cell).floor();
+        (q.x as i64, q.y as i64, q.z as i64)
+    };
+    // Cells in order of their first wanted particle (deterministic), with that test particle.
+    let mut cells: HashMap<(i64, i64, i64), usize> = HashMap::new();
+    let mut order = vec![];
+    for (i, &p) in particles.iter().enumerate() {
+        if wanted[i] {
+            let k = key(p);
+            if let std::collections::hash_map::Entry::Vacant(e) = cells.entry(k) {
+                e.insert(order.len());
+                order.push((k, i));
+            }
+        }
+    }
+    let test: Vec<bool> = order.par_iter().map(|&(_, i)| point_visible(s, cam, march, cfg, particles[i])).collect();
+    let mut rays = order.len();
+    let consensus: Vec<Option<bool>> = order
+        .iter()
+        .map(|&((x, y, z), _)| {
+            let mut seen: Option<bool> = None;
+            for dx in -1..=1 {
+                for dy in -1..=1 {
+                    for dz in -1..=1 {
+                        if let Some(&c) = cells.get(&(x + dx, y + dy, z + dz)) {
+                            match seen {
+                                None => seen = Some(test[c]),
+                                Some(v) if v != test[c] => return None,
+                                _ => {}
+                            }
+                        }
+                    }
+                }
+            }
+            seen
+        })
+        .collect();
+    let out: Vec<Option<bool>> = (0..particles.len())
+        .into_par_iter()
+        .map(|i| {
+            if !wanted[i] {
+                return Some(false);
+            }
+            let c = cells[&key(particles[i])];
+            match consensus[c] {
+                Some(v) => Some(v),
+                None if order[c].1 == i => Some(test[c]),
+                None => None,
+            }
+        })
+        .collect();
+    let todo: Vec<usize> = (0..particles.len()).filter(|&i| out[i].is_none()).collect();
+    let extra: Vec<bool> = todo.par_iter().map(|&i| point_visible(s, cam, march, cfg, particles[i])).collect();
+    rays += todo.len();
+    let mut flags: Vec<bool> = out.into_iter().map(|v| v.unwrap_or(false)).collect();
+    for (&i, v) in todo.iter().zip(extra) {
+        flags[i] = v;
+    }
+    (flags, rays)
+}

@@ -161,3 +161,37 @@ fn particles_lie_on_the_surface_and_estimate_the_area() {
         assert!((x.length() - r).abs() < 1e-6 * r);
     }
 }
+
+/// Interior marks sit on front-facing, visible surface points and hug the surface; the same
+/// particles give the same marks every time (the ε blend depends only on the index).
+#[test]
+fn interior_marks_hug_the_surface_and_are_deterministic() {
+    let (m, r) = blob_sphere(1.5);
+    let c = cam(DVec3::new(0.0, 1.0, 4.0), 300, 300);
+    let mut sc = scene(m, c);
+    sc.config.interior = nib_render::interior::InteriorConfig {
+        enabled: true,
+        measure: nib_render::interior::Measure::Light,
+        lower: 0.0,
+        upper: 1.0,
+        length_px: 12.0,
+        ..Default::default()
+    };
+    sc.lights = vec![nib_render::Light { position: DVec3::new(3.0, 3.0, 3.0), intensity: 1.0 }];
+    let (a, st) = render(&sc);
+    let (b, _) = render(&sc);
+    assert_eq!(a, b);
+    let marks: Vec<_> = a.of_class(StrokeClass::Interior).collect();
+    assert!(marks.len() > 20, "{st:?}");
+    assert_eq!(marks.len(), st.interior_marks);
+    for mk in &marks {
+        let mid = mk.points3[mk.points3.len() / 2];
+        assert!((mid.length() - r).abs() < 1e-6, "mark centred on the surface");
+        assert!(mid.dot(c.view_dir(mid)) < 0.0, "front-facing");
+        let len = (mk.points3[0] - *mk.points3.last().unwrap()).length();
+        for p in &mk.points3 {
+            // A parabola on a sphere: off by at most ~κ³h⁴/8.
+            assert!((p.length() - r).abs() < 1e-3 * len, "hugs the sphere");
+        }
+    }
+}

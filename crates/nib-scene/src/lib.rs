@@ -22,6 +22,8 @@
 
 use glam::{DMat3, DQuat, DVec3};
 use nib_field::model::{BlobPrim, Falloff, Family, Model, Node, Op, SdfPrim, Skeleton, Warp};
+use nib_render::feature_lines::StraddleMode;
+use nib_render::interior::{Direction, InteriorConfig, Measure};
 use nib_render::particles::Density;
 use nib_render::stylize::WidthMode;
 use nib_render::{Camera, Light, Projection, RenderConfig, Scene};
@@ -340,7 +342,63 @@ const SCENE_KEYS: &[&str] = &[
     "width_mode",
     "taper",
     "march_step",
+    "interior",
+    "features",
+    "straddle",
 ];
+
+fn interior(m: &Map) -> R<InteriorConfig> {
+    check_keys(
+        m,
+        "scene.interior",
+        &["measure", "lower", "upper", "direction", "length", "length_by_curvature", "curved", "width", "enabled"],
+    )?;
+    let mut c = InteriorConfig { enabled: true, ..InteriorConfig::default() };
+    for (k, v) in m.iter() {
+        let what = format!("scene.interior.{k}");
+        match k.as_str() {
+            "measure" => {
+                c.measure = match string(v, &what)?.as_str() {
+                    "depth" => Measure::Depth,
+                    "silhouette" => Measure::Silhouette,
+                    "curvature" => Measure::Curvature,
+                    "light" => Measure::Light,
+                    o => {
+                        return err(format!(
+                            "{what}: expected \"depth\", \"silhouette\", \"curvature\" or \"light\", found \"{o}\""
+                        ))
+                    }
+                }
+            }
+            "direction" => {
+                c.direction = match string(v, &what)?.as_str() {
+                    "contour" => Direction::Contour,
+                    "first" => Direction::First,
+                    "second" => Direction::Second,
+                    "cross" => Direction::Cross,
+                    "stipple" => Direction::Stipple,
+                    o => return err(format!(
+                        "{what}: expected \"contour\", \"first\", \"second\", \"cross\" or \"stipple\", found \"{o}\""
+                    )),
+                }
+            }
+            "lower" => c.lower = num(v, &what)?,
+            "upper" => c.upper = num(v, &what)?,
+            "length" => c.length_px = positive(v, &what)?,
+            "width" => c.width_px = positive(v, &what)?,
+            "curved" => c.curved = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?,
+            "length_by_curvature" => {
+                c.length_by_curvature = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
+            }
+            "enabled" => c.enabled = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?,
+            _ => {}
+        }
+    }
+    if c.lower > c.upper {
+        return err(format!("scene.interior: `lower` ({}) must not exceed `upper` ({})", c.lower, c.upper));
+    }
+    Ok(c)
+}
 
 fn scene(m: &Map) -> R<SceneSpec> {
     check_keys(m, "scene", SCENE_KEYS)?;
@@ -411,6 +469,22 @@ fn scene(m: &Map) -> R<SceneSpec> {
                 }
             }
             "march_step" => cfg.march_step = Some(positive(v, &what)?),
+            "features" => {
+                cfg.features.enabled = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
+            }
+            "straddle" => {
+                cfg.features.mode = match string(v, &what)?.as_str() {
+                    "tree" => StraddleMode::Tree,
+                    "angle" => StraddleMode::BlackBox,
+                    o => return err(format!("{what}: expected \"tree\" or \"angle\", found \"{o}\"")),
+                }
+            }
+            "interior" => {
+                let Some(im) = v.clone().try_cast::<Map>() else {
+                    return err(format!("{what}: expected #{{ measure: …, direction: …, … }}"));
+                };
+                cfg.interior = interior(&im)?;
+            }
             _ => {}
         }
     }
@@ -706,5 +780,21 @@ mod tests {
         let limits = Limits { max_nodes: 10, ..Limits::default() };
         let e = load_str("let k = []; for i in 0..20 { k.push(point([0,0,0], 1)); }", "t.rhai", &limits).unwrap_err();
         assert!(e.message.contains("too large"), "{e}");
+    }
+}
+
+#[cfg(test)]
+mod example_tests {
+    use super::*;
+
+    /// The [F05] Table 1 small models have the paper's node counts.
+    #[test]
+    fn paper_models_have_the_papers_node_counts() {
+        for (name, nodes) in [("peanut", 3), ("pear", 8), ("goblet", 7)] {
+            let path = format!("{}/../../examples/{name}.rhai", env!("CARGO_MANIFEST_DIR"));
+            let src = std::fs::read_to_string(&path).unwrap();
+            let s = load_str(&src, &path, &Limits::default()).unwrap();
+            assert_eq!(s.nodes, nodes, "{name}");
+        }
     }
 }
