@@ -57,6 +57,28 @@ enum Cmd {
         #[arg(long)]
         centerline: bool,
     },
+    /// Reproduce the papers' performance tables: steady-state frames per second of the full
+    /// per-frame work on an orbiting camera, and particle initialisation time.
+    #[command(after_help = "Examples:
+  nib bench                       # the [F05] Table 1 models in examples/ and examples/paper/
+  nib bench --frames 10 --json    # more frames, machine-readable
+  nib bench examples/torus.rhai   # any scenes")]
+    Bench {
+        /// Scenes to time (default: the [F05] Table 1 models).
+        scenes: Vec<PathBuf>,
+        /// Frames to time per model after the first (which creates the particles).
+        #[arg(long, default_value_t = 5)]
+        frames: usize,
+        /// Particles per model ([F05] timed 3000).
+        #[arg(long, default_value_t = 3000)]
+        particles: usize,
+        /// Particles for the initialisation row ([FT]: 15,000 on the stalagmite).
+        #[arg(long, default_value_t = 15_000)]
+        init_particles: usize,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// Score a drawing's silhouettes against a ray-cast reference of the same scene.
     #[command(after_help = "Example:
   nib render examples/peanut.rhai -o p.json && nib eval examples/peanut.rhai p.json --json")]
@@ -261,6 +283,137 @@ fn cmd_eval(
     Ok(())
 }
 
+#[derive(Serialize)]
+struct BenchRow {
+    model: String,
+    nodes: usize,
+    particles: usize,
+    frames: usize,
+    median_frame_ms: f64,
+    fps_raycast: f64,
+    median_stage_ms: std::collections::BTreeMap<String, f64>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        0.0
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+fn cmd_bench(
+    scenes: &[PathBuf],
+    frames: usize,
+    particles: usize,
+    init_particles: usize,
+    json: bool,
+) -> Result<(), Failure> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let defaults: Vec<PathBuf> = [
+        "examples/peanut.rhai",
+        "examples/pear.rhai",
+        "examples/goblet.rhai",
+        "examples/paper/train.rhai",
+        "examples/paper/seashell.rhai",
+        "examples/paper/stalagmite.rhai",
+    ]
+    .iter()
+    .map(|p| if Path::new(p).exists() { PathBuf::from(p) } else { root.join(p) })
+    .collect();
+    let list = if scenes.is_empty() { &defaults } else { scenes };
+    let mut rows = vec![];
+    for path in list {
+        let mut scene = load_scene(path)?;
+        scene.config.particles.count = particles;
+        let cam0 = scene.camera;
+        let nodes = scene.nodes;
+        let mut r = Renderer::new(scene);
+        r.frame(&cam0);
+        let mut times = vec![];
+        let mut stages: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+        for f in 1..=frames.max(1) {
+            let cam = cam0.orbit((3.0 * f as f64).to_radians());
+            let t = Instant::now();
+            let (_, st) = r.frame(&cam);
+            times.push(t.elapsed().as_secs_f64());
+            let sec = &st.seconds;
+            for (k, v) in [
+                ("particles", sec.particles),
+                ("silhouettes", sec.silhouettes),
+                ("features", sec.features),
+                ("interior", sec.interior),
+                ("visibility", sec.visibility),
+                ("stylize", sec.stylize),
+            ] {
+                stages.entry(k.to_string()).or_default().push(v * 1e3);
+            }
+        }
+        let m = median(times);
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        if !json {
+            eprintln!("timed {name}: {:.1} ms per frame", m * 1e3);
+        }
+        rows.push(BenchRow {
+            model: name,
+            nodes,
+            particles,
+            frames: frames.max(1),
+            median_frame_ms: m * 1e3,
+            fps_raycast: if m > 0.0 { 1.0 / m } else { 0.0 },
+            median_stage_ms: stages.into_iter().map(|(k, v)| (k, median(v))).collect(),
+        });
+    }
+    // Initialisation row: particles on the stalagmite (or the last scene given).
+    let init_path = list.iter().find(|p| p.to_string_lossy().contains("stalagmite")).unwrap_or(list.last().unwrap());
+    let mut scene = load_scene(init_path)?;
+    scene.config.particles.count = init_particles;
+    let s = nib_field::Surface::new(&*scene.model);
+    let march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
+    let t = Instant::now();
+    let p = nib_render::particles::Particles::init(&s, &scene.camera, &scene.config.particles, &march, scene.seed);
+    let init_s = t.elapsed().as_secs_f64();
+    let mut out = std::io::stdout().lock();
+    if json {
+        let v = serde_json::json!({
+            "threads": rayon::current_num_threads(),
+            "rows": rows,
+            "init": { "model": init_path.display().to_string(), "particles": p.pos.len(), "seconds": init_s },
+        });
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&v).context("bench")?);
+    } else {
+        let _ = writeln!(
+            out,
+            "[F05] Table 1 on this machine ({} threads), {particles} particles, median of {} orbiting frames",
+            rayon::current_num_threads(),
+            frames.max(1)
+        );
+        let _ = writeln!(out, "| model | nodes | ms/frame | fps ray-cast | fps surfel | particles | silhouettes | features | interior | visibility | stylize |");
+        let _ = writeln!(out, "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+        for r in &rows {
+            let st = |k: &str| r.median_stage_ms.get(k).copied().unwrap_or(0.0);
+            let _ = writeln!(
+                out,
+                "| {} | {} | {:.1} | {:.2} | n/a | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                r.model,
+                r.nodes,
+                r.median_frame_ms,
+                r.fps_raycast,
+                st("particles"),
+                st("silhouettes"),
+                st("features"),
+                st("interior"),
+                st("visibility"),
+                st("stylize")
+            );
+        }
+        let _ =
+            writeln!(out, "\ninitialisation: {} particles on {} in {:.2} s", p.pos.len(), init_path.display(), init_s);
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -273,6 +426,9 @@ fn main() -> ExitCode {
     let r = match &cli.cmd {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline)
+        }
+        Cmd::Bench { scenes, frames, particles, init_particles, json } => {
+            cmd_bench(scenes, *frames, *particles, *init_particles, *json)
         }
         Cmd::Eval { scene, drawing, json, supersample, tol, diff } => {
             cmd_eval(scene, drawing, *json, *supersample, *tol, diff.as_deref())

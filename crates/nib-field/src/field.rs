@@ -144,6 +144,12 @@ pub trait Field: Send + Sync {
         0
     }
 
+    /// Whether [`Field::region`] is meaningful (the field knows its CSG structure). When it is,
+    /// a region that never changes means the surface has no creases at all.
+    fn has_regions(&self) -> bool {
+        false
+    }
+
     /// An upper bound of `|∇f|` over the box `b` (a Lipschitz constant there), or infinity
     /// when the field cannot bound it. Ray marching steps `|f − iso| / L` with it and so never
     /// steps over a part of the surface, however thin (sphere tracing, generalised).
@@ -168,6 +174,9 @@ pub trait Field: Send + Sync {
 impl<F: Field + ?Sized> Field for Box<F> {
     fn value(&self, p: DVec3) -> f64 {
         (**self).value(p)
+    }
+    fn has_regions(&self) -> bool {
+        (**self).has_regions()
     }
     fn lipschitz(&self, b: &Aabb) -> f64 {
         (**self).lipschitz(b)
@@ -198,6 +207,9 @@ impl<F: Field + ?Sized> Field for Box<F> {
 impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
     fn value(&self, p: DVec3) -> f64 {
         (**self).value(p)
+    }
+    fn has_regions(&self) -> bool {
+        (**self).has_regions()
     }
     fn lipschitz(&self, b: &Aabb) -> f64 {
         (**self).lipschitz(b)
@@ -294,6 +306,10 @@ impl<'a> Surface<'a> {
     /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
     pub fn lipschitz(&self, b: &Aabb) -> f64 {
         self.field.lipschitz(b)
+    }
+    /// Whether the field reports CSG regions (see [`Field::has_regions`]).
+    pub fn has_regions(&self) -> bool {
+        self.field.has_regions()
     }
     /// The CSG region of `p` (see [`Field::region`]).
     pub fn region(&self, p: DVec3) -> u64 {

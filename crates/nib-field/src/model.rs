@@ -962,6 +962,9 @@ impl Field for Model {
     fn region(&self, p: DVec3) -> u64 {
         self.region_at(p)
     }
+    fn has_regions(&self) -> bool {
+        true
+    }
     fn lipschitz(&self, b: &Aabb) -> f64 {
         self.root.lipschitz(self.family, b)
     }

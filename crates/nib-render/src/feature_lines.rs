@@ -135,15 +135,8 @@ pub struct Straddle<'a> {
 impl<'a> Straddle<'a> {
     /// A straddle test on a surface.
     pub fn new(s: &'a Surface<'a>, mode: StraddleMode, angle_deg: f64) -> Straddle<'a> {
-        let b = s.bounds();
-        // Tree mode needs a field that reports regions; probe it once.
-        let tree = mode == StraddleMode::Tree && {
-            let c = b.center();
-            let h = 0.25 * b.size();
-            [c, c + h, c - h, c + DVec3::new(h.x, -h.y, h.z), c + DVec3::new(-h.x, h.y, -h.z)]
-                .iter()
-                .any(|&p| s.region(p) != 0)
-        };
+        // Tree mode needs a field that reports regions; others get the angle test.
+        let tree = mode == StraddleMode::Tree && s.has_regions();
         Straddle { s, tree, cos_thr: angle_deg.to_radians().cos() }
     }
 

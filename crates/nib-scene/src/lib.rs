@@ -377,9 +377,11 @@ fn interior(m: &Map) -> R<InteriorConfig> {
                     "second" => Direction::Second,
                     "cross" => Direction::Cross,
                     "stipple" => Direction::Stipple,
-                    o => return err(format!(
+                    o => {
+                        return err(format!(
                         "{what}: expected \"contour\", \"first\", \"second\", \"cross\" or \"stipple\", found \"{o}\""
-                    )),
+                    ))
+                    }
                 }
             }
             "lower" => c.lower = num(v, &what)?,

@@ -1,0 +1,29 @@
+// Seashell — [F05] Table 1: ≈1,497 nodes. A murex-like shell: a conical logarithmic spiral of
+// 1,100 growing point primitives, with 396 spikes (segments) along it, in one blend.
+let n = 1100;
+let spikes = 396;
+let kids = [];
+for i in 0..n {
+    let u = i / n.to_float();
+    let a = 18.0 * u;                       // three turns
+    let g = (1.4 * u).exp() - 0.85;         // growth
+    let r = 0.55 * g;
+    kids.push(point([r * a.cos(), 1.2 - 2.2 * u + 0.25 * g, r * a.sin()], 0.42 * g + 0.06));
+}
+for k in 0..spikes {
+    let u = (k + 0.5) / spikes.to_float();
+    let a = 18.0 * u;
+    let g = (1.4 * u).exp() - 0.85;
+    let r = 0.55 * g;
+    let c = [r * a.cos(), 1.2 - 2.2 * u + 0.25 * g, r * a.sin()];
+    let out = 0.32 * g + 0.1;
+    let tip = [c[0] + out * a.cos(), c[1] + 0.35 * out * (7.0 * a).sin(), c[2] + out * a.sin()];
+    kids.push(segment(c, tip, 0.05 + 0.04 * g, #{ strength: 1.2 }));
+}
+let model = blend(kids);
+scene(#{
+    model: model,
+    camera: camera(#{ eye: [2.0, 1.6, 4.8], target: [0, 0.1, 0], fov: 38, width: 800, height: 800 }),
+    lights: [light([3, 5, 4])],
+    seed: 14,
+})

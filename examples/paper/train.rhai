@@ -1,0 +1,45 @@
+// Train — [F05] Table 1: ≈723 nodes, CSG-heavy: a locomotive and 14 cars, each a blended body
+// with windows cut by difference, wheels as unions of rings and discs.
+fn car(x, long) {
+    let h = 0.28;
+    let parts = [];
+    for s in 0..4 {
+        let y = 0.15 + s * 0.09;
+        parts.push(segment([x - long, y, -0.18], [x + long, y, -0.18], 0.16));
+        parts.push(segment([x - long, y, 0.18], [x + long, y, 0.18], 0.16));
+    }
+    let body = blend(parts);
+    let cuts = [body];
+    for w in 0..3 {
+        let wx = x - long * 0.6 + w * long * 0.6;
+        cuts.push(ellipsoid([wx, 0.42, 0.3], [0.7, 0.5, 0.6], 0.16));
+        cuts.push(ellipsoid([wx, 0.42, -0.3], [0.7, 0.5, 0.6], 0.16));
+    }
+    let shell = difference(cuts);
+    let gear = [];
+    for wi in 0..4 {
+        let wx = x - long * 0.8 + wi * long * 0.53;
+        for side in [-0.24, 0.24] {
+            gear.push(union(ring([wx, 0.08, side], [0, 0, 1], 0.09, 0.06), disc([wx, 0.08, side], [0, 0, 1], 0.05, 0.05)));
+        }
+        gear.push(segment([wx, 0.08, -0.24], [wx, 0.08, 0.24], 0.04));
+    }
+    union([shell, union(gear)])
+}
+let cars = [];
+// Locomotive: boiler, cab and chimney.
+let boiler = segment([-0.9, 0.4, 0], [-0.2, 0.4, 0], 0.42);
+let cab = ellipsoid([0.0, 0.5, 0], [0.8, 1.3, 1.0], 0.42);
+let chimney = segment([-0.75, 0.5, 0], [-0.75, 0.95, 0], 0.16);
+let loco = union([blend([boiler, cab]), chimney, car(-0.45, 0.5)]);
+cars.push(loco);
+for c in 0..14 {
+    cars.push(car(0.8 + c * 1.25, 0.55));
+}
+let model = union(cars);
+scene(#{
+    model: model,
+    camera: camera(#{ eye: [-3.5, 3.5, 9.5], target: [6.0, 0.2, 0], fov: 40, width: 1000, height: 600 }),
+    lights: [light([0, 8, 6])],
+    seed: 15,
+})
