@@ -6,7 +6,7 @@ cargo build --release -p nib-cli
 out=docs/gallery
 mkdir -p "$out"
 : > "$out/eval.txt"
-for f in examples/*.rhai; do
+for f in examples/*.rhai examples/paper/*.rhai; do
   name=$(basename "$f" .rhai)
   ./target/release/nib render "$f" -o "$out/$name.png" -o "$out/$name.svg" -o "/tmp/nib-gallery-$name.json"
   echo "== $name" >> "$out/eval.txt"

@@ -56,6 +56,10 @@ enum Cmd {
         /// Write centre-lines (for pen plotters) instead of filled ink outlines.
         #[arg(long)]
         centerline: bool,
+        /// Override a field of the scene's `scene(#{...})` map, e.g. `--set ink='"serrated"'`
+        /// or `--set particles=8000` (the value is a Rhai expression). Repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
     },
     /// Reproduce the papers' performance tables: steady-state frames per second of the full
     /// per-frame work on an orbiting camera, and particle initialisation time.
@@ -119,11 +123,22 @@ fn input<T>(msg: String) -> Result<T, Failure> {
 }
 
 fn load_scene(path: &Path) -> Result<Scene, Failure> {
+    load_scene_with(path, &[])
+}
+
+fn load_scene_with(path: &Path, set: &[String]) -> Result<Scene, Failure> {
     let src = match std::fs::read_to_string(path) {
         Ok(s) => s,
         Err(e) => return input(format!("{}: cannot read scene: {e}", path.display())),
     };
-    nib_scene::load_str(&src, &path.display().to_string(), &nib_scene::Limits::default())
+    let mut overrides = vec![];
+    for kv in set {
+        match kv.split_once('=') {
+            Some((k, v)) if !k.trim().is_empty() => overrides.push((k.trim().to_string(), v.to_string())),
+            _ => return input(format!("--set {kv}: expected KEY=VALUE")),
+        }
+    }
+    nib_scene::load_with(&src, &path.display().to_string(), &nib_scene::Limits::default(), &overrides)
         .map_err(|e| Failure::Input(e.to_string()))
 }
 
@@ -176,6 +191,7 @@ fn cmd_render(
     orbit_deg: f64,
     hidden: bool,
     centerline: bool,
+    set: &[String],
 ) -> Result<(), Failure> {
     let mut formats = vec![];
     for o in outputs {
@@ -193,7 +209,7 @@ fn cmd_render(
     if frames == 0 {
         return input("--frames: expected at least 1".into());
     }
-    let mut scene = load_scene(scene_path)?;
+    let mut scene = load_scene_with(scene_path, set)?;
     if let Some(s) = seed {
         scene.seed = s;
     }
@@ -424,8 +440,8 @@ fn main() -> ExitCode {
         }
     };
     let r = match &cli.cmd {
-        Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline } => {
-            cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline)
+        Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline, set } => {
+            cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline, set)
         }
         Cmd::Bench { scenes, frames, particles, init_particles, json } => {
             cmd_bench(scenes, *frames, *particles, *init_particles, *json)

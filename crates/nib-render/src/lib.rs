@@ -65,6 +65,8 @@ pub struct RenderConfig {
     pub visibility: VisibilityConfig,
     /// Silhouette stroke style ([F05] §8).
     pub style: StrokeStyle,
+    /// Feature-line stroke style; `None` = the silhouette style.
+    pub feature_style: Option<StrokeStyle>,
     /// Ray-marching step; `None` = 1/400 of the model's diagonal.
     pub march_step: Option<f64>,
 }
@@ -242,9 +244,13 @@ impl Renderer {
 
         let t = Instant::now();
         for stroke in &mut strokes {
-            let weight = width_weights(&s, cam, stroke, &cfg.style, dnear, dfar);
-            stylize::set_widths(stroke, &cfg.style, &weight);
-            stylize::outline(stroke, &cfg.style);
+            let style = match stroke.class() {
+                StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),
+                _ => &cfg.style,
+            };
+            let weight = width_weights(&s, cam, stroke, style, dnear, dfar);
+            stylize::set_widths(stroke, style, &weight);
+            stylize::outline(stroke, style);
         }
         let mark_style = StrokeStyle {
             width_px: cfg.interior.width_px,
@@ -252,6 +258,7 @@ impl Renderer {
             mode: WidthMode::Constant,
             taper_px: 0.3 * cfg.interior.length_px,
             smooth: 0,
+            ink: stylize::Ink::Filled,
             ..cfg.style
         };
         let mut interior_strokes: Vec<Stroke> = marks

@@ -22,9 +22,31 @@ pub enum WidthMode {
     Curvature,
 }
 
+/// How ink is laid along a stroke ([FT] Fig. 4.3).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Ink {
+    /// A solid filled outline.
+    #[default]
+    Filled,
+    /// The outline's edges cut into regular teeth.
+    Serrated,
+    /// Teeth of random depth (seeded per stroke: deterministic).
+    SerratedRandom,
+    /// A thin filled core with a serrated outer edge.
+    SerratedFilled,
+    /// Dots along the centre-line, sized by the width.
+    Stippled,
+    /// Two thin parallel lines at the stroke's edges.
+    DoubleLine,
+}
+
 /// Stroke style.
 #[derive(Clone, Copy, Debug)]
 pub struct StrokeStyle {
+    /// Ink kind.
+    pub ink: Ink,
+    /// Tooth or dot spacing along the stroke, pixels (serrated and stippled inks).
+    pub period_px: f64,
     /// Largest width, pixels.
     pub width_px: f64,
     /// Smallest width, pixels.
@@ -42,6 +64,8 @@ pub struct StrokeStyle {
 impl Default for StrokeStyle {
     fn default() -> Self {
         StrokeStyle {
+            ink: Ink::Filled,
+            period_px: 3.0,
             width_px: 2.4,
             min_width_px: 0.8,
             mode: WidthMode::Depth,
@@ -191,6 +215,14 @@ pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
         if pts.len() < 2 {
             continue;
         }
+        if style.ink != Ink::Filled {
+            let salt = stroke
+                .points3
+                .first()
+                .map_or(0, |p| p.x.to_bits() ^ p.y.to_bits().rotate_left(21) ^ p.z.to_bits().rotate_left(42));
+            styled_fills(&mut stroke.fills, &pts, &ws, full_loop, style, salt);
+            continue;
+        }
         let (l, mut r) = offset_sides(&pts, &ws, full_loop, style.miter_limit);
         if full_loop {
             r.reverse();
@@ -205,9 +237,125 @@ pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
     }
 }
 
+/// Resample a polyline at spacing `h` (arc length), interpolating widths.
+fn resample(pts: &[DVec2], ws: &[f64], closed: bool, h: f64) -> (Vec<DVec2>, Vec<f64>) {
+    let mut p = pts.to_vec();
+    let mut w = ws.to_vec();
+    if closed {
+        p.push(pts[0]);
+        w.push(ws[0]);
+    }
+    let mut out = vec![p[0]];
+    let mut ow = vec![w[0]];
+    let mut carry = 0.0;
+    for i in 0..p.len() - 1 {
+        let l = (p[i + 1] - p[i]).length();
+        let mut t = h - carry;
+        while t <= l {
+            let u = t / l;
+            out.push(p[i].lerp(p[i + 1], u));
+            ow.push(w[i] + (w[i + 1] - w[i]) * u);
+            t += h;
+        }
+        carry = l - (t - h);
+    }
+    if !closed {
+        out.push(*p.last().unwrap());
+        ow.push(*w.last().unwrap());
+    }
+    (out, ow)
+}
+
+/// Fills for the non-solid inks of one visible run.
+fn styled_fills(fills: &mut Vec<Vec<DVec2>>, pts: &[DVec2], ws: &[f64], closed: bool, style: &StrokeStyle, salt: u64) {
+    let period = style.period_px.max(0.5);
+    match style.ink {
+        Ink::Filled => {}
+        Ink::Stippled => {
+            let (p, w) = resample(pts, ws, closed, period);
+            for (q, wi) in p.iter().zip(&w) {
+                fills.push(dot(*q, 0.5 * wi));
+            }
+        }
+        Ink::DoubleLine => {
+            let (l, r) = offset_sides(pts, ws, closed, style.miter_limit);
+            let thin = vec![0.35f64.min(0.5 * style.min_width_px.max(0.2)); pts.len()];
+            for side in [l, r] {
+                let (a, mut b) = offset_sides(&side, &thin, closed, style.miter_limit);
+                b.reverse();
+                if closed {
+                    fills.push(a);
+                    fills.push(b);
+                } else {
+                    let mut poly = a;
+                    poly.extend(b);
+                    fills.push(poly);
+                }
+            }
+        }
+        Ink::Serrated | Ink::SerratedRandom | Ink::SerratedFilled => {
+            // Teeth: every other resampled vertex of the edges pulled in towards the centre.
+            let (p, w) = resample(pts, ws, closed, 0.5 * period);
+            let mut rng = fastrand::Rng::with_seed(salt);
+            let depth: Vec<f64> = (0..p.len())
+                .map(|i| {
+                    if i % 2 == 0 {
+                        1.0
+                    } else {
+                        match style.ink {
+                            Ink::SerratedRandom => 0.15 + 0.6 * rng.f64(),
+                            Ink::SerratedFilled => 0.55,
+                            _ => 0.3,
+                        }
+                    }
+                })
+                .collect();
+            let wl: Vec<f64> = w.iter().zip(&depth).map(|(wi, d)| wi * d).collect();
+            let wr: Vec<f64> = if style.ink == Ink::SerratedFilled { w.clone() } else { wl.clone() };
+            let (l, _) = offset_sides(&p, &wl, closed, style.miter_limit);
+            let (_, mut r) = offset_sides(&p, &wr, closed, style.miter_limit);
+            r.reverse();
+            if closed {
+                fills.push(l);
+                fills.push(r);
+            } else {
+                let mut poly = l;
+                poly.extend(r);
+                fills.push(poly);
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_ink_covers_the_stroke_and_stays_within_its_width() {
+        let pts: Vec<DVec2> = (0..40).map(|i| DVec2::new(i as f64, 0.0)).collect();
+        let ws = vec![2.0; 40];
+        for ink in [Ink::Serrated, Ink::SerratedRandom, Ink::SerratedFilled, Ink::Stippled, Ink::DoubleLine] {
+            let mut fills = vec![];
+            let style = StrokeStyle { ink, ..StrokeStyle::default() };
+            styled_fills(&mut fills, &pts, &ws, false, &style, 7);
+            assert!(!fills.is_empty(), "{ink:?}");
+            for f in &fills {
+                for q in f {
+                    assert!(q.y.abs() <= 1.0 + 0.35 + 1e-9, "{ink:?}: {q} outside the stroke");
+                    assert!(q.x >= -1.5 && q.x <= 40.5, "{ink:?}: {q}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn resample_spacing() {
+        let pts = [DVec2::ZERO, DVec2::new(10.0, 0.0)];
+        let (p, _) = resample(&pts, &[1.0, 1.0], false, 2.5);
+        assert_eq!(p.len(), 6);
+        assert!((p[1].x - 2.5).abs() < 1e-12 && (p[4].x - 10.0).abs() < 1e-12);
+    }
 
     #[test]
     fn straight_line_outline_has_exact_width() {

@@ -25,7 +25,7 @@ use nib_field::model::{BlobPrim, Falloff, Family, Model, Node, Op, SdfPrim, Skel
 use nib_render::feature_lines::StraddleMode;
 use nib_render::interior::{Direction, InteriorConfig, Measure};
 use nib_render::particles::Density;
-use nib_render::stylize::WidthMode;
+use nib_render::stylize::{Ink, StrokeStyle, WidthMode};
 use nib_render::{Camera, Light, Projection, RenderConfig, Scene};
 use rhai::{Array, Dynamic, Engine, EvalAltResult, Map, Position};
 use std::cell::Cell;
@@ -343,9 +343,28 @@ const SCENE_KEYS: &[&str] = &[
     "taper",
     "march_step",
     "interior",
+    "ink",
+    "feature_ink",
+    "period",
     "features",
     "straddle",
 ];
+
+fn ink(v: &Dynamic, what: &str) -> R<Ink> {
+    Ok(match string(v, what)?.as_str() {
+        "filled" => Ink::Filled,
+        "serrated" => Ink::Serrated,
+        "serrated_random" => Ink::SerratedRandom,
+        "serrated_filled" => Ink::SerratedFilled,
+        "stippled" => Ink::Stippled,
+        "double" => Ink::DoubleLine,
+        o => {
+            return err(format!(
+                "{what}: expected \"filled\", \"serrated\", \"serrated_random\", \"serrated_filled\", \"stippled\" or \"double\", found \"{o}\""
+            ))
+        }
+    })
+}
 
 fn interior(m: &Map) -> R<InteriorConfig> {
     check_keys(
@@ -471,6 +490,8 @@ fn scene(m: &Map) -> R<SceneSpec> {
                 }
             }
             "march_step" => cfg.march_step = Some(positive(v, &what)?),
+            "ink" => cfg.style.ink = ink(v, &what)?,
+            "period" => cfg.style.period_px = positive(v, &what)?,
             "features" => {
                 cfg.features.enabled = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
             }
@@ -490,6 +511,9 @@ fn scene(m: &Map) -> R<SceneSpec> {
             _ => {}
         }
     }
+    if let Some(v) = m.get("feature_ink") {
+        cfg.feature_style = Some(StrokeStyle { ink: ink(v, "scene.feature_ink")?, ..cfg.style });
+    }
     let nodes = model.node.count();
     let family = model.family;
     let model = Model::new(model.take(), family, iso);
@@ -503,7 +527,7 @@ fn scene(m: &Map) -> R<SceneSpec> {
     Ok(SceneSpec { scene: Rc::new(Scene { model: Arc::new(model), camera, lights, config: cfg, seed, nodes }) })
 }
 
-fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
+fn build_engine(limits: &Limits, ctx: Rc<Ctx>, overrides: Rc<Vec<(String, Dynamic)>>) -> Engine {
     let mut e = Engine::new();
     e.set_max_operations(limits.max_operations);
     e.set_max_call_levels(limits.max_call_depth);
@@ -672,7 +696,13 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>) -> Engine {
     e.register_fn("light", |p: Dynamic, i: Dynamic| -> R<SLight> {
         Ok(SLight(Light { position: vec3(&p, "light position")?, intensity: num(&i, "light intensity")? }))
     });
-    e.register_fn("scene", |m: Map| scene(&m));
+    let over = overrides.clone();
+    e.register_fn("scene", move |mut m: Map| {
+        for (k, v) in over.iter() {
+            m.insert(k.as_str().into(), v.clone());
+        }
+        scene(&m)
+    });
     e.register_fn("nodes", |n: SNode| n.node.count() as i64);
     e
 }
@@ -703,8 +733,40 @@ fn unwrap_error(e: &EvalAltResult) -> (Position, String) {
 
 /// Load a scene from source text; `file` names it in errors.
 pub fn load_str(src: &str, file: &str, limits: &Limits) -> Result<Scene, SceneError> {
+    load_with(src, file, limits, &[])
+}
+
+/// Load a scene, replacing fields of its `scene(#{...})` map by `overrides` (`key=value`
+/// pairs whose values are Rhai expressions, e.g. `("ink", "\"serrated\"")`); errors in an
+/// override name it as `--set key`.
+pub fn load_with(src: &str, file: &str, limits: &Limits, overrides: &[(String, String)]) -> Result<Scene, SceneError> {
     let ctx = Rc::new(Ctx { nodes: Cell::new(0), max_nodes: limits.max_nodes });
-    let engine = build_engine(limits, ctx);
+    let mut parsed = vec![];
+    {
+        let plain = build_engine(limits, ctx.clone(), Rc::new(vec![]));
+        for (k, v) in overrides {
+            let what = format!("--set {k}");
+            if !SCENE_KEYS.contains(&k.as_str()) {
+                return Err(SceneError {
+                    file: what,
+                    line: 0,
+                    column: 0,
+                    message: format!("unknown scene field `{k}` (expected one of: {})", SCENE_KEYS.join(", ")),
+                });
+            }
+            let val = plain.eval_expression::<Dynamic>(v).map_err(|e| {
+                let (pos, msg) = unwrap_error(&e);
+                SceneError {
+                    file: what.clone(),
+                    line: pos.line().unwrap_or(1),
+                    column: pos.position().unwrap_or(0),
+                    message: msg,
+                }
+            })?;
+            parsed.push((k.clone(), val));
+        }
+    }
+    let engine = build_engine(limits, ctx, Rc::new(parsed));
     let ast = engine.compile(src).map_err(|e| located(file, e.1, e.0.to_string()))?;
     let v = engine.eval_ast::<Dynamic>(&ast).map_err(|e| {
         let (pos, msg) = unwrap_error(&e);
