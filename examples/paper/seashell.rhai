@@ -3,12 +3,22 @@
 let n = 1100;
 let spikes = 396;
 let kids = [];
-for i in 0..n {
-    let u = i / n.to_float();
+let spiral = |u| {
     let a = 18.0 * u;                       // three turns
     let g = (1.4 * u).exp() - 0.85;         // growth
     let r = 0.55 * g;
-    kids.push(point([r * a.cos(), 1.2 - 2.2 * u + 0.25 * g, r * a.sin()], 0.42 * g + 0.06));
+    [r * a.cos(), 1.2 - 2.2 * u + 0.25 * g, r * a.sin()]
+};
+for i in 0..n {
+    let u = i / n.to_float();
+    let g = (1.4 * u).exp() - 0.85;
+    let p = spiral.call(u);
+    let q = spiral.call((i + 1) / n.to_float());
+    let ds = ((q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2).sqrt();
+    let big_r = 0.3 * g + 0.05;
+    // Overlapping points along a curve sum to ≈ 0.914·R/ds·strength on the axis: scale the
+    // strength so the tube's field peaks near 1.1 and the surface is a tube, not a blob.
+    kids.push(point(p, big_r, #{ strength: 1.1 * ds / (0.914 * big_r) }));
 }
 for k in 0..spikes {
     let u = (k + 0.5) / spikes.to_float();
@@ -23,7 +33,7 @@ for k in 0..spikes {
 let model = blend(kids);
 scene(#{
     model: model,
-    camera: camera(#{ eye: [2.0, 1.6, 4.8], target: [0, 0.1, 0], fov: 38, width: 800, height: 800 }),
+    camera: camera(#{ eye: [4.0, 4.5, 9.0], target: [0, 0.2, 0], fov: 32, width: 800, height: 800 }),
     lights: [light([3, 5, 4])],
     seed: 14,
 })

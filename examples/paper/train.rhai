@@ -39,7 +39,7 @@ for c in 0..14 {
 let model = union(cars);
 scene(#{
     model: model,
-    camera: camera(#{ eye: [-3.5, 3.5, 9.5], target: [6.0, 0.2, 0], fov: 40, width: 1000, height: 600 }),
+    camera: camera(#{ eye: [-2.6, 1.9, 4.2], target: [2.8, 0.3, 0], fov: 50, width: 1000, height: 600 }),
     lights: [light([0, 8, 6])],
     seed: 15,
 })

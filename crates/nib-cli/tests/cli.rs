@@ -169,3 +169,20 @@ fn eval_meets_targets_on_every_example() {
         assert!(r >= 0.99 && p >= 0.99 && h <= 0.005, "{e}: recall {r} precision {p} hidden {h}");
     }
 }
+
+#[test]
+fn set_overrides_scene_fields_and_rejects_unknown_ones() {
+    let d = tmpdir("set");
+    let (a, b) = (d.join("a.svg"), d.join("b.svg"));
+    assert!(render(&example("peanut"), &[&a], &[]).status.success());
+    let out = render(&example("peanut"), &[&b], &["--set", "ink=\"stippled\"", "--set", "width=3"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (sa, sb) = (std::fs::read_to_string(&a).unwrap(), std::fs::read_to_string(&b).unwrap());
+    assert!(sb.matches('Z').count() > 10 * sa.matches('Z').count(), "stippled ink is many dots");
+    let out = render(&example("peanut"), &[&d.join("c.svg")], &["--set", "partcles=3"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scene field `partcles`"));
+    let out = render(&example("peanut"), &[&d.join("c.svg")], &["--set", "ink=\"crayon\""]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("crayon"));
+}
