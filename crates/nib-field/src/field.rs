@@ -171,71 +171,44 @@ pub trait Field: Send + Sync {
     }
 }
 
-impl<F: Field + ?Sized> Field for Box<F> {
-    fn value(&self, p: DVec3) -> f64 {
-        (**self).value(p)
-    }
-    fn has_regions(&self) -> bool {
-        (**self).has_regions()
-    }
-    fn lipschitz(&self, b: &Aabb) -> f64 {
-        (**self).lipschitz(b)
-    }
-    fn region(&self, p: DVec3) -> u64 {
-        (**self).region(p)
-    }
-    fn jet(&self, p: DVec3) -> Jet {
-        (**self).jet(p)
-    }
-    fn bounds(&self) -> Aabb {
-        (**self).bounds()
-    }
-    fn iso(&self) -> f64 {
-        (**self).iso()
-    }
-    fn inside(&self) -> Inside {
-        (**self).inside()
-    }
-    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
-        (**self).values(xs, ys, zs, out)
-    }
-    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
-        (**self).jets(xs, ys, zs, out)
-    }
+/// Smart pointers to fields are fields (forwarding every method, batch paths included).
+macro_rules! forward_field {
+    ($($ptr:ty),*) => {$(
+        impl<F: Field + ?Sized> Field for $ptr {
+            fn value(&self, p: DVec3) -> f64 {
+                (**self).value(p)
+            }
+            fn jet(&self, p: DVec3) -> Jet {
+                (**self).jet(p)
+            }
+            fn bounds(&self) -> Aabb {
+                (**self).bounds()
+            }
+            fn iso(&self) -> f64 {
+                (**self).iso()
+            }
+            fn inside(&self) -> Inside {
+                (**self).inside()
+            }
+            fn region(&self, p: DVec3) -> u64 {
+                (**self).region(p)
+            }
+            fn has_regions(&self) -> bool {
+                (**self).has_regions()
+            }
+            fn lipschitz(&self, b: &Aabb) -> f64 {
+                (**self).lipschitz(b)
+            }
+            fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+                (**self).values(xs, ys, zs, out)
+            }
+            fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
+                (**self).jets(xs, ys, zs, out)
+            }
+        }
+    )*};
 }
-
-impl<F: Field + ?Sized> Field for std::sync::Arc<F> {
-    fn value(&self, p: DVec3) -> f64 {
-        (**self).value(p)
-    }
-    fn has_regions(&self) -> bool {
-        (**self).has_regions()
-    }
-    fn lipschitz(&self, b: &Aabb) -> f64 {
-        (**self).lipschitz(b)
-    }
-    fn region(&self, p: DVec3) -> u64 {
-        (**self).region(p)
-    }
-    fn jet(&self, p: DVec3) -> Jet {
-        (**self).jet(p)
-    }
-    fn bounds(&self) -> Aabb {
-        (**self).bounds()
-    }
-    fn iso(&self) -> f64 {
-        (**self).iso()
-    }
-    fn inside(&self) -> Inside {
-        (**self).inside()
-    }
-    fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
-        (**self).values(xs, ys, zs, out)
-    }
-    fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
-        (**self).jets(xs, ys, zs, out)
-    }
-}
+forward_field!(Box<F>, std::sync::Arc<F>);
 
 /// The oriented view of a field: `φ = σ(f − iso)`, negative inside, gradient outward.
 ///
