@@ -79,6 +79,9 @@ enum Cmd {
         /// Particles for the initialisation row ([FT]: 15,000 on the stalagmite).
         #[arg(long, default_value_t = 15_000)]
         init_particles: usize,
+        /// Override the silhouette fallback grid spacing in pixels (0 = particle seeds only).
+        #[arg(long)]
+        fallback_px: Option<f64>,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -324,6 +327,7 @@ fn cmd_bench(
     frames: usize,
     particles: usize,
     init_particles: usize,
+    fallback_px: Option<f64>,
     json: bool,
 ) -> Result<(), Failure> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -343,6 +347,9 @@ fn cmd_bench(
     for path in list {
         let mut scene = load_scene(path)?;
         scene.config.particles.count = particles;
+        if let Some(f) = fallback_px {
+            scene.config.silhouette.fallback_px = f.max(0.0);
+        }
         let cam0 = scene.camera;
         let nodes = scene.nodes;
         let mut r = Renderer::new(scene);
@@ -443,8 +450,8 @@ fn main() -> ExitCode {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline, set } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline, set)
         }
-        Cmd::Bench { scenes, frames, particles, init_particles, json } => {
-            cmd_bench(scenes, *frames, *particles, *init_particles, *json)
+        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, json } => {
+            cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *json)
         }
         Cmd::Eval { scene, drawing, json, supersample, tol, diff } => {
             cmd_eval(scene, drawing, *json, *supersample, *tol, diff.as_deref())

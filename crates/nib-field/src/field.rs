@@ -150,6 +150,12 @@ pub trait Field: Send + Sync {
         false
     }
 
+    /// Whether the surface can have creases at all (false for a field that knows it is smooth,
+    /// e.g. a pure blend), so feature-line search can be skipped.
+    fn has_creases(&self) -> bool {
+        true
+    }
+
     /// An upper bound of `|∇f|` over the box `b` (a Lipschitz constant there), or infinity
     /// when the field cannot bound it. Ray marching steps `|f − iso| / L` with it and so never
     /// steps over a part of the surface, however thin (sphere tracing, generalised).
@@ -195,6 +201,9 @@ macro_rules! forward_field {
             }
             fn has_regions(&self) -> bool {
                 (**self).has_regions()
+            }
+            fn has_creases(&self) -> bool {
+                (**self).has_creases()
             }
             fn lipschitz(&self, b: &Aabb) -> f64 {
                 (**self).lipschitz(b)
@@ -279,6 +288,10 @@ impl<'a> Surface<'a> {
     /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
     pub fn lipschitz(&self, b: &Aabb) -> f64 {
         self.field.lipschitz(b)
+    }
+    /// Whether the surface can have creases (see [`Field::has_creases`]).
+    pub fn has_creases(&self) -> bool {
+        self.field.has_creases()
     }
     /// Whether the field reports CSG regions (see [`Field::has_regions`]).
     pub fn has_regions(&self) -> bool {

@@ -887,6 +887,7 @@ pub struct Model {
     family: Family,
     iso: f64,
     bounds: Aabb,
+    creases: bool,
 }
 
 impl Model {
@@ -897,7 +898,21 @@ impl Model {
             Family::Sdf => 0.0,
         });
         let bounds = root.bounds();
-        Model { root, family, iso, bounds }
+        fn creases(n: &Node) -> bool {
+            match n {
+                Node::Blob(_) => false,
+                // Primitives with sharp edges of their own (see `SdfPrim::facet`).
+                Node::Sdf(p) => {
+                    matches!(p, SdfPrim::Cylinder { .. }) || matches!(p, SdfPrim::Box { round, .. } if *round == 0.0)
+                }
+                Node::Op { op, kids, .. } => {
+                    matches!(op, Op::Union | Op::Intersection | Op::Difference) || kids.iter().any(creases)
+                }
+                Node::Warp(_, c) | Node::Transform { child: c, .. } => creases(c),
+            }
+        }
+        let creases = creases(&root);
+        Model { root, family, iso, bounds, creases }
     }
     /// The tree.
     pub fn root(&self) -> &Node {
@@ -964,6 +979,9 @@ impl Field for Model {
     }
     fn has_regions(&self) -> bool {
         true
+    }
+    fn has_creases(&self) -> bool {
+        self.creases
     }
     fn lipschitz(&self, b: &Aabb) -> f64 {
         self.root.lipschitz(self.family, b)

@@ -373,6 +373,9 @@ pub fn trace_features(
     if !cfg.enabled || particles.is_empty() {
         return (vec![], stats);
     }
+    if cfg.mode == StraddleMode::Tree && s.has_regions() && !s.has_creases() {
+        return (vec![], stats); // a smooth model (e.g. a pure blend) has no feature lines
+    }
     let st = Straddle::new(s, cfg.mode, cfg.angle_deg);
     let diag = s.bounds().diagonal();
     let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
