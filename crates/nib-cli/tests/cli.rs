@@ -28,7 +28,7 @@ fn render(scene: &Path, outs: &[&Path], extra: &[&str]) -> std::process::Output 
     c.args(extra).output().unwrap()
 }
 
-const EXAMPLES: &[&str] = &["peanut", "pear", "goblet", "csg", "warp", "sdf", "torus"];
+const EXAMPLES: &[&str] = &["peanut", "pear", "goblet", "csg", "warp", "sdf", "torus", "hatching", "stipple"];
 
 #[test]
 fn every_example_writes_valid_svg_png_pdf_json() {
