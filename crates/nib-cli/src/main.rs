@@ -53,6 +53,9 @@ enum Cmd {
         /// Also draw hidden lines, dashed and grey, in their own layer.
         #[arg(long)]
         hidden: bool,
+        /// Draw hidden lines as lighter ink ("transparency") in their own layer.
+        #[arg(long)]
+        ghost: bool,
         /// Write centre-lines (for pen plotters) instead of filled ink outlines.
         #[arg(long)]
         centerline: bool,
@@ -193,6 +196,7 @@ fn cmd_render(
     frames: usize,
     orbit_deg: f64,
     hidden: bool,
+    ghost: bool,
     centerline: bool,
     set: &[String],
 ) -> Result<(), Failure> {
@@ -219,7 +223,7 @@ fn cmd_render(
     let report_base = (scene_path.display().to_string(), scene.nodes, scene.seed);
     let cam0 = scene.camera;
     let mut renderer = Renderer::new(scene);
-    let opts = WriteOptions { hidden, centerline, ..WriteOptions::default() };
+    let opts = WriteOptions { hidden, ghost, centerline, ..WriteOptions::default() };
     let bar = indicatif::ProgressBar::new(frames as u64);
     bar.set_style(
         indicatif::ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} frames ({elapsed})")
@@ -447,8 +451,8 @@ fn main() -> ExitCode {
         }
     };
     let r = match &cli.cmd {
-        Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, centerline, set } => {
-            cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *centerline, set)
+        Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, ghost, centerline, set } => {
+            cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *ghost, *centerline, set)
         }
         Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, json } => {
             cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *json)

@@ -138,11 +138,22 @@ fn frames_and_stats() {
     let d = tmpdir("frames");
     let svg = d.join("o.svg");
     let stats = d.join("s.json");
-    let out = render(&example("peanut"), &[&svg], &["--frames", "3", "--stats", stats.to_str().unwrap(), "--hidden"]);
+    let out = render(
+        &example("peanut"),
+        &[&svg],
+        &["--frames", "3", "--stats", stats.to_str().unwrap(), "--hidden", "--ghost"],
+    );
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     for f in 0..3 {
-        assert!(d.join(format!("o_{f:04}.svg")).exists());
+        let s = std::fs::read_to_string(d.join(format!("o_{f:04}.svg"))).unwrap();
+        assert!(s.contains(r#"inkscape:label="hidden""#) && s.contains(r#"inkscape:label="ghost""#));
     }
+    // The torus's inner contour is partly hidden: the ghost layer then holds ink.
+    let t = d.join("t.svg");
+    assert!(render(&example("torus"), &[&t], &["--ghost"]).status.success());
+    let s = std::fs::read_to_string(&t).unwrap();
+    let ghost = &s[s.find("layer-ghost").unwrap()..];
+    assert!(ghost[..ghost.find("</g>").unwrap()].contains("<path d=\"M"), "ghost ink drawn");
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&stats).unwrap()).unwrap();
     let frames = v["frames"].as_array().unwrap();
     assert_eq!(frames.len(), 3);

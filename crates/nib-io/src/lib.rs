@@ -49,11 +49,14 @@ pub struct WriteOptions {
     pub centerline: bool,
     /// Paint a white background (PNG always has one).
     pub background: bool,
+    /// Draw hidden parts as light grey ink in their own layer ("ghost", [FT] Ch. 4
+    /// transparency) instead of leaving them out.
+    pub ghost: bool,
 }
 
 impl Default for WriteOptions {
     fn default() -> Self {
-        WriteOptions { hidden: false, centerline: false, background: true }
+        WriteOptions { hidden: false, centerline: false, background: true, ghost: false }
     }
 }
 

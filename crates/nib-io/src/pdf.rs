@@ -45,6 +45,13 @@ pub fn to_pdf(d: &Drawing, opts: &WriteOptions) -> Vec<u8> {
         c.rect(0.0, 0.0, (wf * PT_PER_PX) as f32, (hf * PT_PER_PX) as f32);
         c.fill_nonzero();
     }
+    if opts.ghost {
+        c.set_fill_rgb(0.7, 0.7, 0.7);
+        for st in d.strokes.iter().filter(|st| !st.hidden_fills.is_empty()) {
+            poly(&mut c, &st.hidden_fills, hf, true);
+            c.fill_nonzero();
+        }
+    }
     if opts.hidden {
         c.save_state();
         c.set_stroke_rgb(0.55, 0.55, 0.55);

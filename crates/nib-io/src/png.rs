@@ -31,6 +31,16 @@ pub fn rasterize(d: &Drawing, opts: &WriteOptions) -> Result<Pixmap, WriteError>
     let mut ink = Paint::default();
     ink.set_color_rgba8(0, 0, 0, 255);
     ink.anti_alias = true;
+    if opts.ghost {
+        let mut light = Paint::default();
+        light.set_color_rgba8(180, 180, 180, 255);
+        light.anti_alias = true;
+        for st in &d.strokes {
+            if let Some(p) = path(&st.hidden_fills, true) {
+                pm.fill_path(&p, &light, FillRule::Winding, Transform::identity(), None);
+            }
+        }
+    }
     if opts.hidden {
         let mut grey = Paint::default();
         grey.set_color_rgba8(140, 140, 140, 255);

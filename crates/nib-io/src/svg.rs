@@ -39,6 +39,18 @@ pub fn to_svg(d: &Drawing, opts: &WriteOptions) -> String {
     if opts.background {
         let _ = writeln!(s, r##"<rect id="background" x="0" y="0" width="{w}" height="{h}" fill="#ffffff"/>"##);
     }
+    if opts.ghost {
+        let _ = writeln!(
+            s,
+            r##"<g inkscape:groupmode="layer" inkscape:label="ghost" id="layer-ghost" fill="#b4b4b4" fill-rule="nonzero" stroke="none">"##
+        );
+        for st in d.strokes.iter().filter(|st| !st.hidden_fills.is_empty()) {
+            s.push_str(r#"<path d=""#);
+            path_data(&mut s, &st.hidden_fills, true);
+            s.push_str("\"/>\n");
+        }
+        s.push_str("</g>\n");
+    }
     if opts.hidden {
         let _ = writeln!(
             s,

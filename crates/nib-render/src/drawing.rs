@@ -54,6 +54,9 @@ pub struct Stroke {
     pub closed: bool,
     /// Filled outlines of the visible runs (each a closed polygon, pixels), from stylization.
     pub fills: Vec<Vec<DVec2>>,
+    /// Filled outlines of the hidden runs, for drawing hidden lines lighter ("ghost").
+    #[serde(default)]
+    pub hidden_fills: Vec<Vec<DVec2>>,
 }
 
 impl Stroke {
@@ -158,6 +161,7 @@ mod tests {
             visible: vis.to_vec(),
             closed,
             fills: vec![],
+            hidden_fills: vec![],
         }
     }
 

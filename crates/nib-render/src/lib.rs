@@ -237,6 +237,7 @@ impl Renderer {
                     visible: vis,
                     closed: c.closed,
                     fills: vec![],
+                    hidden_fills: vec![],
                 }
             })
             .collect();
@@ -273,6 +274,7 @@ impl Renderer {
                     visible: vec![true; n],
                     closed: false,
                     fills: vec![],
+                    hidden_fills: vec![],
                 };
                 if n == 1 {
                     st.fills.push(stylize::dot(st.points[0], 0.5 * cfg.interior.width_px));

@@ -199,10 +199,19 @@ pub fn dot(c: DVec2, r: f64) -> Vec<DVec2> {
         .collect()
 }
 
-/// Filled outlines of the visible runs of a stroke (call after [`set_widths`]).
+/// Filled outlines of the visible runs of a stroke, and of its hidden runs for "ghost"
+/// drawing ([FT] Ch. 4 transparency) — call after [`set_widths`].
 pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
-    stroke.fills.clear();
-    for run in stroke.runs(true) {
+    stroke.fills = run_fills(stroke, style, true);
+    stroke.hidden_fills = run_fills(stroke, style, false);
+}
+
+fn run_fills(stroke: &Stroke, style: &StrokeStyle, visible: bool) -> Vec<Vec<DVec2>> {
+    let mut fills = vec![];
+    for run in stroke.runs(visible) {
+        if stroke.visible.is_empty() || stroke.visible[run.0] != visible {
+            continue;
+        }
         let idx = stroke.run_indices(run);
         let full_loop = stroke.closed && run.0 == 0 && run.1 == stroke.points.len() - 1;
         let pts: Vec<DVec2> = idx.iter().map(|&i| stroke.points[i]).collect();
@@ -220,21 +229,22 @@ pub fn outline(stroke: &mut Stroke, style: &StrokeStyle) {
                 .points3
                 .first()
                 .map_or(0, |p| p.x.to_bits() ^ p.y.to_bits().rotate_left(21) ^ p.z.to_bits().rotate_left(42));
-            styled_fills(&mut stroke.fills, &pts, &ws, full_loop, style, salt);
+            styled_fills(&mut fills, &pts, &ws, full_loop, style, salt);
             continue;
         }
         let (l, mut r) = offset_sides(&pts, &ws, full_loop, style.miter_limit);
         if full_loop {
             r.reverse();
-            stroke.fills.push(l);
-            stroke.fills.push(r);
+            fills.push(l);
+            fills.push(r);
         } else {
             let mut poly = l;
             r.reverse();
             poly.extend(r);
-            stroke.fills.push(poly);
+            fills.push(poly);
         }
     }
+    fills
 }
 
 /// Resample a polyline at spacing `h` (arc length), interpolating widths.
