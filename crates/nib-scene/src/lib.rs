@@ -851,10 +851,30 @@ mod tests {
 mod example_tests {
     use super::*;
 
-    /// The [F05] Table 1 small models have the paper's node counts.
+    /// Every scene shipped in examples/ (and its subfolders) loads.
+    #[test]
+    fn every_shipped_scene_loads() {
+        let root = format!("{}/../../examples", env!("CARGO_MANIFEST_DIR"));
+        let mut n = 0;
+        for dir in [root.clone(), format!("{root}/paper"), format!("{root}/figures")] {
+            for e in std::fs::read_dir(&dir).unwrap() {
+                let p = e.unwrap().path();
+                if p.extension().is_some_and(|x| x == "rhai") {
+                    let src = std::fs::read_to_string(&p).unwrap();
+                    load_str(&src, &p.display().to_string(), &Limits::default()).unwrap_or_else(|e| panic!("{e}"));
+                    n += 1;
+                }
+            }
+        }
+        assert!(n >= 15, "{n} scenes");
+    }
+
+    /// The [F05] Table 1 models have the paper's node counts (the large ones approximately).
     #[test]
     fn paper_models_have_the_papers_node_counts() {
-        for (name, nodes) in [("peanut", 3), ("pear", 8), ("goblet", 7)] {
+        for (name, nodes) in
+            [("peanut", 3), ("pear", 8), ("goblet", 7), ("paper/seashell", 1497), ("paper/stalagmite", 13345)]
+        {
             let path = format!("{}/../../examples/{name}.rhai", env!("CARGO_MANIFEST_DIR"));
             let src = std::fs::read_to_string(&path).unwrap();
             let s = load_str(&src, &path, &Limits::default()).unwrap();
