@@ -105,18 +105,7 @@ pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DV
         let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
         for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.2, prev.3, -t, fm)] {
             if (f0 < 0.0) != (f1 < 0.0) {
-                let (mut a, mut b, mut fa) = (t0, t1, f0);
-                for _ in 0..48 {
-                    let m = 0.5 * (a + b);
-                    let fm = s.phi(p + dir * m);
-                    if (fm < 0.0) == (fa < 0.0) {
-                        a = m;
-                        fa = fm;
-                    } else {
-                        b = m;
-                    }
-                }
-                return Some(p + dir * (0.5 * (a + b)));
+                return Some(p + dir * crate::raycast::bisect(s, p, dir, t0, t1, 48));
             }
         }
         prev = (t, fp, t, fm);

@@ -605,32 +605,26 @@ pub fn trace_silhouettes(
         .filter(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
         .collect();
     stats.particle_seeds = cands.len();
-    let corrected: Vec<Option<DVec3>> = cands.par_iter().map(|&x| tr.correct(x, 4.0 * tr.step_at(x))).collect();
-    for c in corrected {
-        match c {
-            Some(x) => {
-                if tr.trace_from(x, Seeding::Particle, &mut stats).is_some() {
-                    stats.particle_chains += 1;
-                }
+    // Seeds are corrected onto the silhouette in parallel (each within its reach), then traced
+    // in order; returns how many started a new chain.
+    let trace_seeds = |tr: &mut Tracer, seeds: &[(DVec3, f64)], how, stats: &mut SilhouetteStats| {
+        let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach)| tr.correct(x, reach)).collect();
+        let mut chains = 0;
+        for c in corrected {
+            match c {
+                Some(x) => chains += tr.trace_from(x, how, stats).is_some() as usize,
+                None => stats.seed_failures += 1,
             }
-            None => stats.seed_failures += 1,
         }
-    }
+        chains
+    };
+    let seeds: Vec<(DVec3, f64)> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x))).collect();
+    stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
     // Fallback seeds: only those not already covered start new chains.
     let fb = fallback_seeds(s, cam, march, cfg.fallback_px);
     stats.fallback_seeds = fb.len();
-    let corrected: Vec<Option<DVec3>> =
-        fb.par_iter().map(|&x| tr.correct(x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
-    for c in corrected {
-        match c {
-            Some(x) => {
-                if tr.trace_from(x, Seeding::Fallback, &mut stats).is_some() {
-                    stats.fallback_chains += 1;
-                }
-            }
-            None => stats.seed_failures += 1,
-        }
-    }
+    let seeds: Vec<(DVec3, f64)> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
+    stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
     for _ in 0..cfg.retries {
         let stuck: Vec<(usize, usize)> = (0..tr.chains.len())
             .flat_map(|i| (0..2).map(move |e| (i, e)))

@@ -232,19 +232,24 @@ fn run_fills(stroke: &Stroke, style: &StrokeStyle, visible: bool) -> Vec<Vec<DVe
             styled_fills(&mut fills, &pts, &ws, full_loop, style, salt);
             continue;
         }
-        let (l, mut r) = offset_sides(&pts, &ws, full_loop, style.miter_limit);
-        if full_loop {
-            r.reverse();
-            fills.push(l);
-            fills.push(r);
-        } else {
-            let mut poly = l;
-            r.reverse();
-            poly.extend(r);
-            fills.push(poly);
-        }
+        let (l, r) = offset_sides(&pts, &ws, full_loop, style.miter_limit);
+        push_band(&mut fills, l, r, full_loop);
     }
     fills
+}
+
+/// Push the band between the two offset sides of a run: one polygon for an open run, two rings
+/// of opposite orientation for a closed loop (filled with the non-zero rule).
+fn push_band(fills: &mut Vec<Vec<DVec2>>, left: Vec<DVec2>, mut right: Vec<DVec2>, closed: bool) {
+    right.reverse();
+    if closed {
+        fills.push(left);
+        fills.push(right);
+    } else {
+        let mut poly = left;
+        poly.extend(right);
+        fills.push(poly);
+    }
 }
 
 /// Resample a polyline at spacing `h` (arc length), interpolating widths.
@@ -291,16 +296,8 @@ fn styled_fills(fills: &mut Vec<Vec<DVec2>>, pts: &[DVec2], ws: &[f64], closed: 
             let (l, r) = offset_sides(pts, ws, closed, style.miter_limit);
             let thin = vec![0.35f64.min(0.5 * style.min_width_px.max(0.2)); pts.len()];
             for side in [l, r] {
-                let (a, mut b) = offset_sides(&side, &thin, closed, style.miter_limit);
-                b.reverse();
-                if closed {
-                    fills.push(a);
-                    fills.push(b);
-                } else {
-                    let mut poly = a;
-                    poly.extend(b);
-                    fills.push(poly);
-                }
+                let (a, b) = offset_sides(&side, &thin, closed, style.miter_limit);
+                push_band(fills, a, b, closed);
             }
         }
         Ink::Serrated | Ink::SerratedRandom | Ink::SerratedFilled => {
@@ -323,16 +320,8 @@ fn styled_fills(fills: &mut Vec<Vec<DVec2>>, pts: &[DVec2], ws: &[f64], closed: 
             let wl: Vec<f64> = w.iter().zip(&depth).map(|(wi, d)| wi * d).collect();
             let wr: Vec<f64> = if style.ink == Ink::SerratedFilled { w.clone() } else { wl.clone() };
             let (l, _) = offset_sides(&p, &wl, closed, style.miter_limit);
-            let (_, mut r) = offset_sides(&p, &wr, closed, style.miter_limit);
-            r.reverse();
-            if closed {
-                fills.push(l);
-                fills.push(r);
-            } else {
-                let mut poly = l;
-                poly.extend(r);
-                fills.push(poly);
-            }
+            let (_, r) = offset_sides(&p, &wr, closed, style.miter_limit);
+            push_band(fills, l, r, closed);
         }
     }
 }
