@@ -4,7 +4,7 @@
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use nib_io::{Format, WriteOptions};
-use nib_render::{reference, Renderer, Scene};
+use nib_render::{reference, HiddenLines, Renderer, Scene};
 use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -314,6 +314,9 @@ struct BenchRow {
     frames: usize,
     median_frame_ms: f64,
     fps_raycast: f64,
+    median_frame_ms_surfel: f64,
+    fps_surfel: f64,
+    agreement: nib_render::Agreement,
     median_stage_ms: std::collections::BTreeMap<String, f64>,
 }
 
@@ -324,6 +327,40 @@ fn median(mut v: Vec<f64>) -> f64 {
     } else {
         v[v.len() / 2]
     }
+}
+
+/// Median seconds per frame (and per stage, ms) of `frames` orbiting frames after the first,
+/// which creates the particles.
+fn time_orbit(
+    scene: &Scene,
+    hidden: HiddenLines,
+    frames: usize,
+) -> (f64, std::collections::BTreeMap<String, f64>) {
+    let mut scene = scene.clone();
+    scene.config.hidden = hidden;
+    let cam0 = scene.camera;
+    let mut r = Renderer::new(scene);
+    r.frame(&cam0);
+    let mut times = vec![];
+    let mut stages: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
+    for f in 1..=frames.max(1) {
+        let cam = cam0.orbit((3.0 * f as f64).to_radians());
+        let t = Instant::now();
+        let (_, st) = r.frame(&cam);
+        times.push(t.elapsed().as_secs_f64());
+        let sec = &st.seconds;
+        for (k, v) in [
+            ("particles", sec.particles),
+            ("silhouettes", sec.silhouettes),
+            ("features", sec.features),
+            ("interior", sec.interior),
+            ("visibility", sec.visibility),
+            ("stylize", sec.stylize),
+        ] {
+            stages.entry(k.to_string()).or_default().push(v * 1e3);
+        }
+    }
+    (median(times), stages.into_iter().map(|(k, v)| (k, median(v))).collect())
 }
 
 fn cmd_bench(
@@ -354,42 +391,29 @@ fn cmd_bench(
         if let Some(f) = fallback_px {
             scene.config.silhouette.fallback_px = f.max(0.0);
         }
-        let cam0 = scene.camera;
         let nodes = scene.nodes;
-        let mut r = Renderer::new(scene);
-        r.frame(&cam0);
-        let mut times = vec![];
-        let mut stages: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-        for f in 1..=frames.max(1) {
-            let cam = cam0.orbit((3.0 * f as f64).to_radians());
-            let t = Instant::now();
-            let (_, st) = r.frame(&cam);
-            times.push(t.elapsed().as_secs_f64());
-            let sec = &st.seconds;
-            for (k, v) in [
-                ("particles", sec.particles),
-                ("silhouettes", sec.silhouettes),
-                ("features", sec.features),
-                ("interior", sec.interior),
-                ("visibility", sec.visibility),
-                ("stylize", sec.stylize),
-            ] {
-                stages.entry(k.to_string()).or_default().push(v * 1e3);
-            }
-        }
-        let m = median(times);
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let (m_ray, stages) = time_orbit(&scene, HiddenLines::RayCast, frames);
+        let (m_surf, _) = time_orbit(&scene, HiddenLines::Surfel, frames);
+        // One extra frame with both methods for their agreement.
+        let mut both = scene.clone();
+        both.config.compare_hidden = true;
+        let agreement = nib_render::render(&both).1.agreement.unwrap_or_default();
         if !json {
-            eprintln!("timed {name}: {:.1} ms per frame", m * 1e3);
+            eprintln!("timed {name}: {:.1} ms per frame ray-cast, {:.1} ms surfel", m_ray * 1e3, m_surf * 1e3);
         }
+        let fps = |m: f64| if m > 0.0 { 1.0 / m } else { 0.0 };
         rows.push(BenchRow {
             model: name,
             nodes,
             particles,
             frames: frames.max(1),
-            median_frame_ms: m * 1e3,
-            fps_raycast: if m > 0.0 { 1.0 / m } else { 0.0 },
-            median_stage_ms: stages.into_iter().map(|(k, v)| (k, median(v))).collect(),
+            median_frame_ms: m_ray * 1e3,
+            fps_raycast: fps(m_ray),
+            median_frame_ms_surfel: m_surf * 1e3,
+            fps_surfel: fps(m_surf),
+            agreement,
+            median_stage_ms: stages,
         });
     }
     // Initialisation row: particles on the stalagmite (or the last scene given).
@@ -416,17 +440,22 @@ fn cmd_bench(
             rayon::current_num_threads(),
             frames.max(1)
         );
-        let _ = writeln!(out, "| model | nodes | ms/frame | fps ray-cast | fps surfel | particles | silhouettes | features | interior | visibility | stylize |");
-        let _ = writeln!(out, "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+        let _ = writeln!(out, "| model | nodes | ms/frame | fps ray-cast | fps surfel | agree sil/feat/int % | particles | silhouettes | features | interior | visibility | stylize |");
+        let _ = writeln!(out, "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+        let pct = |f: f64, n: usize| if n > 0 { format!("{:.1}", 100.0 * f) } else { "–".to_string() };
         for r in &rows {
             let st = |k: &str| r.median_stage_ms.get(k).copied().unwrap_or(0.0);
             let _ = writeln!(
                 out,
-                "| {} | {} | {:.1} | {:.2} | n/a | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+                "| {} | {} | {:.1} | {:.2} | {:.2} | {}/{}/{} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
                 r.model,
                 r.nodes,
                 r.median_frame_ms,
                 r.fps_raycast,
+                r.fps_surfel,
+                pct(r.agreement.silhouette, r.agreement.counts[0]),
+                pct(r.agreement.feature, r.agreement.counts[1]),
+                pct(r.agreement.interior, r.agreement.counts[2]),
                 st("particles"),
                 st("silhouettes"),
                 st("features"),

@@ -24,6 +24,7 @@ pub mod raycast;
 pub mod reference;
 pub mod silhouette;
 pub mod stylize;
+pub mod surfels;
 pub mod visibility;
 
 pub use camera::{Camera, Projection};
@@ -61,14 +62,44 @@ pub struct RenderConfig {
     pub features: feature_lines::FeatureConfig,
     /// Interior marks ([F05] §7).
     pub interior: interior::InteriorConfig,
+    /// Which hidden-line method decides what is drawn.
+    pub hidden: HiddenLines,
     /// Ray-cast hidden lines ([F05] §9.2).
     pub visibility: VisibilityConfig,
+    /// Surfel hidden lines ([F05] §9.1).
+    pub surfels: surfels::SurfelConfig,
+    /// Also run the other hidden-line method and report how often the two agree
+    /// ([`FrameStats::agreement`]); costs the time of both.
+    pub compare_hidden: bool,
     /// Silhouette stroke style ([F05] §8).
     pub style: StrokeStyle,
     /// Feature-line stroke style; `None` = the silhouette style.
     pub feature_style: Option<StrokeStyle>,
     /// Ray-marching step; `None` = 1/400 of the model's diagonal.
     pub march_step: Option<f64>,
+}
+
+/// Hidden-line removal method ([F05] §9).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum HiddenLines {
+    /// Rays towards the eye (§9.2): exact up to the march step.
+    #[default]
+    RayCast,
+    /// Discs in a z-buffer (§9.1): fast, approximate.
+    Surfel,
+}
+
+/// Fraction of tested points on which surfel and ray-cast visibility agree, per stroke class.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct Agreement {
+    /// Silhouette chain vertices.
+    pub silhouette: f64,
+    /// Feature chain vertices.
+    pub feature: f64,
+    /// Front-facing particles (the candidates for interior marks).
+    pub interior: f64,
+    /// Points compared, per class (silhouette, feature, interior).
+    pub counts: [usize; 3],
 }
 
 /// Everything a scene file describes.
@@ -125,6 +156,10 @@ pub struct FrameStats {
     pub interior_marks: usize,
     /// Rays cast for particle visibility (one per grid cell plus disputed cells).
     pub particle_rays: usize,
+    /// Surfels drawn (0 with ray-cast visibility).
+    pub surfels: usize,
+    /// Surfel/ray-cast agreement, when [`RenderConfig::compare_hidden`] is set.
+    pub agreement: Option<Agreement>,
 }
 
 /// Seconds per pipeline stage.
@@ -196,24 +231,55 @@ impl Renderer {
         let (features, fst) = feature_lines::trace_features(&s, cam, &cfg.features, &parts.pos, prev, parts.radius);
         st.seconds.features = t.elapsed().as_secs_f64();
 
+        // Surfels are drawn once the feature lines are known, since they are trimmed there.
+        let t = Instant::now();
+        let want_surfels = cfg.hidden == HiddenLines::Surfel || cfg.compare_hidden;
+        let zbuf = want_surfels.then(|| {
+            let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
+            let discs = surfels::surfels(&s, cam, &cfg.surfels, &parts.pos, parts.radius, &fpts);
+            surfels::ZBuffer::draw(cam, &discs)
+        });
+        st.surfels = zbuf.as_ref().map_or(0, |z| z.surfels);
+        let t_surfels = t.elapsed().as_secs_f64();
+
         let t = Instant::now();
         let (dnear, dfar) = depth_range(&s, cam);
+        let mut agreement = cfg.compare_hidden.then(Agreement::default);
         let marks = if cfg.interior.enabled {
             let front: Vec<bool> = parts
                 .pos
                 .par_iter()
                 .map(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0))
                 .collect();
-            let (vis, rays) = visibility::particle_visibility(
-                &s,
-                cam,
-                &march,
-                &cfg.visibility,
-                &parts.pos,
-                &front,
-                2.0 * parts.radius,
-            );
-            st.particle_rays = rays;
+            let ray = || {
+                visibility::particle_visibility(
+                    &s,
+                    cam,
+                    &march,
+                    &cfg.visibility,
+                    &parts.pos,
+                    &front,
+                    2.0 * parts.radius,
+                )
+            };
+            let surf = || surfels::particle_visibility(zbuf.as_ref().unwrap(), cam, &cfg.surfels, &parts.pos, &front);
+            let vis = match cfg.hidden {
+                HiddenLines::RayCast => {
+                    let (vis, rays) = ray();
+                    st.particle_rays = rays;
+                    if let Some(a) = &mut agreement {
+                        (a.interior, a.counts[2]) = agree(&vis, &surf(), &front);
+                    }
+                    vis
+                }
+                HiddenLines::Surfel => {
+                    let vis = surf();
+                    if let Some(a) = &mut agreement {
+                        (a.interior, a.counts[2]) = agree(&vis, &ray().0, &front);
+                    }
+                    vis
+                }
+            };
             interior::interior_marks(&s, cam, &sc.lights, &cfg.interior, &parts.pos, &vis, dnear, dfar)
         } else {
             vec![]
@@ -228,7 +294,12 @@ impl Renderer {
             .chain(features.iter().map(|c| (StrokeClass::Feature, c)));
         let mut strokes: Vec<Stroke> = classed
             .map(|(class, c)| {
-                let (pts, vis) = visibility::chain_visibility(&s, cam, &march, &cfg.visibility, &c.points, c.closed);
+                let (pts, vis) = match &zbuf {
+                    Some(zb) if cfg.hidden == HiddenLines::Surfel => {
+                        surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed)
+                    }
+                    _ => visibility::chain_visibility(&s, cam, &march, &cfg.visibility, &c.points, c.closed),
+                };
                 Stroke {
                     class: Some(class),
                     points: pts.iter().map(|&x| cam.project(x).px).collect(),
@@ -241,7 +312,24 @@ impl Renderer {
                 }
             })
             .collect();
-        st.seconds.visibility = t.elapsed().as_secs_f64();
+        if let (Some(a), Some(zb)) = (&mut agreement, &zbuf) {
+            for (k, list) in [(0, &chains), (1, &features)] {
+                let pts: Vec<DVec3> = list.iter().flat_map(|c| c.points.iter().copied()).collect();
+                let tol = |x: DVec3| cfg.surfels.tolerance_px * cam.world_per_px(x);
+                let r: Vec<bool> =
+                    pts.par_iter().map(|&x| visibility::point_visible(&s, cam, &march, &cfg.visibility, x)).collect();
+                let z: Vec<bool> = pts.iter().map(|&x| zb.visible(cam, x, tol(x))).collect();
+                let (f, n) = agree(&r, &z, &vec![true; pts.len()]);
+                if k == 0 {
+                    a.silhouette = f;
+                } else {
+                    a.feature = f;
+                }
+                a.counts[k] = n;
+            }
+        }
+        st.agreement = agreement;
+        st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
 
         let t = Instant::now();
         for stroke in &mut strokes {
@@ -304,6 +392,14 @@ impl Renderer {
         st.silhouette = sil;
         (Drawing { camera: Some(*cam), strokes }, st)
     }
+}
+
+/// Fraction of the `wanted` points on which two visibility answers agree (1 when none is
+/// wanted), and how many were compared.
+fn agree(a: &[bool], b: &[bool], wanted: &[bool]) -> (f64, usize) {
+    let n = wanted.iter().filter(|&&w| w).count();
+    let same = (0..a.len()).filter(|&i| wanted[i] && a[i] == b[i]).count();
+    (if n > 0 { same as f64 / n as f64 } else { 1.0 }, n)
 }
 
 /// Depth range of the model's bounding sphere as seen from the camera.

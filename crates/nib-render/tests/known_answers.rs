@@ -195,3 +195,33 @@ fn interior_marks_hug_the_surface_and_are_deterministic() {
         }
     }
 }
+
+/// [F05] §9.1: surfels never hide a visible contour (the discs sit a sagitta under the
+/// surface), still hide what is behind the solid, and agree with ray casting on the torus.
+#[test]
+fn surfel_hidden_lines_match_ray_casting() {
+    use nib_render::HiddenLines;
+    let (m, _) = blob_sphere(1.5);
+    let mut sc = scene(m, cam(DVec3::new(0.0, 0.0, 4.0), 400, 300));
+    sc.config.hidden = HiddenLines::Surfel;
+    let (drawing, stats) = render(&sc);
+    assert!(stats.surfels > 700, "{stats:?}");
+    let sil: Vec<_> = drawing.of_class(StrokeClass::Silhouette).collect();
+    assert!(sil.iter().all(|s| s.visible.iter().all(|&v| v)), "the sphere's own surfels hide nothing of its contour");
+
+    let m = Model::new(Node::Sdf(SdfPrim::Torus { center: DVec3::ZERO, major: 1.0, minor: 0.35 }), Family::Sdf, None);
+    let c = cam(DVec3::new(0.0, 2.2, 4.2), 400, 300);
+    let mut sc = scene(m, c);
+    sc.config.hidden = HiddenLines::Surfel;
+    sc.config.compare_hidden = true;
+    let (drawing, stats) = render(&sc);
+    let a = stats.agreement.expect("compare_hidden reports agreement");
+    assert!(a.counts[0] > 100 && a.silhouette >= 0.94, "{a:?}");
+    let hidden: f64 = drawing.of_class(StrokeClass::Silhouette).map(|s| s.length_px(false)).sum();
+    assert!(hidden > 10.0, "the far part of the inner contour is hidden by surfels");
+    let surf = Surface::new(&*sc.model);
+    let march = MarchConfig::for_bounds(&surf.bounds());
+    let ev = evaluate(&reference(&surf, &c, &march, 2), &drawing, 1.0);
+    // Approximate by design: a pixel of leak next to the occluding outline is allowed.
+    assert!(ev.recall >= 0.98 && ev.precision >= 0.98 && ev.hidden_ink <= 0.015, "{ev:?}");
+}

@@ -26,7 +26,7 @@ use nib_render::feature_lines::StraddleMode;
 use nib_render::interior::{Direction, InteriorConfig, Measure};
 use nib_render::particles::Density;
 use nib_render::stylize::{Ink, StrokeStyle, WidthMode};
-use nib_render::{Camera, Light, Projection, RenderConfig, Scene};
+use nib_render::{Camera, HiddenLines, Light, Projection, RenderConfig, Scene};
 use rhai::{Array, Dynamic, Engine, EvalAltResult, Map, Position};
 use std::cell::Cell;
 use std::rc::Rc;
@@ -348,6 +348,8 @@ const SCENE_KEYS: &[&str] = &[
     "period",
     "features",
     "straddle",
+    "hidden",
+    "surfel_scale",
 ];
 
 fn ink(v: &Dynamic, what: &str) -> R<Ink> {
@@ -502,6 +504,14 @@ fn scene(m: &Map) -> R<SceneSpec> {
                     o => return err(format!("{what}: expected \"tree\" or \"angle\", found \"{o}\"")),
                 }
             }
+            "hidden" => {
+                cfg.hidden = match string(v, &what)?.as_str() {
+                    "raycast" => HiddenLines::RayCast,
+                    "surfel" => HiddenLines::Surfel,
+                    o => return err(format!("{what}: expected \"raycast\" or \"surfel\", found \"{o}\"")),
+                }
+            }
+            "surfel_scale" => cfg.surfels.radius_scale = positive(v, &what)?,
             "interior" => {
                 let Some(im) = v.clone().try_cast::<Map>() else {
                     return err(format!("{what}: expected #{{ measure: …, direction: …, … }}"));

@@ -1,0 +1,279 @@
+//! Hidden-line removal by surfels ([F05] §9.1).
+//!
+//! Every particle carries a surfel: a disc in its tangent plane. The discs are drawn into a
+//! z-buffer at the camera's resolution, and a stroke vertex is visible when nothing in the
+//! buffer lies in front of it. It is fast and approximate: the buffer has one depth per pixel
+//! and the discs only cover the surface where particles are dense enough.
+//!
+//! Two sizes decide whether it works, and both come from the surface:
+//! - **Radius** from the particle spacing (`radius_scale` × the repulsion radius), so that
+//!   neighbouring discs overlap without holes, but no more than `curvature_limit / κ_max`, so
+//!   a disc stays close to the surface where it bends.
+//! - **Displacement behind the surface.** A tangent disc of radius `r` on a surface of
+//!   curvature `κ` stands out of it by the sagitta `κr²/2` at its rim; pushed inward along the
+//!   normal by at least that (plus `offset_px` pixels), the disc lies under the surface over its
+//!   whole extent, so it can never hide a visible point of the surface — a silhouette, a mark —
+//!   while it still hides everything behind the solid. [F05] says only "slightly behind"; the
+//!   sagitta is what makes "slightly" safe at silhouettes, where neighbouring tangent planes
+//!   cross the contour's view ray in front of it.
+//! - **Trimming at feature lines.** At a convex crease the tangent plane of one piece runs
+//!   outside the other piece and would hide the crease itself, so a disc never reaches past
+//!   the nearest feature-line point ([F05]: surfels are "trimmed at feature lines").
+//!
+//! What it does not do: discs thinner than the surface's own thickness are not checked, so a
+//! thin sheet seen edge-on can hide lines just behind it, and a region with too few particles
+//! leaves holes through which hidden lines show. `nib eval` measures both effects.
+
+use crate::camera::Camera;
+use crate::particles::Grid;
+use glam::{DVec2, DVec3};
+use nib_field::Surface;
+use rayon::prelude::*;
+
+/// Surfel settings ([F05] §9.1).
+#[derive(Clone, Copy, Debug)]
+pub struct SurfelConfig {
+    /// Disc radius as a multiple of the particles' repulsion radius ([F05] Fig. 8 varies it).
+    pub radius_scale: f64,
+    /// Largest disc radius as a multiple of `1/κ_max`.
+    pub curvature_limit: f64,
+    /// Extra displacement behind the surface, in pixels, on top of the sagitta.
+    pub offset_px: f64,
+    /// Depth slack of the visibility test, in pixels of world size.
+    pub tolerance_px: f64,
+    /// Bisection steps to place a visibility change along a chain segment.
+    pub refine_iters: u32,
+}
+
+impl Default for SurfelConfig {
+    fn default() -> Self {
+        SurfelConfig { radius_scale: 0.75, curvature_limit: 0.5, offset_px: 0.5, tolerance_px: 0.25, refine_iters: 12 }
+    }
+}
+
+/// One disc.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Surfel {
+    /// Centre (already displaced behind the surface).
+    pub center: DVec3,
+    /// Outward unit normal.
+    pub normal: DVec3,
+    /// Radius (world units).
+    pub radius: f64,
+}
+
+/// A depth buffer of surfels at the camera's resolution.
+#[derive(Clone, Debug)]
+pub struct ZBuffer {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Depth per pixel, row-major; infinity where no disc covers it.
+    pub depth: Vec<f64>,
+    /// The farthest depth of each pixel's 3×3 neighbourhood, the one the test uses: a pixel's
+    /// centre ray is not the ray of the point tested in it, and next to a contour, where depth
+    /// changes steeply across the pixel, the centre ray meets the surface well in front of the
+    /// contour point. Taking the neighbourhood's farthest depth keeps a contour visible and
+    /// costs at most a pixel of hidden line next to an occluding outline.
+    pub far: Vec<f64>,
+    /// Discs drawn.
+    pub surfels: usize,
+    /// Pixels written (a measure of the work).
+    pub fragments: usize,
+}
+
+/// The surfels of a set of particles, trimmed at the given feature-line points.
+pub fn surfels(
+    s: &Surface,
+    cam: &Camera,
+    cfg: &SurfelConfig,
+    particles: &[DVec3],
+    spacing: f64,
+    feature_points: &[DVec3],
+) -> Vec<Surfel> {
+    let base = cfg.radius_scale * spacing;
+    let fgrid = (!feature_points.is_empty()).then(|| Grid::new(feature_points, base.max(1e-300)));
+    particles
+        .par_iter()
+        .filter_map(|&x| {
+            let c = s.curvature(x)?;
+            let kmax = c.k1.abs().max(c.k2.abs());
+            let mut r = base;
+            if kmax > 0.0 {
+                r = r.min(cfg.curvature_limit / kmax);
+            }
+            if let Some(g) = &fgrid {
+                let mut d2 = f64::INFINITY;
+                g.for_neighbours(x, |j| d2 = d2.min(feature_points[j].distance_squared(x)));
+                r = r.min(d2.sqrt());
+            }
+            let sag = 0.5 * kmax * r * r;
+            let back = sag + cfg.offset_px * cam.world_per_px(x);
+            Some(Surfel { center: x - c.normal * back, normal: c.normal, radius: r })
+        })
+        .collect()
+}
+
+/// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image).
+fn footprint(cam: &Camera, sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
+    let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
+    let mut lo = DVec2::splat(f64::INFINITY);
+    let mut hi = DVec2::splat(f64::NEG_INFINITY);
+    for k in 0..8 {
+        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+        // The octagon through these points contains the disc when scaled by 1/cos(π/8).
+        let p = sf.center + (t1 * a.cos() + t2 * a.sin()) * (sf.radius * 1.0824);
+        let q = cam.project(p);
+        if !(q.depth > 0.0) {
+            return None;
+        }
+        lo = lo.min(q.px);
+        hi = hi.max(q.px);
+    }
+    let (w, h) = (cam.width as f64, cam.height as f64);
+    let x0 = lo.x.floor().max(0.0);
+    let y0 = lo.y.floor().max(0.0);
+    let x1 = (hi.x.ceil() + 1.0).min(w);
+    let y1 = (hi.y.ceil() + 1.0).min(h);
+    (x0 < x1 && y0 < y1).then_some((x0 as u32, x1 as u32, y0 as u32, y1 as u32))
+}
+
+impl ZBuffer {
+    /// Draw the discs. Rows are split into fixed bands processed in parallel; a pixel keeps the
+    /// nearest depth, which does not depend on the order, so the buffer is deterministic.
+    pub fn draw(cam: &Camera, discs: &[Surfel]) -> ZBuffer {
+        let (w, h) = (cam.width, cam.height);
+        let rects: Vec<Option<(u32, u32, u32, u32)>> = discs.par_iter().map(|d| footprint(cam, d)).collect();
+        let band = 16u32;
+        let (fwd, right, up) = cam.basis();
+        let scale = cam.world_per_px(cam.eye + fwd);
+        let persp = cam.is_perspective();
+        let mut depth = vec![f64::INFINITY; w as usize * h as usize];
+        let frags: usize = depth
+            .par_chunks_mut(band as usize * w as usize)
+            .enumerate()
+            .map(|(bi, rows)| {
+                let by0 = bi as u32 * band;
+                let by1 = (by0 + band).min(h);
+                let mut frags = 0usize;
+                for (d, rect) in discs.iter().zip(&rects) {
+                    let Some((x0, x1, y0, y1)) = *rect else { continue };
+                    let (ya, yb) = (y0.max(by0), y1.min(by1));
+                    let rr = d.radius * d.radius;
+                    for y in ya..yb {
+                        let sy = (0.5 * h as f64 - (y as f64 + 0.5)) * scale;
+                        for x in x0..x1 {
+                            let sx = (x as f64 + 0.5 - 0.5 * w as f64) * scale;
+                            // The pixel's ray is a + t·b with depth t (b·forward = 1).
+                            let (a, b) = if persp {
+                                (cam.eye, fwd + right * sx + up * sy)
+                            } else {
+                                (cam.eye + right * sx + up * sy, fwd)
+                            };
+                            let den = b.dot(d.normal);
+                            if den.abs() < 1e-12 {
+                                continue;
+                            }
+                            let t = (d.center - a).dot(d.normal) / den;
+                            if !(t > 0.0) || (a + b * t).distance_squared(d.center) > rr {
+                                continue;
+                            }
+                            let cell = &mut rows[((y - by0) * w + x) as usize];
+                            if t < *cell {
+                                *cell = t;
+                            }
+                            frags += 1;
+                        }
+                    }
+                }
+                frags
+            })
+            .sum();
+        let far = dilate_max(&depth, w as usize, h as usize);
+        ZBuffer { width: w, height: h, depth, far, surfels: discs.len(), fragments: frags }
+    }
+
+    /// Whether a world point is in front of every disc at its pixel (with `tol` world units
+    /// of slack). Points outside the image are visible.
+    pub fn visible(&self, cam: &Camera, x: DVec3, tol: f64) -> bool {
+        let q = cam.project(x);
+        let (px, py) = (q.px.x.floor(), q.px.y.floor());
+        if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
+            return true;
+        }
+        !(self.far[(py as u32 * self.width + px as u32) as usize] + tol < q.depth)
+    }
+}
+
+/// Surfel visibility of a chain's points: every vertex is tested (a buffer lookup is cheap),
+/// and each change is placed by bisection on the straight segment, with a visible and a hidden
+/// copy of the crossing point inserted, as in the ray-cast version.
+pub fn chain_visibility(
+    zb: &ZBuffer,
+    cam: &Camera,
+    cfg: &SurfelConfig,
+    pts: &[DVec3],
+    closed: bool,
+) -> (Vec<DVec3>, Vec<bool>) {
+    let n = pts.len();
+    let tol = |x: DVec3| cfg.tolerance_px * cam.world_per_px(x);
+    let vis: Vec<bool> = pts.iter().map(|&x| zb.visible(cam, x, tol(x))).collect();
+    let segs = if closed { n } else { n.saturating_sub(1) };
+    let mut out_p = Vec::with_capacity(n + 4);
+    let mut out_v = Vec::with_capacity(n + 4);
+    for i in 0..n {
+        out_p.push(pts[i]);
+        out_v.push(vis[i]);
+        let j = (i + 1) % n;
+        if i < segs && vis[i] != vis[j] {
+            let (mut a, mut b) = (pts[i], pts[j]);
+            for _ in 0..cfg.refine_iters {
+                let m = 0.5 * (a + b);
+                if zb.visible(cam, m, tol(m)) == vis[i] {
+                    a = m;
+                } else {
+                    b = m;
+                }
+            }
+            let c = 0.5 * (a + b);
+            out_p.extend([c, c]);
+            out_v.extend([vis[i], !vis[i]]);
+        }
+    }
+    (out_p, out_v)
+}
+
+/// Surfel visibility of particles: front-facing wanted particles whose depth passes the buffer.
+pub fn particle_visibility(
+    zb: &ZBuffer,
+    cam: &Camera,
+    cfg: &SurfelConfig,
+    particles: &[DVec3],
+    wanted: &[bool],
+) -> Vec<bool> {
+    particles
+        .par_iter()
+        .zip(wanted)
+        .map(|(&x, &w)| w && zb.visible(cam, x, cfg.tolerance_px * cam.world_per_px(x)))
+        .collect()
+}
+
+/// The largest value in each pixel's 3×3 neighbourhood (clipped at the border).
+fn dilate_max(d: &[f64], w: usize, h: usize) -> Vec<f64> {
+    let mut rows = vec![0.0; w * h];
+    for y in 0..h {
+        for x in 0..w {
+            let (a, b) = (x.saturating_sub(1), (x + 1).min(w - 1));
+            rows[y * w + x] = d[y * w + a..=y * w + b].iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        }
+    }
+    let mut out = vec![0.0; w * h];
+    for y in 0..h {
+        let (a, b) = (y.saturating_sub(1), (y + 1).min(h - 1));
+        for x in 0..w {
+            out[y * w + x] = (a..=b).map(|yy| rows[yy * w + x]).fold(f64::NEG_INFINITY, f64::max);
+        }
+    }
+    out
+}
