@@ -20,4 +20,10 @@ $nib render examples/figures/fig9-light.rhai -o "$out/fig9-below.png" --set 'lig
 $nib render examples/goblet.rhai -o "$out/fig10-outline.png"
 $nib render examples/goblet.rhai -o "$out/fig10-all.png" --set particles=6000 \
   --set 'interior=#{ measure: "light", lower: 0.3, upper: 0.9, direction: "first", length: 10, width: 0.5 }'
+# Fig. 8, surfel sizes: small discs leave holes where hidden lines leak through (drawn dashed),
+# the default covers the surface, large discs stick out past the outline.
+for k in 0.3 0.75 1.5; do
+  $nib render examples/csg.rhai -o "$out/fig8-surfels-$k.png" --hidden \
+    --set 'hidden="surfel"' --set "surfel_scale=$k"
+done
 ls "$out"
