@@ -487,9 +487,12 @@ pub fn fallback_seeds(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -
     let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
     let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
     let pos = |i: usize, j: usize| DVec2::new((i as f64 + 0.5) * px, (j as f64 + 0.5) * px);
+    // Seeds are corrected onto the contour afterwards, so hits need only a fraction of the
+    // march step (12 bisections: step/4096), not the reference's precision.
+    let march = MarchConfig { bisect: march.bisect.min(12), ..*march };
     let cast = |p: DVec2| -> Option<(f64, DVec3)> {
         let (o, d) = cam.ray(p);
-        first_hit(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
+        first_hit(s, &march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
     };
     let hits: Vec<Option<(f64, DVec3)>> = (0..nx * ny).into_par_iter().map(|k| cast(pos(k % nx, k / nx))).collect();
     let mut pairs = vec![];
@@ -567,21 +570,23 @@ fn bisect_transition(
     let (mut a, mut b) = (near_px, far_px);
     let mut best = near.1;
     let mut best_t = near.0;
-    for _ in 0..12 {
+    // Five halvings place the seed within 1/32 of the grid spacing: well inside the reach of
+    // the corrector, at a third of the rays twelve would cost.
+    for _ in 0..5 {
         let m = 0.5 * (a + b);
-        let on_near = match (cast(m), far) {
+        let hit = cast(m);
+        let on_near = match (hit, far) {
             (None, _) => false,
             (Some((t, _)), Some((tf, _))) => (t - best_t).abs() < (t - tf).abs(),
             (Some(_), None) => true,
         };
-        if on_near {
-            if let Some((t, p)) = cast(m) {
+        match hit {
+            Some((t, p)) if on_near => {
                 best = p;
                 best_t = t;
+                a = m;
             }
-            a = m;
-        } else {
-            b = m;
+            _ => b = m,
         }
     }
     best

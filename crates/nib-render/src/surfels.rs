@@ -71,12 +71,6 @@ pub struct ZBuffer {
     pub height: u32,
     /// Depth per pixel, row-major; infinity where no disc covers it.
     pub depth: Vec<f64>,
-    /// The farthest depth of each pixel's 3×3 neighbourhood, the one the test uses: a pixel's
-    /// centre ray is not the ray of the point tested in it, and next to a contour, where depth
-    /// changes steeply across the pixel, the centre ray meets the surface well in front of the
-    /// contour point. Taking the neighbourhood's farthest depth keeps a contour visible and
-    /// costs at most a pixel of hidden line next to an occluding outline.
-    pub far: Vec<f64>,
     /// Discs drawn.
     pub surfels: usize,
     /// Pixels written (a measure of the work).
@@ -144,7 +138,12 @@ impl ZBuffer {
     /// nearest depth, which does not depend on the order, so the buffer is deterministic.
     pub fn draw(cam: &Camera, discs: &[Surfel]) -> ZBuffer {
         let (w, h) = (cam.width, cam.height);
-        let rects: Vec<Option<(u32, u32, u32, u32)>> = discs.par_iter().map(|d| footprint(cam, d)).collect();
+        // A back-facing disc lies behind the front of a closed solid everywhere it could be
+        // seen, so it is culled: it would only double the fragments.
+        let rects: Vec<Option<(u32, u32, u32, u32)>> = discs
+            .par_iter()
+            .map(|d| if d.normal.dot(cam.view_dir(d.center)) > 0.0 { None } else { footprint(cam, d) })
+            .collect();
         let band = 16u32;
         let (fwd, right, up) = cam.basis();
         let scale = cam.world_per_px(cam.eye + fwd);
@@ -190,19 +189,31 @@ impl ZBuffer {
                 frags
             })
             .sum();
-        let far = dilate_max(&depth, w as usize, h as usize);
-        ZBuffer { width: w, height: h, depth, far, surfels: discs.len(), fragments: frags }
+        ZBuffer { width: w, height: h, depth, surfels: discs.len(), fragments: frags }
     }
 
-    /// Whether a world point is in front of every disc at its pixel (with `tol` world units
-    /// of slack). Points outside the image are visible.
+    /// Whether a world point is in front of the discs at its pixel (with `tol` world units of
+    /// slack). Points outside the image are visible.
+    ///
+    /// The test uses the farthest depth of the pixel's 3×3 neighbourhood: a pixel's centre ray
+    /// is not the ray of the point tested in it, and next to a contour, where depth changes
+    /// steeply across a pixel, the centre ray meets the surface well in front of the contour
+    /// point. The neighbourhood keeps a contour visible and costs at most a pixel of hidden
+    /// line next to an occluding outline.
     pub fn visible(&self, cam: &Camera, x: DVec3, tol: f64) -> bool {
         let q = cam.project(x);
         let (px, py) = (q.px.x.floor(), q.px.y.floor());
         if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
             return true;
         }
-        !(self.far[(py as u32 * self.width + px as u32) as usize] + tol < q.depth)
+        let (px, py, w, h) = (px as usize, py as usize, self.width as usize, self.height as usize);
+        let mut far = f64::NEG_INFINITY;
+        for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
+            for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
+                far = far.max(self.depth[y * w + x]);
+            }
+        }
+        !(far + tol < q.depth)
     }
 }
 
@@ -259,21 +270,3 @@ pub fn particle_visibility(
         .collect()
 }
 
-/// The largest value in each pixel's 3×3 neighbourhood (clipped at the border).
-fn dilate_max(d: &[f64], w: usize, h: usize) -> Vec<f64> {
-    let mut rows = vec![0.0; w * h];
-    for y in 0..h {
-        for x in 0..w {
-            let (a, b) = (x.saturating_sub(1), (x + 1).min(w - 1));
-            rows[y * w + x] = d[y * w + a..=y * w + b].iter().copied().fold(f64::NEG_INFINITY, f64::max);
-        }
-    }
-    let mut out = vec![0.0; w * h];
-    for y in 0..h {
-        let (a, b) = (y.saturating_sub(1), (y + 1).min(h - 1));
-        for x in 0..w {
-            out[y * w + x] = (a..=b).map(|yy| rows[yy * w + x]).fold(f64::NEG_INFINITY, f64::max);
-        }
-    }
-    out
-}
