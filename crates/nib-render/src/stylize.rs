@@ -186,7 +186,52 @@ pub fn offset_sides(pts: &[DVec2], w: &[f64], closed: bool, miter_limit: f64) ->
         left.push(pts[i] + nrm * h);
         right.push(pts[i] - nrm * h);
     }
+    untangle(&mut left, UNTANGLE_WINDOW);
+    untangle(&mut right, UNTANGLE_WINDOW);
     (left, right)
+}
+
+/// How many segments ahead [`untangle`] looks for a crossing.
+pub const UNTANGLE_WINDOW: usize = 12;
+
+/// Remove the small loops an offset side makes on the inside of a sharp turn (where the turn's
+/// segments are shorter than the offset): when segment `i` crosses a later segment `j` within
+/// `window`, the vertices between them collapse onto the crossing. The vertex count is kept so
+/// the two sides still correspond vertex for vertex.
+pub fn untangle(side: &mut [DVec2], window: usize) {
+    let n = side.len();
+    let mut i = 0;
+    while i + 3 < n {
+        let (a, b) = (side[i], side[i + 1]);
+        let mut hit = None;
+        for j in (i + 2..(i + 2 + window).min(n - 1)).rev() {
+            if let Some(p) = segment_crossing(a, b, side[j], side[j + 1]) {
+                hit = Some((j, p));
+                break;
+            }
+        }
+        match hit {
+            Some((j, p)) => {
+                side[i + 1..=j].iter_mut().for_each(|v| *v = p);
+                i = j;
+            }
+            None => i += 1,
+        }
+    }
+}
+
+/// The crossing point of segments `ab` and `cd` when they properly cross.
+pub fn segment_crossing(a: DVec2, b: DVec2, c: DVec2, d: DVec2) -> Option<DVec2> {
+    let r = b - a;
+    let s = d - c;
+    let den = r.perp_dot(s);
+    if den.abs() < 1e-12 * (r.length_squared() + s.length_squared()).max(1e-300) {
+        return None;
+    }
+    let t = (c - a).perp_dot(s) / den;
+    let u = (c - a).perp_dot(r) / den;
+    let eps = 1e-9;
+    (t > eps && t < 1.0 - eps && u > eps && u < 1.0 - eps).then(|| a + r * t)
 }
 
 /// A filled dot (stipple) of radius `r` pixels, as a 12-gon.
@@ -343,6 +388,35 @@ mod tests {
                 for q in f {
                     assert!(q.y.abs() <= 1.0 + 0.35 + 1e-9, "{ink:?}: {q} outside the stroke");
                     assert!(q.x >= -1.5 && q.x <= 40.5, "{ink:?}: {q}");
+                }
+            }
+        }
+    }
+
+    proptest::proptest! {
+        /// [F05] §8: outlines have no self-overlaps at sharp turns — neither offset side of any
+        /// polyline, however tight its turns relative to its width, crosses itself locally.
+        #[test]
+        fn offset_sides_do_not_cross_themselves(
+            steps in proptest::collection::vec((0.2f64..6.0, -3.0f64..3.0), 3..40),
+            width in 0.5f64..8.0,
+        ) {
+            let mut p = DVec2::ZERO;
+            let mut heading: f64 = 0.0;
+            let mut pts = vec![p];
+            for &(len, turn) in &steps {
+                heading += turn;
+                p += DVec2::new(heading.cos(), heading.sin()) * len;
+                pts.push(p);
+            }
+            let ws = vec![width; pts.len()];
+            let (l, r) = offset_sides(&pts, &ws, false, 4.0);
+            for side in [&l, &r] {
+                for i in 0..side.len() - 1 {
+                    for j in i + 2..(i + 2 + UNTANGLE_WINDOW).min(side.len() - 1) {
+                        let x = segment_crossing(side[i], side[i + 1], side[j], side[j + 1]);
+                        proptest::prop_assert!(x.is_none(), "segments {} and {} cross at {:?}", i, j, x);
+                    }
                 }
             }
         }
