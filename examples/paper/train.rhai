@@ -1,4 +1,4 @@
-// Train — [F05] Table 1: ≈723 nodes, CSG-heavy: a locomotive and 14 cars, each a blended body
+// Train — [F05] Table 1: 723 nodes, CSG-heavy: a locomotive and 14 cars, each a blended body
 // with windows cut by difference, wheels as unions of rings and discs.
 fn car(x, long) {
     let h = 0.28;
@@ -31,7 +31,24 @@ let cars = [];
 let boiler = segment([-0.9, 0.4, 0], [-0.2, 0.4, 0], 0.42);
 let cab = ellipsoid([0.0, 0.5, 0], [0.8, 1.3, 1.0], 0.42);
 let chimney = segment([-0.75, 0.5, 0], [-0.75, 0.95, 0], 0.16);
-let loco = union([blend([boiler, cab]), chimney, car(-0.45, 0.5)]);
+// Steam dome, sand dome and headlamp blended onto the boiler; buffers at the front.
+let dome = segment([-0.55, 0.55, 0], [-0.55, 0.64, 0], 0.16);
+let sand = ellipsoid([-0.32, 0.58, 0], [1.0, 0.7, 1.0], 0.18);
+let lamp = union(disc([-1.0, 0.62, 0], [1, 0, 0], 0.06, 0.04), point([-1.02, 0.62, 0], 0.08));
+let buffers = segment([-1.1, 0.2, -0.22], [-1.1, 0.2, 0.22], 0.05);
+// Two large driving wheels a side with hubs, their axles, and a coupling rod a side.
+let drivers = [];
+for wx in [-0.75, -0.4] {
+    for side in [-0.3, 0.3] {
+        drivers.push(union(ring([wx, 0.16, side], [0, 0, 1], 0.15, 0.08), disc([wx, 0.16, side], [0, 0, 1], 0.12, 0.05)));
+        drivers.push(point([wx, 0.16, side * 1.12], 0.07));
+    }
+    drivers.push(segment([wx, 0.16, -0.3], [wx, 0.16, 0.3], 0.04));
+}
+for side in [-0.36, 0.36] {
+    drivers.push(segment([-0.75, 0.2, side], [-0.4, 0.2, side], 0.05));
+}
+let loco = union([blend([boiler, cab, dome, sand]), chimney, lamp, buffers, union(drivers), car(-0.45, 0.5)]);
 cars.push(loco);
 for c in 0..14 {
     cars.push(car(0.8 + c * 1.25, 0.55));

@@ -883,7 +883,7 @@ mod example_tests {
     #[test]
     fn paper_models_have_the_papers_node_counts() {
         for (name, nodes) in
-            [("peanut", 3), ("pear", 8), ("goblet", 7), ("paper/seashell", 1497), ("paper/stalagmite", 13345)]
+            [("peanut", 3), ("pear", 8), ("goblet", 7), ("paper/train", 723), ("paper/seashell", 1497), ("paper/stalagmite", 13345)]
         {
             let path = format!("{}/../../examples/{name}.rhai", env!("CARGO_MANIFEST_DIR"));
             let src = std::fs::read_to_string(&path).unwrap();
