@@ -1,6 +1,8 @@
 //! `nib`: the command-line pen-and-ink renderer. Parses arguments, reads and writes files, and
 //! prints; everything else lives in the library crates.
 
+mod frames;
+
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use nib_io::{Format, WriteOptions};
@@ -133,6 +135,16 @@ fn load_scene(path: &Path) -> Result<Scene, Failure> {
 }
 
 fn load_scene_with(path: &Path, set: &[String]) -> Result<Scene, Failure> {
+    match load_document_with(path, set)?.document {
+        nib_scene::Document::Strokes(s) => Ok(s),
+        nib_scene::Document::Points(p) => Ok(p.scene),
+        nib_scene::Document::Mesh(_) => {
+            input(format!("{}: this scene's model is a mesh; this command needs an implicit surface", path.display()))
+        }
+    }
+}
+
+fn load_document_with(path: &Path, set: &[String]) -> Result<nib_scene::Loaded, Failure> {
     let src = match std::fs::read_to_string(path) {
         Ok(s) => s,
         Err(e) => return input(format!("{}: cannot read scene: {e}", path.display())),
@@ -144,7 +156,7 @@ fn load_scene_with(path: &Path, set: &[String]) -> Result<Scene, Failure> {
             _ => return input(format!("--set {kv}: expected KEY=VALUE")),
         }
     }
-    nib_scene::load_with(&src, &path.display().to_string(), &nib_scene::Limits::default(), &overrides)
+    nib_scene::load_document(&src, &path.display().to_string(), &nib_scene::Limits::default(), &overrides)
         .map_err(|e| Failure::Input(e.to_string()))
 }
 
@@ -174,7 +186,7 @@ fn numbered(path: &Path, frame: usize, frames: usize) -> PathBuf {
 struct FrameReport {
     frame: usize,
     #[serde(flatten)]
-    stats: nib_render::FrameStats,
+    stats: serde_json::Value,
     write_seconds: f64,
 }
 
@@ -216,13 +228,16 @@ fn cmd_render(
     if frames == 0 {
         return input("--frames: expected at least 1".into());
     }
-    let mut scene = load_scene_with(scene_path, set)?;
-    if let Some(s) = seed {
-        scene.seed = s;
+    let loaded = load_document_with(scene_path, set)?;
+    for w in &loaded.warnings {
+        eprintln!("warning: {w}");
     }
-    let report_base = (scene_path.display().to_string(), scene.nodes, scene.seed);
-    let cam0 = scene.camera;
-    let mut renderer = Renderer::new(scene);
+    let (mut job, cam0, nodes, scene_seed) =
+        frames::Job::new(loaded.document).map_err(|m| Failure::Input(format!("{}: {m}", scene_path.display())))?;
+    if let Some(s) = seed {
+        job.set_seed(s);
+    }
+    let report_base = (scene_path.display().to_string(), nodes, seed.unwrap_or(scene_seed));
     let opts = WriteOptions { hidden, ghost, centerline, ..WriteOptions::default() };
     let bar = indicatif::ProgressBar::new(frames as u64);
     bar.set_style(
@@ -232,15 +247,20 @@ fn cmd_render(
     bar.set_message(scene_path.display().to_string());
     bar.enable_steady_tick(std::time::Duration::from_millis(120));
     let mut reports = vec![];
+    let wants_png = formats.contains(&Format::Png);
     for f in 0..frames {
         let cam = cam0.orbit((orbit_deg * f as f64 / frames as f64).to_radians());
-        let (drawing, st) = renderer.frame(&cam);
+        let out = job.frame(&cam, wants_png);
         let t = Instant::now();
         for (o, fmt) in outputs.iter().zip(&formats) {
-            let bytes = nib_io::write(&drawing, *fmt, &opts).map_err(|e| anyhow::anyhow!("{}: {e}", o.display()))?;
+            let bytes = match (&out.raster, fmt) {
+                (Some(r), Format::Png) => nib_io::png::gray_png(r.width, r.height, &r.data),
+                _ => nib_io::write(&out.drawing, *fmt, &opts),
+            }
+            .map_err(|e| anyhow::anyhow!("{}: {e}", o.display()))?;
             write_atomic(&numbered(o, f, frames), &bytes)?;
         }
-        reports.push(FrameReport { frame: f, stats: st, write_seconds: t.elapsed().as_secs_f64() });
+        reports.push(FrameReport { frame: f, stats: out.stats, write_seconds: t.elapsed().as_secs_f64() });
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -331,11 +351,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Median seconds per frame (and per stage, ms) of `frames` orbiting frames after the first,
 /// which creates the particles.
-fn time_orbit(
-    scene: &Scene,
-    hidden: HiddenLines,
-    frames: usize,
-) -> (f64, std::collections::BTreeMap<String, f64>) {
+fn time_orbit(scene: &Scene, hidden: HiddenLines, frames: usize) -> (f64, std::collections::BTreeMap<String, f64>) {
     let mut scene = scene.clone();
     scene.config.hidden = hidden;
     let cam0 = scene.camera;

@@ -108,3 +108,21 @@ fn encode(pm: &Pixmap) -> Result<Vec<u8>, WriteError> {
     }
     Ok(out)
 }
+
+/// Encode an 8-bit grayscale image (row-major, `width · height` bytes) as PNG: the output of a
+/// point splatter, for point counts too large to draw as shapes.
+pub fn gray_png(width: u32, height: u32, data: &[u8]) -> Result<Vec<u8>, WriteError> {
+    if data.len() != width as usize * height as usize {
+        return Err(WriteError::Png(format!("gray image of {width}×{height} has {} bytes", data.len())));
+    }
+    let mut out = Vec::new();
+    {
+        let mut enc = ::png::Encoder::new(&mut out, width, height);
+        enc.set_color(::png::ColorType::Grayscale);
+        enc.set_depth(::png::BitDepth::Eight);
+        enc.set_compression(::png::Compression::Fast);
+        let mut wr = enc.write_header().map_err(|e| WriteError::Png(e.to_string()))?;
+        wr.write_image_data(data).map_err(|e| WriteError::Png(e.to_string()))?;
+    }
+    Ok(out)
+}

@@ -27,7 +27,10 @@ use nib_render::interior::{Direction, InteriorConfig, Measure};
 use nib_render::particles::Density;
 use nib_render::stylize::{Ink, StrokeStyle, WidthMode};
 use nib_render::{Camera, HiddenLines, Light, Projection, RenderConfig, Scene};
-use rhai::{Array, Dynamic, Engine, EvalAltResult, Map, Position};
+use rhai::{Array, Dynamic, Engine, EvalAltResult, Map, NativeCallContext, Position};
+mod points;
+pub mod sources;
+
 use std::cell::Cell;
 use std::rc::Rc;
 use std::sync::Arc;
@@ -87,15 +90,92 @@ impl SNode {
     }
 }
 
-/// The value of `scene(#{...})`.
+/// The value of `scene(#{...})`: everything but the file-based models, which are loaded after
+/// the script has run.
 #[derive(Clone)]
 pub struct SceneSpec {
-    scene: Rc<Scene>,
+    pending: Rc<Pending>,
+}
+
+/// What the scene's model is.
+#[derive(Clone)]
+enum Subject {
+    Tree(Arc<Model>),
+    Mesh(sources::SMesh),
+    Hrbf(sources::SHrbf),
+}
+
+#[derive(Clone)]
+struct Pending {
+    subject: Subject,
+    camera: Camera,
+    /// Frame the model from this direction once its bounds are known.
+    fit: Option<DVec3>,
+    lights: Vec<Light>,
+    config: RenderConfig,
+    seed: u64,
+    nodes: usize,
+    technique: Technique,
+    points: Option<(nib_points::PointsConfig, points::Seeds)>,
+}
+
+/// Which drawing technique renders the scene.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum Technique {
+    /// Traced strokes: silhouettes, feature lines, interior marks ([F05]).
+    #[default]
+    Strokes,
+    /// Render points: stippling and hatching with tone ([VB10]).
+    Points,
+}
+
+/// A scene drawn with the [VB10] point pipeline.
+#[derive(Clone, Debug)]
+pub struct PointsScene {
+    /// The surface, camera, lights and seed (its `config` is unused but for styles).
+    pub scene: Scene,
+    /// Point pipeline settings.
+    pub config: nib_points::PointsConfig,
+}
+
+/// A scene whose model is a polygonal mesh ([FT] Ch. 3).
+#[derive(Clone)]
+pub struct MeshScene {
+    /// The preprocessed mesh.
+    pub model: Arc<nib_mesh::MeshModel>,
+    /// The camera.
+    pub camera: Camera,
+    /// Mesh pipeline settings (stroke styles from the scene map).
+    pub config: nib_mesh::MeshRenderConfig,
+    /// Seed.
+    pub seed: u64,
+    /// Seconds spent loading and preprocessing.
+    pub preprocess_seconds: f64,
+}
+
+/// Everything a scene file describes, for whichever pipeline draws it.
+#[derive(Clone)]
+pub enum Document {
+    /// An implicit surface drawn with traced strokes.
+    Strokes(Scene),
+    /// An implicit surface drawn with render points.
+    Points(PointsScene),
+    /// A mesh.
+    Mesh(MeshScene),
+}
+
+/// A loaded scene and what loading its data files reported (repairs, dropped samples).
+#[derive(Clone)]
+pub struct Loaded {
+    /// The scene.
+    pub document: Document,
+    /// One line per warning, each naming its file.
+    pub warnings: Vec<String>,
 }
 
 /// A camera value made by `camera(#{...})`.
 #[derive(Clone)]
-pub struct SCamera(Camera);
+pub struct SCamera(Camera, Option<DVec3>);
 
 /// A light value made by `light(...)`.
 #[derive(Clone)]
@@ -164,6 +244,10 @@ fn int(d: &Dynamic, what: &str, lo: i64, hi: i64) -> R<i64> {
         return err(format!("{what}: expected an integer in {lo}..={hi}, found {i}"));
     }
     Ok(i)
+}
+
+fn bool_of(d: &Dynamic, what: &str) -> R<bool> {
+    d.as_bool().or_else(|t| err(format!("{what}: expected true or false, found {t}")))
 }
 
 /// Checks a map's keys against the allowed ones.
@@ -273,13 +357,19 @@ fn warp(ctx: &Ctx, n: SNode, w: Warp) -> R<SNode> {
 }
 
 fn camera(m: &Map) -> R<SCamera> {
-    check_keys(m, "camera", &["eye", "target", "up", "fov", "width", "height", "projection", "view_height"])?;
+    check_keys(m, "camera", &["eye", "view", "target", "up", "fov", "width", "height", "projection", "view_height"])?;
     let mut c = Camera::default();
     let get = |k: &str| m.get(k);
-    match get("eye") {
-        Some(v) => c.eye = vec3(v, "camera.eye")?,
-        None => return err("camera: missing field `eye` (expected [x, y, z])"),
-    }
+    // `view` instead of `eye`: look along `-view` at the model, framed once its bounds are known.
+    let fit = match (get("eye"), get("view")) {
+        (Some(v), None) => {
+            c.eye = vec3(v, "camera.eye")?;
+            None
+        }
+        (None, Some(v)) => Some(unit(v, "camera.view")?),
+        (Some(_), Some(_)) => return err("camera: give either `eye` or `view` (a direction to frame the model from)"),
+        (None, None) => return err("camera: missing field `eye` (expected [x, y, z]) or `view` (a direction)"),
+    };
     if let Some(v) = get("target") {
         c.target = vec3(v, "camera.target")?;
     }
@@ -318,10 +408,12 @@ fn camera(m: &Map) -> R<SCamera> {
             return err(format!("camera.projection: expected \"perspective\" or \"orthographic\", found \"{other}\""))
         }
     };
-    if (c.eye - c.target).length() < 1e-12 {
+    if fit.is_some() {
+        c.eye = c.target + DVec3::Z;
+    } else if (c.eye - c.target).length() < 1e-12 {
         return err("camera: `eye` and `target` must differ");
     }
-    Ok(SCamera(c))
+    Ok(SCamera(c, fit))
 }
 
 const SCENE_KEYS: &[&str] = &[
@@ -350,6 +442,8 @@ const SCENE_KEYS: &[&str] = &[
     "straddle",
     "hidden",
     "surfel_scale",
+    "technique",
+    "points",
 ];
 
 fn ink(v: &Dynamic, what: &str) -> R<Ink> {
@@ -426,13 +520,21 @@ fn interior(m: &Map) -> R<InteriorConfig> {
 fn scene(m: &Map) -> R<SceneSpec> {
     check_keys(m, "scene", SCENE_KEYS)?;
     let model = match m.get("model") {
-        Some(d) => node_of(d, "scene.model")?,
-        None => return err("scene: missing field `model` (expected a model node)"),
+        Some(d) => {
+            if let Some(x) = d.clone().try_cast::<sources::SMesh>() {
+                Err(Subject::Mesh(x))
+            } else if let Some(x) = d.clone().try_cast::<sources::SHrbf>() {
+                Err(Subject::Hrbf(x))
+            } else {
+                Ok(node_of(d, "scene.model")?)
+            }
+        }
+        None => return err("scene: missing field `model` (expected a model node, mesh(...) or hrbf(...))"),
     };
     let camera = match m.get("camera") {
         Some(d) => d.clone().try_cast::<SCamera>().map_or_else(
             || err(format!("scene.camera: expected camera(#{{...}}), found {}", d.type_name())),
-            |c| Ok(c.0),
+            |c| Ok((c.0, c.1)),
         )?,
         None => return err("scene: missing field `camera` (expected camera(#{...}))"),
     };
@@ -524,17 +626,58 @@ fn scene(m: &Map) -> R<SceneSpec> {
     if let Some(v) = m.get("feature_ink") {
         cfg.feature_style = Some(StrokeStyle { ink: ink(v, "scene.feature_ink")?, ..cfg.style });
     }
-    let nodes = model.node.count();
-    let family = model.family;
-    let model = Model::new(model.take(), family, iso);
-    let b = nib_field::Field::bounds(&model);
-    if b.is_empty() {
-        return err("scene.model: the model is empty (its bounds contain no point)");
-    }
-    if !b.is_finite() {
-        return err("scene.model: the model is unbounded (e.g. a bare plane); intersect it with a bounded shape");
-    }
-    Ok(SceneSpec { scene: Rc::new(Scene { model: Arc::new(model), camera, lights, config: cfg, seed, nodes }) })
+    let technique = match m.get("technique") {
+        None => Technique::Strokes,
+        Some(v) => match string(v, "scene.technique")?.as_str() {
+            "strokes" => Technique::Strokes,
+            "points" => Technique::Points,
+            o => return err(format!("scene.technique: expected \"strokes\" or \"points\", found \"{o}\"")),
+        },
+    };
+    let points = match m.get("points") {
+        None => None,
+        Some(v) => match v.clone().try_cast::<Map>() {
+            Some(pm) => Some(points::points_config(&pm, seed)?),
+            None => return err("scene.points: expected #{ stipple_levels: …, hatch: …, … }"),
+        },
+    };
+    let (subject, nodes) = match model {
+        Ok(tree) => {
+            let nodes = tree.node.count();
+            let family = tree.family;
+            let model = Model::new(tree.take(), family, iso);
+            let b = nib_field::Field::bounds(&model);
+            if b.is_empty() {
+                return err("scene.model: the model is empty (its bounds contain no point)");
+            }
+            if !b.is_finite() {
+                return err(
+                    "scene.model: the model is unbounded (e.g. a bare plane); intersect it with a bounded shape",
+                );
+            }
+            (Subject::Tree(Arc::new(model)), nodes)
+        }
+        Err(Subject::Mesh(mesh)) if technique == Technique::Points => {
+            return err(format!(
+                "scene.technique: \"points\" needs an implicit surface; to stipple the mesh `{}`, fit it: hrbf(\"{}\")",
+                mesh.path, mesh.path
+            ))
+        }
+        Err(other) => (other, 1),
+    };
+    Ok(SceneSpec {
+        pending: Rc::new(Pending {
+            subject,
+            camera: camera.0,
+            fit: camera.1,
+            lights,
+            config: cfg,
+            seed,
+            nodes,
+            technique,
+            points,
+        }),
+    })
 }
 
 fn build_engine(limits: &Limits, ctx: Rc<Ctx>, overrides: Rc<Vec<(String, Dynamic)>>) -> Engine {
@@ -714,6 +857,11 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>, overrides: Rc<Vec<(String, Dynami
         scene(&m)
     });
     e.register_fn("nodes", |n: SNode| n.node.count() as i64);
+    // File-based models: recorded now, loaded after the script has run.
+    e.register_fn("mesh", |c: NativeCallContext, p: &str| sources::mesh_spec(p, c.call_position(), None));
+    e.register_fn("mesh", |c: NativeCallContext, p: &str, o: Map| sources::mesh_spec(p, c.call_position(), Some(&o)));
+    e.register_fn("hrbf", |c: NativeCallContext, p: &str| sources::hrbf_spec(p, c.call_position(), None));
+    e.register_fn("hrbf", |c: NativeCallContext, p: &str, o: Map| sources::hrbf_spec(p, c.call_position(), Some(&o)));
     e
 }
 
@@ -748,8 +896,28 @@ pub fn load_str(src: &str, file: &str, limits: &Limits) -> Result<Scene, SceneEr
 
 /// Load a scene, replacing fields of its `scene(#{...})` map by `overrides` (`key=value`
 /// pairs whose values are Rhai expressions, e.g. `("ink", "\"serrated\"")`); errors in an
-/// override name it as `--set key`.
+/// override name it as `--set key`. The scene must describe an implicit surface (for meshes and
+/// every technique, use [`load_document`]).
 pub fn load_with(src: &str, file: &str, limits: &Limits, overrides: &[(String, String)]) -> Result<Scene, SceneError> {
+    match load_document(src, file, limits, overrides)?.document {
+        Document::Strokes(s) => Ok(s),
+        Document::Points(p) => Ok(p.scene),
+        Document::Mesh(_) => Err(SceneError {
+            file: file.into(),
+            line: 0,
+            column: 0,
+            message: "this scene's model is a mesh; this command needs an implicit surface".into(),
+        }),
+    }
+}
+
+/// Load a scene of any kind: run the script, then read and fit the files it names.
+pub fn load_document(
+    src: &str,
+    file: &str,
+    limits: &Limits,
+    overrides: &[(String, String)],
+) -> Result<Loaded, SceneError> {
     let ctx = Rc::new(Ctx { nodes: Cell::new(0), max_nodes: limits.max_nodes });
     let mut parsed = vec![];
     {
@@ -782,18 +950,113 @@ pub fn load_with(src: &str, file: &str, limits: &Limits, overrides: &[(String, S
         let (pos, msg) = unwrap_error(&e);
         located(file, pos, msg)
     })?;
-    match v.clone().try_cast::<SceneSpec>() {
-        Some(s) => Ok(Rc::try_unwrap(s.scene).unwrap_or_else(|rc| (*rc).clone())),
-        None => {
-            let lines = src.lines().count().max(1);
-            Err(SceneError {
-                file: file.into(),
-                line: lines,
-                column: 1,
-                message: format!("the scene file must end with scene(#{{ ... }}); its last value is {}", v.type_name()),
-            })
+    let Some(spec) = v.clone().try_cast::<SceneSpec>() else {
+        let lines = src.lines().count().max(1);
+        return Err(SceneError {
+            file: file.into(),
+            line: lines,
+            column: 1,
+            message: format!("the scene file must end with scene(#{{ ... }}); its last value is {}", v.type_name()),
+        });
+    };
+    let p = Rc::try_unwrap(spec.pending).unwrap_or_else(|rc| (*rc).clone());
+    finish(p, file)
+}
+
+/// The camera looking along `-view` at the centre of `b`, far enough that its bounding sphere
+/// fills 90 % of the image's smaller side (the target and projection are replaced).
+fn framed(mut c: Camera, view: Option<DVec3>, b: &nib_field::Aabb) -> Camera {
+    let Some(v) = view else { return c };
+    let r = 0.5 * b.diagonal();
+    let aspect = c.width as f64 / c.height as f64;
+    c.target = b.center();
+    match c.projection {
+        Projection::Perspective { fov_y_deg } => {
+            let half = 0.5 * fov_y_deg.to_radians();
+            let half = if aspect < 1.0 { (half.tan() * aspect).atan() } else { half };
+            c.eye = c.target + v * (r / (0.9 * half.sin()));
+        }
+        Projection::Orthographic { .. } => {
+            c.eye = c.target + v * (3.0 * r);
+            c.projection = Projection::Orthographic { height: 2.0 * r / 0.9 / aspect.min(1.0) };
         }
     }
+    c
+}
+
+/// Read and fit the scene's data files and assemble the document.
+fn finish(p: Pending, file: &str) -> Result<Loaded, SceneError> {
+    let mut warnings = vec![];
+    let at = |pos: Position, message: String| located(file, pos, message);
+    let mut samples = None;
+    let model: Arc<dyn nib_field::Field> = match p.subject {
+        Subject::Tree(m) => m,
+        Subject::Hrbf(h) => {
+            let path = sources::resolve(file, &h.path);
+            let pts = sources::hrbf_samples(&h, &path, &mut warnings).map_err(|m| at(h.pos, m))?;
+            let f = sources::fit_hrbf(&h, &pts).map_err(|m| at(h.pos, m))?;
+            samples = Some(pts.points);
+            f
+        }
+        Subject::Mesh(m) => {
+            let t = Instant::now();
+            let path = sources::resolve(file, &m.path);
+            let mesh = sources::load_mesh(&m, &path, &mut warnings).map_err(|msg| at(m.pos, msg))?;
+            let mut config = m.config;
+            config.silhouette_style = p.config.style;
+            if let Some(fs) = p.config.feature_style {
+                config.crease_style = Some(fs);
+            }
+            let model = Arc::new(nib_mesh::MeshModel::new(mesh, &config));
+            let (lo, hi) = model.mesh.bounds();
+            let camera = framed(p.camera, p.fit, &nib_field::Aabb::new(lo, hi));
+            let document = Document::Mesh(MeshScene {
+                model,
+                camera,
+                config,
+                seed: p.seed,
+                preprocess_seconds: t.elapsed().as_secs_f64(),
+            });
+            return Ok(Loaded { document, warnings });
+        }
+    };
+    let camera = framed(p.camera, p.fit, &model.bounds());
+    let scene = Scene { model, camera, lights: p.lights, config: p.config, seed: p.seed, nodes: p.nodes };
+    let document = match p.technique {
+        Technique::Strokes => Document::Strokes(scene),
+        Technique::Points => {
+            let (mut config, seeds) = p.points.unwrap_or_else(|| {
+                let mut c = nib_points::PointsConfig::default();
+                c.seeds.seed = scene.seed;
+                c.refine.seed = scene.seed;
+                (c, points::Seeds::Auto)
+            });
+            config.seeds.camera = Some(scene.camera);
+            match (seeds, samples) {
+                (points::Seeds::Grid, _) => {}
+                (points::Seeds::Auto | points::Seeds::Samples, Some(s)) => {
+                    config.seeds.source = nib_points::SeedSource::Samples(s)
+                }
+                (points::Seeds::Samples, None) => {
+                    return Err(SceneError {
+                        file: file.into(),
+                        line: 0,
+                        column: 0,
+                        message: "scene.points.seeds: \"samples\" needs an hrbf(...) model (others have no samples)"
+                            .into(),
+                    })
+                }
+                (points::Seeds::Auto, None) => {}
+            }
+            if let Some(l) = scene.lights.first() {
+                if config.shade.light.is_some() {
+                    config.shade.light = Some(l.position - scene.model.bounds().center());
+                }
+            }
+            Document::Points(PointsScene { scene, config })
+        }
+    };
+    Ok(Loaded { document, warnings })
 }
 
 #[cfg(test)]
@@ -882,9 +1145,14 @@ mod example_tests {
     /// The [F05] Table 1 models have the paper's node counts (the large ones approximately).
     #[test]
     fn paper_models_have_the_papers_node_counts() {
-        for (name, nodes) in
-            [("peanut", 3), ("pear", 8), ("goblet", 7), ("paper/train", 723), ("paper/seashell", 1497), ("paper/stalagmite", 13345)]
-        {
+        for (name, nodes) in [
+            ("peanut", 3),
+            ("pear", 8),
+            ("goblet", 7),
+            ("paper/train", 723),
+            ("paper/seashell", 1497),
+            ("paper/stalagmite", 13345),
+        ] {
             let path = format!("{}/../../examples/{name}.rhai", env!("CARGO_MANIFEST_DIR"));
             let src = std::fs::read_to_string(&path).unwrap();
             let s = load_str(&src, &path, &Limits::default()).unwrap();
