@@ -1,6 +1,7 @@
 //! `nib`: the command-line pen-and-ink renderer. Parses arguments, reads and writes files, and
 //! prints; everything else lives in the library crates.
 
+mod bench_suites;
 mod frames;
 
 use anyhow::Context;
@@ -90,6 +91,13 @@ enum Cmd {
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
+        /// Which table: f05 ([F05] Table 1, the default), hrbf ([VB10] Table 1), mesh ([FT]
+        /// Table 3.1), or all.
+        #[arg(long, default_value = "f05", value_parser = ["f05", "hrbf", "mesh", "all"])]
+        suite: String,
+        /// Smaller sizes for a quick look (skips the slowest rows).
+        #[arg(long)]
+        quick: bool,
     },
     /// Score a drawing's silhouettes against a ray-cast reference of the same scene.
     #[command(after_help = "Example:
@@ -486,6 +494,36 @@ fn cmd_bench(
     Ok(())
 }
 
+fn cmd_bench_suites(suite: &str, quick: bool, json: bool) -> Result<(), Failure> {
+    let log = |m: &str| {
+        if !json {
+            eprintln!("timing {m}");
+        }
+    };
+    let mut out = std::io::stdout().lock();
+    let mut all = serde_json::Map::new();
+    if suite == "hrbf" || suite == "all" {
+        let rows = bench_suites::hrbf_rows(quick, &log).map_err(|m| Failure::Input(format!("bench hrbf: {m}")))?;
+        if json {
+            all.insert("hrbf".into(), serde_json::to_value(&rows).context("bench")?);
+        } else {
+            bench_suites::print_rows(&mut out, "[VB10] Table 1 on this machine", &rows);
+        }
+    }
+    if suite == "mesh" || suite == "all" {
+        let rows = bench_suites::mesh_rows(quick, &log).map_err(|m| Failure::Input(format!("bench mesh: {m}")))?;
+        if json {
+            all.insert("mesh".into(), serde_json::to_value(&rows).context("bench")?);
+        } else {
+            bench_suites::print_rows(&mut out, "[FT] Table 3.1 on this machine", &rows);
+        }
+    }
+    if json {
+        let _ = writeln!(out, "{}", serde_json::to_string_pretty(&all).context("bench")?);
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = match Cli::try_parse() {
         Ok(c) => c,
@@ -499,8 +537,15 @@ fn main() -> ExitCode {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, ghost, centerline, set } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *ghost, *centerline, set)
         }
-        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, json } => {
-            cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *json)
+        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, json, suite, quick } => {
+            let mut r = Ok(());
+            if suite == "f05" || suite == "all" {
+                r = cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *json);
+            }
+            if r.is_ok() && (suite == "hrbf" || suite == "mesh" || suite == "all") {
+                r = cmd_bench_suites(suite, *quick, *json);
+            }
+            r
         }
         Cmd::Eval { scene, drawing, json, supersample, tol, diff } => {
             cmd_eval(scene, drawing, *json, *supersample, *tol, diff.as_deref())

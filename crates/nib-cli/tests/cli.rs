@@ -197,3 +197,82 @@ fn set_overrides_scene_fields_and_rejects_unknown_ones() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("crayon"));
 }
+
+/// The shared test models must sit beside the repository (`../shared/data/models`).
+fn data(name: &str) -> PathBuf {
+    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data/models").join(name);
+    assert!(p.exists(), "test data missing: {} (the shared models live beside the repository)", p.display());
+    p
+}
+
+fn write_scene(d: &Path, name: &str, src: &str) -> PathBuf {
+    let p = d.join(name);
+    std::fs::write(&p, src).unwrap();
+    p
+}
+
+/// Meshes, HRBF point sets and the point technique go through `nib render` like any scene,
+/// deterministically, with every writer.
+#[test]
+fn mesh_hrbf_and_point_scenes_render_deterministically() {
+    let d = tmpdir("kinds");
+    let bunny = data("bunny-lowres.obj");
+    let torus = data("torus-864.pwn");
+    let scenes = [
+        (
+            "mesh",
+            format!(
+                "scene(#{{ model: mesh({bunny:?}, #{{ edges: #{{ concave: 6.0 }} }}), camera: camera(#{{ view: [0.3, 0.2, 1], width: 300, height: 300 }}) }})"
+            ),
+        ),
+        (
+            "hrbf-points",
+            format!(
+                "scene(#{{ model: hrbf({torus:?}), camera: camera(#{{ view: [1, 0.3, 0.5], width: 300, height: 300 }}), technique: \"points\", points: #{{ stipple_levels: 2, hatch: \"principal\", hatch_levels: 2 }} }})"
+            ),
+        ),
+        (
+            "blob-points",
+            "scene(#{ model: blend([point([-0.4, 0, 0], 1.0), point([0.4, 0, 0], 1.0)]), camera: camera(#{ view: [0, 0, 1], width: 300, height: 300 }), technique: \"points\", points: #{ stipple_levels: 3 } })".to_string(),
+        ),
+    ];
+    for (name, src) in &scenes {
+        let sc = write_scene(&d, &format!("{name}.rhai"), src);
+        let outs: Vec<PathBuf> = ["svg", "png", "pdf", "json"].iter().map(|e| d.join(format!("{name}.{e}"))).collect();
+        let refs: Vec<&Path> = outs.iter().map(|p| p.as_path()).collect();
+        let out = render(&sc, &refs, &[]);
+        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        let svg = std::fs::read_to_string(&outs[0]).unwrap();
+        assert!(svg.contains("<path d=\"M"), "{name}: has ink");
+        let again = d.join(format!("{name}-2.svg"));
+        let out = render(&sc, &[&again], &[]);
+        assert!(out.status.success());
+        assert_eq!(svg, std::fs::read_to_string(&again).unwrap(), "{name}: same input, same bytes");
+        let png = std::fs::read(&outs[1]).unwrap();
+        let info = png::Decoder::new(std::io::Cursor::new(png)).read_info().unwrap().info().clone();
+        assert_eq!((info.width, info.height), (300, 300), "{name}");
+    }
+}
+
+/// A missing or malformed data file is an input error naming the scene line and the data file.
+#[test]
+fn bad_data_files_give_located_errors_and_exit_2() {
+    let d = tmpdir("baddata");
+    let bad_obj = d.join("bad.obj");
+    std::fs::write(&bad_obj, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 7\n").unwrap();
+    let bad_pwn = d.join("bad.pwn");
+    std::fs::write(&bad_pwn, "3\n0 0 0\n1 0 x\n0 1 0\n0 0 1\n0 0 1\n0 0 1\n").unwrap();
+    for (src, want) in [
+        ("\n\nscene(#{ model: mesh(\"nope.obj\"), camera: camera(#{ view: [0, 0, 1] }) })", ":3:"),
+        ("scene(#{ model: mesh(\"bad.obj\"), camera: camera(#{ view: [0, 0, 1] }) })", "bad.obj"),
+        ("\nscene(#{ model: hrbf(\"bad.pwn\"), camera: camera(#{ view: [0, 0, 1] }) })", "bad.pwn:3"),
+    ] {
+        let sc = write_scene(&d, "s.rhai", src);
+        let out_png = d.join("out.png");
+        let out = render(&sc, &[&out_png], &[]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{src}: {err}");
+        assert!(err.contains(want), "{src}: error {err:?} should contain {want:?}");
+        assert!(!out_png.exists(), "nothing written on bad input");
+    }
+}
