@@ -269,4 +269,3 @@ pub fn particle_visibility(
         .map(|(&x, &w)| w && zb.visible(cam, x, cfg.tolerance_px * cam.world_per_px(x)))
         .collect()
 }
-

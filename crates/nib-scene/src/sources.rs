@@ -40,7 +40,7 @@ pub enum FitMethod {
 }
 
 /// Largest sample count `FitMethod::Auto` fits densely.
-pub const DENSE_MAX: usize = 2500;
+pub const DENSE_MAX: usize = 1024;
 
 /// `hrbf(path, #{...})` as the script sees it.
 #[derive(Clone, Debug)]
