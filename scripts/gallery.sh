@@ -14,6 +14,18 @@ for f in examples/*.rhai; do
   echo "== $name" >> "$out/eval.txt"
   ./target/release/nib eval "$f" "/tmp/nib-gallery-$name.json" >> "$out/eval.txt"
 done
+# Meshes ([FT] Ch. 3) and HRBF surfaces ([VB10]); they read ../shared/data/models. Meshes are
+# scored against their own ray-cast reference; point drawings have no stroke metric.
+for f in examples/mesh/*.rhai; do
+  name=mesh-$(basename "$f" .rhai)
+  ./target/release/nib render "$f" -o "$out/$name.png" -o "$out/$name.svg" -o "/tmp/nib-gallery-$name.json"
+  echo "== $name" >> "$out/eval.txt"
+  ./target/release/nib eval "$f" "/tmp/nib-gallery-$name.json" >> "$out/eval.txt"
+done
+for f in examples/hrbf/*.rhai examples/points/*.rhai; do
+  name=$(basename "$(dirname "$f")")-$(basename "$f" .rhai)
+  ./target/release/nib render "$f" -o "$out/$name.png"
+done
 for f in examples/paper/*.rhai; do
   name=$(basename "$f" .rhai)
   ./target/release/nib render "$f" -o "$out/$name.png"

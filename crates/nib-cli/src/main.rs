@@ -296,19 +296,25 @@ fn cmd_eval(
     diff: Option<&Path>,
 ) -> Result<(), Failure> {
     let step_div = 4.0;
-    let scene = load_scene(scene_path)?;
+    let doc = load_document_with(scene_path, &[])?.document;
     let bytes = match std::fs::read(drawing) {
         Ok(b) => b,
         Err(e) => return input(format!("{}: cannot read drawing: {e}", drawing.display())),
     };
     let d = nib_io::json::from_json(&bytes).map_err(|e| Failure::Input(format!("{}: {e}", drawing.display())))?;
-    let cam = d.camera.unwrap_or(scene.camera);
-    let s = nib_field::Surface::new(&*scene.model);
-    // Where the field has no Lipschitz bound the reference samples four times finer than the
-    // renderer, so thin parts the renderer's rays could step over are still ground truth.
-    let mut march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
-    march.step = scene.config.march_step.unwrap_or(march.step) / step_div;
-    let rf = reference::reference(&s, &cam, &march, ss);
+    let rf = match &doc {
+        nib_scene::Document::Mesh(ms) => nib_mesh::reference::reference(&ms.model, &d.camera.unwrap_or(ms.camera), ss),
+        nib_scene::Document::Strokes(scene) | nib_scene::Document::Points(nib_scene::PointsScene { scene, .. }) => {
+            let cam = d.camera.unwrap_or(scene.camera);
+            let s = nib_field::Surface::new(&*scene.model);
+            // Where the field has no Lipschitz bound the reference samples four times finer than
+            // the renderer, so thin parts the renderer's rays could step over are still ground
+            // truth.
+            let mut march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
+            march.step = scene.config.march_step.unwrap_or(march.step) / step_div;
+            reference::reference(&s, &cam, &march, ss)
+        }
+    };
     let ev = reference::evaluate(&rf, &d, tol);
     if let Some(p) = diff {
         let bytes = nib_io::png::diff_png(&d, &ev.missed, &ev.stray, &ev.hidden)

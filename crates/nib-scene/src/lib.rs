@@ -1124,22 +1124,32 @@ mod tests {
 mod example_tests {
     use super::*;
 
-    /// Every scene shipped in examples/ (and its subfolders) loads.
+    /// Every scene shipped in examples/ (and its subfolders) loads — the mesh and HRBF ones
+    /// read the shared test models beside the repository — with the technique it names.
     #[test]
     fn every_shipped_scene_loads() {
         let root = format!("{}/../../examples", env!("CARGO_MANIFEST_DIR"));
-        let mut n = 0;
-        for dir in [root.clone(), format!("{root}/paper"), format!("{root}/figures")] {
+        let mut kinds = [0usize; 3];
+        for sub in ["", "/paper", "/figures", "/mesh", "/hrbf", "/points"] {
+            let dir = format!("{root}{sub}");
             for e in std::fs::read_dir(&dir).unwrap() {
                 let p = e.unwrap().path();
                 if p.extension().is_some_and(|x| x == "rhai") {
                     let src = std::fs::read_to_string(&p).unwrap();
-                    load_str(&src, &p.display().to_string(), &Limits::default()).unwrap_or_else(|e| panic!("{e}"));
-                    n += 1;
+                    let doc = load_document(&src, &p.display().to_string(), &Limits::default(), &[])
+                        .unwrap_or_else(|e| panic!("{e}"))
+                        .document;
+                    let k = match doc {
+                        Document::Strokes(_) => 0,
+                        Document::Points(_) => 1,
+                        Document::Mesh(_) => 2,
+                    };
+                    assert_eq!(k == 2, sub == "/mesh", "{}: a mesh scene is in examples/mesh", p.display());
+                    kinds[k] += 1;
                 }
             }
         }
-        assert!(n >= 15, "{n} scenes");
+        assert!(kinds[0] >= 16 && kinds[1] >= 4 && kinds[2] >= 3, "scenes per kind: {kinds:?}");
     }
 
     /// The [F05] Table 1 models have the paper's node counts (the large ones approximately).
