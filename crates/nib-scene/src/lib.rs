@@ -984,6 +984,40 @@ fn framed(mut c: Camera, view: Option<DVec3>, b: &nib_field::Aabb) -> Camera {
     c
 }
 
+/// The box of the solid itself, from a 32³ sampling of the field's (often generous) bounds: the
+/// cells with a corner inside, grown by a cell. Falls back to the bounds when nothing is inside.
+fn tight_bounds(f: &dyn nib_field::Field) -> nib_field::Aabb {
+    let b = f.bounds();
+    if !b.is_finite() || b.is_empty() {
+        return b;
+    }
+    let n = 33usize;
+    let s = nib_field::Surface::new(f);
+    let h = b.size() / (n - 1) as f64;
+    let (mut lo, mut hi) = (DVec3::splat(f64::INFINITY), DVec3::splat(f64::NEG_INFINITY));
+    let (mut xs, mut ys, mut zs, mut out) = (vec![0.0; n], vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+    for k in 0..n {
+        for j in 0..n {
+            for i in 0..n {
+                let p = b.min + h * DVec3::new(i as f64, j as f64, k as f64);
+                (xs[i], ys[i], zs[i]) = (p.x, p.y, p.z);
+            }
+            s.phis(&xs, &ys, &zs, &mut out);
+            for i in 0..n {
+                if out[i] < 0.0 {
+                    let p = DVec3::new(xs[i], ys[i], zs[i]);
+                    lo = lo.min(p);
+                    hi = hi.max(p);
+                }
+            }
+        }
+    }
+    if lo.x > hi.x {
+        return b;
+    }
+    nib_field::Aabb::new(lo - h, hi + h).intersect(&b)
+}
+
 /// Read and fit the scene's data files and assemble the document.
 fn finish(p: Pending, file: &str) -> Result<Loaded, SceneError> {
     let mut warnings = vec![];
@@ -1020,7 +1054,7 @@ fn finish(p: Pending, file: &str) -> Result<Loaded, SceneError> {
             return Ok(Loaded { document, warnings });
         }
     };
-    let camera = framed(p.camera, p.fit, &model.bounds());
+    let camera = if p.fit.is_some() { framed(p.camera, p.fit, &tight_bounds(&*model)) } else { p.camera };
     let scene = Scene { model, camera, lights: p.lights, config: p.config, seed: p.seed, nodes: p.nodes };
     let document = match p.technique {
         Technique::Strokes => Document::Strokes(scene),
