@@ -97,7 +97,11 @@ impl Job {
                 let stats = json!({
                     "technique": "mesh",
                     "preprocess_seconds": ms.preprocess_seconds,
-                    "seconds": format!("{:?}", st.seconds),
+                    "seconds": {
+                        "classify": st.seconds.classify, "chain": st.seconds.chain,
+                        "visibility": st.seconds.visibility, "filter": st.seconds.filter,
+                        "interior": st.seconds.interior, "stylize": st.seconds.stylize, "total": st.seconds.total,
+                    },
                     "front_faces": st.front_faces, "silhouette_segments": st.silhouette_segments,
                     "boundary_edges": st.boundary_edges, "crease_edges": st.crease_edges, "chains": st.chains,
                     "closed_chains": st.closed_chains, "gaps_joined": st.gaps_joined,
