@@ -1,0 +1,806 @@
+//! Per-view rendering of render points: [VB10] §6.
+//!
+//! **Classification** (§6): `ν = n·v` with `v` = [`Camera::view_dir`], the unit vector *from
+//! the eye towards the point* (so a normal facing the eye has `ν < 0`). With a threshold
+//! `δ > 0`: front if `ν < −δ`, back if `ν > δ`, silhouette otherwise — the paper's convention.
+//!
+//! **Hidden-line attenuation** (§6.1): front and back points are drawn in the background colour
+//! as *masks* with opacity `α_f = |ν|^{2λ}` and `α_b = 0.2 (ln(ν − 0.05) + 5) λ` (clamped to
+//! `[0, 1]`, and 0 where `ν ≤ 0.05`, outside the log's domain); `λ = 0` draws no masks, so every
+//! silhouette point shows. Silhouette points are always drawn in ink. Enhancement draws a
+//! thicker mark along `n × v`. Halo: back masks are `halo_scale` times larger (and scaled with
+//! the zoom like the tone), which leaves a white rim where an interior contour passes in front
+//! of farther surface.
+//!
+//! **Tone** (§6.2): each point has a fixed `ξ ∈ [0, 1)`. A front point is inked only when
+//! `ξ < P`, `P = (1 − τ_light) · P_depth · P_zoom · P_style`, with `τ_light = max(n·l, 0)^λ_l`
+//! (lit regions keep fewer points: the paper's "drawn only if u ≥ τ" with `u = 1 − ξ`), the
+//! depth factor `P_depth = 1 − ln(d/d_min)/ln(d_max/d_min)` clamped to `[0, 1]` (farther →
+//! fewer; also applied to silhouette points), the zoom factor `P_zoom = exp(−rate (1/z − 1))`
+//! capped at 1 with `z` = reference world-per-pixel / current world-per-pixel at the model
+//! centre, and the local style weight. One `ξ` tested against a product is a single uniform
+//! test of independent factors, and the kept set shrinks monotonically in each factor (coherent
+//! tone while the light or camera moves).
+//!
+//! **Local style** (§6.3): spheres with a style and a decay `G = 1 − (d/r)²` or
+//! `exp(−4 (d/r)²)`, 0 outside. A point takes the sphere of largest `G` (first on ties); its
+//! kind is drawn with probability `G·[sphere style allows it] + (1 − G)·[global style allows it]`.
+//!
+//! Output: a compact [`PointImage`] (one 24-byte [`ShadedPoint`] per point that leaves a trace,
+//! already binned by bands of [`BAND_ROWS`] image rows for the splatter), which
+//! [`crate::splat`] rasterises and [`PointImage::to_drawing`] turns into a
+//! [`nib_render::drawing::Drawing`]. Occlusion of front ink by nearer front surface is resolved
+//! in the splatter by a point z-buffer (the paper relies on the GPU's depth buffer); nothing here
+//! casts rays. Runs in parallel over fixed chunks of points (deterministic), in `f32`.
+
+use crate::refine::{PointKind, RenderPoints};
+use glam::{DVec3, Vec3};
+use nib_render::camera::{Camera, Projection};
+use rayon::prelude::*;
+
+/// Classification of a point for one view.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum PointClass {
+    /// `ν < −δ`: faces the eye.
+    Front,
+    /// `ν > δ`: faces away.
+    Back,
+    /// `|ν| ≤ δ`.
+    Silhouette,
+}
+
+/// What is drawn ([VB10] §6.3's styles).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Style {
+    /// Silhouettes only (no tone points).
+    Silhouettes,
+    /// Stipple points.
+    Stippling,
+    /// Points along the first direction.
+    FirstDirection,
+    /// Points along the second direction.
+    SecondDirection,
+    /// Both directions.
+    BothDirections,
+    /// Everything.
+    All,
+}
+
+impl Style {
+    /// Whether front points of `kind` are drawn in this style.
+    pub fn allows(self, kind: PointKind) -> bool {
+        match self {
+            Style::Silhouettes => false,
+            Style::Stippling => kind == PointKind::Stipple,
+            Style::FirstDirection => kind == PointKind::Dir1,
+            Style::SecondDirection => kind == PointKind::Dir2,
+            Style::BothDirections => kind != PointKind::Stipple,
+            Style::All => true,
+        }
+    }
+}
+
+/// Decay of a local style sphere.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Decay {
+    /// `G = 1 − (d/r)²`.
+    Quadratic,
+    /// `G = exp(−4 (d/r)²)`.
+    Exponential,
+}
+
+/// A local style sphere (§6.3).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LocalStyle {
+    /// Centre, world.
+    pub center: DVec3,
+    /// Radius, world.
+    pub radius: f64,
+    /// Style inside.
+    pub style: Style,
+    /// Decay from the centre.
+    pub decay: Decay,
+}
+
+impl LocalStyle {
+    /// The drawing probability `G(d)` at world point `p` (0 outside the sphere).
+    pub fn weight(&self, p: DVec3) -> f64 {
+        let q = p.distance_squared(self.center) / (self.radius * self.radius).max(1e-300);
+        if !(q <= 1.0) {
+            return 0.0;
+        }
+        match self.decay {
+            Decay::Quadratic => 1.0 - q,
+            Decay::Exponential => (-4.0 * q).exp(),
+        }
+    }
+}
+
+/// Depth attenuation range (`None` ends: the model's bounding sphere as seen from the camera).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct DepthRange {
+    /// `d_min`: attenuation starts here.
+    pub near: Option<f64>,
+    /// `d_max`: nothing is drawn beyond.
+    pub far: Option<f64>,
+}
+
+/// Tone scaling with zoom (§6.2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ZoomScaling {
+    /// World units per pixel at the model centre at which the tone is as designed (`z = 1`).
+    pub reference_world_per_px: f64,
+    /// Rate of the exponential.
+    pub rate: f64,
+}
+
+/// Per-view settings ([VB10] §6).
+#[derive(Clone, Debug, PartialEq)]
+pub struct ShadeConfig {
+    /// Silhouette threshold `δ` on `|n·v|`.
+    pub delta: f64,
+    /// Hidden-line attenuation `λ` (0: none).
+    pub hla_lambda: f64,
+    /// Ink dot radius of front points, pixels.
+    pub point_radius_px: f64,
+    /// Ink dot radius of silhouette points, pixels.
+    pub silhouette_radius_px: f64,
+    /// Mask radius of front and back points, pixels (`None`: 0.75 × the point spacing in
+    /// pixels at the model centre, at least 1, so that the masks cover the surface).
+    pub mask_radius_px: Option<f64>,
+    /// Back masks are this much larger (halo).
+    pub halo_scale: f64,
+    /// Draw silhouette points as marks along `n × v`.
+    pub silhouette_enhance: bool,
+    /// Length of an enhancement mark, pixels.
+    pub enhance_length_px: f64,
+    /// Half-width (radius) of an enhancement mark, pixels.
+    pub enhance_radius_px: f64,
+    /// Direction *towards* the light, world (`None`: no lighting tone).
+    pub light: Option<DVec3>,
+    /// Lighting exponent `λ` of `τ = (n·l)^λ`.
+    pub light_exponent: f64,
+    /// Depth attenuation (`None`: off).
+    pub depth: Option<DepthRange>,
+    /// Tone scaling with zoom (`None`: off).
+    pub zoom: Option<ZoomScaling>,
+    /// Global style.
+    pub style: Style,
+    /// Local style spheres.
+    pub spheres: Vec<LocalStyle>,
+    /// Ink opacity of dots and marks.
+    pub ink_opacity: f64,
+    /// Points per parallel work item (fixed: does not change the output).
+    pub chunk: usize,
+}
+
+impl Default for ShadeConfig {
+    fn default() -> Self {
+        ShadeConfig {
+            delta: 0.1,
+            hla_lambda: 1.0,
+            point_radius_px: 0.6,
+            silhouette_radius_px: 0.8,
+            mask_radius_px: None,
+            halo_scale: 2.0,
+            silhouette_enhance: false,
+            enhance_length_px: 4.0,
+            enhance_radius_px: 0.9,
+            light: Some(DVec3::new(-1.0, 1.0, 1.0)),
+            light_exponent: 1.0,
+            depth: None,
+            zoom: None,
+            style: Style::All,
+            spheres: Vec::new(),
+            ink_opacity: 1.0,
+            chunk: 8192,
+        }
+    }
+}
+
+/// One point's trace in one view: 24 bytes, since a view moves hundreds of thousands of them.
+///
+/// Radii depend only on the class and are kept once in [`PointImage::radii`]; opacities are
+/// quantised to 1/255, the mark vector to 1/64 pixel.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ShadedPoint {
+    /// Image position, pixels.
+    pub px: [f32; 2],
+    /// Depth along the view axis, world.
+    pub depth: f32,
+    /// Index of the render point.
+    pub index: u32,
+    /// Half of the enhancement mark's image vector in 1/64 pixel (zero: a round dot).
+    pub mark: [i16; 2],
+    /// Ink opacity × 255 (0: no ink).
+    pub ink: u8,
+    /// Mask opacity × 255 (0: no mask).
+    pub mask: u8,
+    /// Class.
+    pub class: PointClass,
+    /// Kind.
+    pub kind: PointKind,
+    /// True for the copy of a point in a second band of rows (the splatter's binning); skipped
+    /// by [`PointImage::points`].
+    pub duplicate: bool,
+}
+
+impl ShadedPoint {
+    /// Ink opacity in `[0, 1]`.
+    #[inline]
+    pub fn ink_opacity(&self) -> f32 {
+        self.ink as f32 * (1.0 / 255.0)
+    }
+    /// Mask opacity in `[0, 1]`.
+    #[inline]
+    pub fn mask_opacity(&self) -> f32 {
+        self.mask as f32 * (1.0 / 255.0)
+    }
+    /// Half of the mark's image vector, pixels.
+    #[inline]
+    pub fn mark_px(&self) -> [f32; 2] {
+        [self.mark[0] as f32 * (1.0 / 64.0), self.mark[1] as f32 * (1.0 / 64.0)]
+    }
+}
+
+/// Radii of one view by class, pixels.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Radii {
+    /// Ink dot of a front point.
+    pub front_ink: f32,
+    /// Ink dot (or mark half-width) of a silhouette point.
+    pub silhouette_ink: f32,
+    /// Mask of a front point.
+    pub front_mask: f32,
+    /// Mask of a back point (halo).
+    pub back_mask: f32,
+    /// Z-buffer footprint of front and silhouette points.
+    pub z: f32,
+}
+
+impl Radii {
+    /// Ink radius of a class.
+    #[inline]
+    pub fn ink(&self, c: PointClass) -> f32 {
+        match c {
+            PointClass::Silhouette => self.silhouette_ink,
+            _ => self.front_ink,
+        }
+    }
+    /// Mask radius of a class.
+    #[inline]
+    pub fn mask(&self, c: PointClass) -> f32 {
+        match c {
+            PointClass::Back => self.back_mask,
+            _ => self.front_mask,
+        }
+    }
+    /// The farthest a point's shapes reach from its centre (plus the anti-aliasing rim).
+    pub fn reach(&self, max_mark: f32) -> f32 {
+        (self.front_ink.max(self.silhouette_ink + max_mark)).max(self.front_mask).max(self.back_mask).max(self.z) + 1.0
+    }
+}
+
+/// Counts of one view.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ShadeStats {
+    /// Front points (on screen).
+    pub front: usize,
+    /// Back points (on screen).
+    pub back: usize,
+    /// Silhouette points (on screen).
+    pub silhouette: usize,
+    /// Points inked.
+    pub inked: usize,
+    /// Points off screen or behind the eye.
+    pub offscreen: usize,
+}
+
+/// Rows per band of the splatter; [`PointImage`] is binned by band as it is made.
+pub const BAND_ROWS: usize = 32;
+
+/// The shaded points of one view, binned by bands of [`BAND_ROWS`] image rows.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PointImage {
+    /// Image width, pixels.
+    pub width: u32,
+    /// Image height, pixels.
+    pub height: u32,
+    /// Per fixed chunk of render points, the points that leave a trace (ink, mask or depth),
+    /// sorted by band (stable: point order within a band); a point reaching two bands appears
+    /// in both, the second time with `duplicate` set.
+    pub chunks: Vec<Vec<ShadedPoint>>,
+    /// Per chunk, `bands + 1` offsets: band `b` is `chunks[c][off[b]..off[b + 1]]`.
+    pub offsets: Vec<Vec<u32>>,
+    /// Radii by class.
+    pub radii: Radii,
+    /// Depth tolerance of the front-ink z-test and of the masks, world.
+    pub z_tol: f32,
+    /// Counts.
+    pub stats: ShadeStats,
+}
+
+impl PointImage {
+    /// Number of bands.
+    pub fn bands(&self) -> usize {
+        (self.height as usize).div_ceil(BAND_ROWS)
+    }
+    /// Every shaded point once (no band duplicates), chunk by chunk.
+    pub fn points(&self) -> impl Iterator<Item = &ShadedPoint> + '_ {
+        self.chunks.iter().flatten().filter(|p| !p.duplicate)
+    }
+    /// The points of band `b` (duplicates included), chunk by chunk.
+    pub fn band(&self, b: usize) -> impl Iterator<Item = &[ShadedPoint]> + '_ {
+        self.chunks.iter().zip(&self.offsets).map(move |(c, o)| &c[o[b] as usize..o[b + 1] as usize])
+    }
+    /// A view made of given points (in one chunk), e.g. for tests and other producers.
+    pub fn from_points(width: u32, height: u32, radii: Radii, z_tol: f32, pts: &[ShadedPoint]) -> PointImage {
+        let mut img = PointImage { width, height, radii, z_tol, ..Default::default() };
+        let reach = Reach::new(&img, max_mark(pts));
+        let (c, o) = bin_chunk(pts, &ranges_of(pts, &reach), reach.nb);
+        img.chunks.push(c);
+        img.offsets.push(o);
+        img
+    }
+}
+
+fn max_mark(pts: &[ShadedPoint]) -> f32 {
+    pts.iter().map(|p| (p.mark[1].unsigned_abs() as f32) / 64.0).fold(0.0, f32::max)
+}
+
+/// Vertical reach of a point's shapes by class (ink, mask, z-buffer footprint; plus the rim).
+#[derive(Clone, Copy)]
+struct Reach {
+    front: f32,
+    back: f32,
+    h: f32,
+    nb: usize,
+}
+
+impl Reach {
+    fn new(img: &PointImage, mark: f32) -> Reach {
+        let r = &img.radii;
+        let front = r.front_ink.max(r.silhouette_ink + mark).max(r.front_mask).max(r.z + 0.5) + 1.0;
+        Reach { front, back: r.back_mask + 1.0, h: img.height as f32, nb: img.bands().max(1) }
+    }
+    /// First and last band a point reaches, or `None` when it is above or below the image.
+    #[inline]
+    fn bands(&self, p: &ShadedPoint) -> Option<(u16, u16)> {
+        let e = if p.class == PointClass::Back { self.back } else { self.front };
+        let (lo, hi) = (p.px[1] - e, p.px[1] + e);
+        if !(hi >= 0.0 && lo < self.h) {
+            return None;
+        }
+        let b0 = (lo.max(0.0) as usize / BAND_ROWS).min(self.nb - 1);
+        let b1 = (hi.min(self.h - 1.0).max(0.0) as usize / BAND_ROWS).min(self.nb - 1);
+        Some((b0 as u16, b1 as u16))
+    }
+}
+
+/// Stable counting sort of one chunk's points by band, duplicating band straddlers; `ranges`
+/// are the points' bands from [`Reach::bands`] (`u16::MAX` first: off the image).
+fn bin_chunk(pts: &[ShadedPoint], ranges: &[(u16, u16)], nb: usize) -> (Vec<ShadedPoint>, Vec<u32>) {
+    let mut off = vec![0u32; nb + 1];
+    for &(b0, b1) in ranges {
+        if b0 != u16::MAX {
+            for b in b0..=b1 {
+                off[b as usize + 1] += 1;
+            }
+        }
+    }
+    for b in 0..nb {
+        off[b + 1] += off[b];
+    }
+    let mut out = vec![DUMMY; off[nb] as usize];
+    let mut fill: Vec<u32> = off[..nb].to_vec();
+    for (p, &(b0, b1)) in pts.iter().zip(ranges) {
+        if b0 == u16::MAX {
+            continue;
+        }
+        for b in b0..=b1 {
+            let mut q = *p;
+            q.duplicate = p.duplicate || b != b0;
+            out[fill[b as usize] as usize] = q;
+            fill[b as usize] += 1;
+        }
+    }
+    (out, off)
+}
+
+fn ranges_of(pts: &[ShadedPoint], reach: &Reach) -> Vec<(u16, u16)> {
+    pts.iter().map(|p| reach.bands(p).unwrap_or((u16::MAX, 0))).collect()
+}
+
+const DUMMY: ShadedPoint = ShadedPoint {
+    px: [0.0; 2],
+    depth: 0.0,
+    index: 0,
+    mark: [0; 2],
+    ink: 0,
+    mask: 0,
+    class: PointClass::Back,
+    kind: PointKind::Stipple,
+    duplicate: false,
+};
+
+/// Render points in the `f32` structure-of-arrays layout the per-view pass reads (so that the
+/// projection and `n·v` vectorise).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ShadeInput {
+    /// Positions, x.
+    pub x: Vec<f32>,
+    /// Positions, y.
+    pub y: Vec<f32>,
+    /// Positions, z.
+    pub z: Vec<f32>,
+    /// Outward unit normals, x.
+    pub nx: Vec<f32>,
+    /// Outward unit normals, y.
+    pub ny: Vec<f32>,
+    /// Outward unit normals, z.
+    pub nz: Vec<f32>,
+    /// Kinds.
+    pub kind: Vec<PointKind>,
+    /// Fixed random numbers.
+    pub xi: Vec<f32>,
+    /// Centre of the points' bounding sphere.
+    pub center: DVec3,
+    /// Radius of the points' bounding sphere.
+    pub radius: f64,
+    /// Typical spacing of neighbouring points, world (the last level's `2ρ`).
+    pub spacing: f64,
+}
+
+impl ShadeInput {
+    /// The `f32` copy of render points; `spacing` is the neighbour spacing (world).
+    pub fn new(p: &RenderPoints, spacing: f64) -> ShadeInput {
+        let b = nib_field::Aabb::of_points(p.pos.iter().copied());
+        let (center, radius) = if b.is_empty() { (DVec3::ZERO, 0.0) } else { (b.center(), 0.5 * b.diagonal()) };
+        let c = |v: &[DVec3], k: usize| v.iter().map(|q| q[k] as f32).collect::<Vec<f32>>();
+        ShadeInput {
+            x: c(&p.pos, 0),
+            y: c(&p.pos, 1),
+            z: c(&p.pos, 2),
+            nx: c(&p.normal, 0),
+            ny: c(&p.normal, 1),
+            nz: c(&p.normal, 2),
+            kind: p.kind.clone(),
+            xi: p.xi.clone(),
+            center,
+            radius,
+            spacing,
+        }
+    }
+    /// Number of points.
+    pub fn len(&self) -> usize {
+        self.x.len()
+    }
+    /// True when empty.
+    pub fn is_empty(&self) -> bool {
+        self.x.is_empty()
+    }
+    /// Position of point `i`.
+    pub fn pos(&self, i: usize) -> Option<Vec3> {
+        (i < self.len()).then(|| Vec3::new(self.x[i], self.y[i], self.z[i]))
+    }
+    /// Normal of point `i`.
+    pub fn normal(&self, i: usize) -> Option<Vec3> {
+        (i < self.len()).then(|| Vec3::new(self.nx[i], self.ny[i], self.nz[i]))
+    }
+}
+
+/// Per-chunk projected quantities, computed in one vectorisable pass.
+#[derive(Default)]
+struct Projected {
+    sx: Vec<f32>,
+    sy: Vec<f32>,
+    depth: Vec<f32>,
+    nu: Vec<f32>,
+    nl: Vec<f32>,
+}
+
+impl View {
+    /// Project points `a..b` of `inp`: image position, depth, `ν = n·v`, and `n·l`.
+    fn project_chunk(&self, inp: &ShadeInput, a: usize, b: usize, l: Vec3, out: &mut Projected) {
+        let m = b - a;
+        for v in [&mut out.sx, &mut out.sy, &mut out.depth, &mut out.nu, &mut out.nl] {
+            v.clear();
+            v.resize(m, 0.0);
+        }
+        let (x, y, z) = (&inp.x[a..b], &inp.y[a..b], &inp.z[a..b]);
+        let (nx, ny, nz) = (&inp.nx[a..b], &inp.ny[a..b], &inp.nz[a..b]);
+        let (sx, sy, dp, nu, nl) =
+            (&mut out.sx[..m], &mut out.sy[..m], &mut out.depth[..m], &mut out.nu[..m], &mut out.nl[..m]);
+        let (e, f, r, u) = (self.eye, self.f, self.r, self.u);
+        for j in 0..m {
+            let (dx, dy, dz) = (x[j] - e.x, y[j] - e.y, z[j] - e.z);
+            let depth = dx * f.x + dy * f.y + dz * f.z;
+            let pr = dx * r.x + dy * r.y + dz * r.z;
+            let pu = dx * u.x + dy * u.y + dz * u.z;
+            dp[j] = depth;
+            nl[j] = nx[j] * l.x + ny[j] * l.y + nz[j] * l.z;
+            if self.persp {
+                let k = self.inv_s / depth.max(1e-12);
+                sx[j] = self.hw + pr * k;
+                sy[j] = self.hh - pu * k;
+                let len = (dx * dx + dy * dy + dz * dz).sqrt().max(1e-30);
+                nu[j] = (nx[j] * dx + ny[j] * dy + nz[j] * dz) / len;
+            } else {
+                sx[j] = self.hw + pr * self.inv_s;
+                sy[j] = self.hh - pu * self.inv_s;
+                nu[j] = nx[j] * f.x + ny[j] * f.y + nz[j] * f.z;
+            }
+        }
+    }
+}
+
+/// A monotone-argument lookup table over `[0, 1]` with linear interpolation (replaces a `powf`
+/// or `ln` per point).
+struct Lut {
+    v: Vec<f32>,
+}
+
+impl Lut {
+    const N: usize = 1024;
+    fn new(f: impl Fn(f64) -> f64) -> Lut {
+        Lut { v: (0..=Self::N).map(|i| f(i as f64 / Self::N as f64).clamp(0.0, 1.0) as f32).collect() }
+    }
+    #[inline]
+    fn at(&self, x: f32) -> f32 {
+        let t = x.clamp(0.0, 1.0) * Self::N as f32;
+        let i = (t as usize).min(Self::N - 1);
+        let f = t - i as f32;
+        self.v[i] + (self.v[i + 1] - self.v[i]) * f
+    }
+}
+
+/// The front mask opacity `α_f = |ν|^{2λ}` (0 for `λ = 0`).
+pub fn alpha_front(nu: f64, lambda: f64) -> f64 {
+    if lambda <= 0.0 {
+        0.0
+    } else {
+        nu.abs().powf(2.0 * lambda).clamp(0.0, 1.0)
+    }
+}
+
+/// The back mask opacity `α_b = 0.2 (ln(ν − 0.05) + 5) λ`, clamped to `[0, 1]`, 0 for `ν ≤ 0.05`.
+pub fn alpha_back(nu: f64, lambda: f64) -> f64 {
+    if lambda <= 0.0 || !(nu > 0.05) {
+        0.0
+    } else {
+        (0.2 * ((nu - 0.05).ln() + 5.0) * lambda).clamp(0.0, 1.0)
+    }
+}
+
+/// The depth-attenuation drawing probability `1 − ln(d/d_min)/ln(d_max/d_min)`, clamped.
+pub fn depth_probability(d: f64, near: f64, far: f64) -> f64 {
+    if !(far > near && near > 0.0) {
+        return 1.0;
+    }
+    if d <= near {
+        return 1.0;
+    }
+    (1.0 - (d / near).ln() / (far / near).ln()).clamp(0.0, 1.0)
+}
+
+/// The lighting tone `τ = max(n·l, 0)^λ`.
+pub fn light_tone(n_dot_l: f64, lambda: f64) -> f64 {
+    n_dot_l.max(0.0).powf(lambda).clamp(0.0, 1.0)
+}
+
+/// Camera in `f32` for the per-point loop.
+struct View {
+    eye: Vec3,
+    f: Vec3,
+    r: Vec3,
+    u: Vec3,
+    inv_s: f32,
+    persp: bool,
+    hw: f32,
+    hh: f32,
+}
+
+impl View {
+    fn new(cam: &Camera) -> View {
+        let (f, r, u) = cam.basis();
+        let s = match cam.projection {
+            Projection::Perspective { fov_y_deg } => 2.0 * (0.5 * fov_y_deg.to_radians()).tan() / cam.height as f64,
+            Projection::Orthographic { height } => height / cam.height as f64,
+        };
+        View {
+            eye: cam.eye.as_vec3(),
+            f: f.as_vec3(),
+            r: r.as_vec3(),
+            u: u.as_vec3(),
+            inv_s: (1.0 / s) as f32,
+            persp: cam.is_perspective(),
+            hw: 0.5 * cam.width as f32,
+            hh: 0.5 * cam.height as f32,
+        }
+    }
+    /// Image-space direction (unit, pixels) of a tangent `t` at `x`.
+    #[inline]
+    fn image_dir(&self, x: Vec3, t: Vec3) -> [f32; 2] {
+        let d = x - self.eye;
+        let (dx, dy) = if self.persp {
+            let z = d.dot(self.f).max(1e-12);
+            let tz = t.dot(self.f);
+            (t.dot(self.r) - d.dot(self.r) / z * tz, -(t.dot(self.u) - d.dot(self.u) / z * tz))
+        } else {
+            (t.dot(self.r), -t.dot(self.u))
+        };
+        let l = (dx * dx + dy * dy).sqrt();
+        if l > 1e-20 {
+            [dx / l, dy / l]
+        } else {
+            [0.0, 0.0]
+        }
+    }
+}
+
+/// Shade render points for one view.
+pub fn shade(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig) -> PointImage {
+    let view = View::new(cam);
+    let lambda = cfg.hla_lambda.max(0.0);
+    let lut_front = Lut::new(|x| alpha_front(x, lambda));
+    let lut_back = Lut::new(|x| alpha_back(x, lambda));
+    let lut_light = Lut::new(|x| light_tone(x, cfg.light_exponent.max(0.0)));
+    let light = cfg.light.and_then(|l| l.try_normalize()).map(|l| l.as_vec3());
+    let center_depth = cam.project(input.center).depth;
+    let depth = cfg.depth.map(|d| {
+        let near = d.near.unwrap_or((center_depth - input.radius).max(1e-6 * input.radius.max(1e-300)));
+        let far = d.far.unwrap_or(center_depth + input.radius);
+        (near, far)
+    });
+    let lut_depth = depth.map(|(near, far)| Lut::new(|t| depth_probability(near + t * (far - near), near, far)));
+    let wpp = cam.world_per_px(input.center).max(1e-300);
+    let zoom = cfg.zoom.map_or(1.0, |z| {
+        let zf = z.reference_world_per_px / wpp;
+        if zf > 0.0 && zf.is_finite() {
+            (-z.rate * (1.0 / zf - 1.0)).exp().min(1.0)
+        } else {
+            1.0
+        }
+    }) as f32;
+    let delta = cfg.delta as f32;
+    let (w, h) = (cam.width as f32, cam.height as f32);
+    let ink_q = (cfg.ink_opacity.clamp(0.0, 1.0) * 255.0).round() as u8;
+    let q = |a: f32| (a.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
+    let spacing_px = (input.spacing / wpp) as f32;
+    let mr = cfg.mask_radius_px.map_or((0.75 * spacing_px).max(1.0), |r| r as f32);
+    let radii = Radii {
+        front_ink: cfg.point_radius_px as f32,
+        silhouette_ink: if cfg.silhouette_enhance { cfg.enhance_radius_px } else { cfg.silhouette_radius_px } as f32,
+        front_mask: mr,
+        back_mask: mr * cfg.halo_scale as f32 * zoom,
+        z: (0.75 * spacing_px).clamp(0.75, 16.0),
+    };
+    let half_mark = if cfg.silhouette_enhance { (0.5 * cfg.enhance_length_px as f32).clamp(0.0, 500.0) } else { 0.0 };
+    let margin = radii.reach(half_mark) + 1.0;
+    let spheres: Vec<(Vec3, f32, Style, Decay)> =
+        cfg.spheres.iter().map(|s| (s.center.as_vec3(), s.radius as f32, s.style, s.decay)).collect();
+    let chunk = cfg.chunk.max(1);
+    let n = input.len();
+    let starts: Vec<usize> = (0..n).step_by(chunk).collect();
+    let mut img = PointImage {
+        width: cam.width,
+        height: cam.height,
+        radii,
+        z_tol: (3.0 * input.spacing).max(2.0 * wpp) as f32,
+        ..Default::default()
+    };
+    let reach = Reach::new(&img, half_mark);
+    let parts: Vec<(Vec<ShadedPoint>, Vec<u32>, ShadeStats)> = starts
+        .par_iter()
+        .map(|&a| {
+            let b = (a + chunk).min(n);
+            let mut out = Vec::with_capacity(b - a);
+            let mut ranges = Vec::with_capacity(b - a);
+            let mut st = ShadeStats::default();
+            let mut pj = Projected::default();
+            view.project_chunk(input, a, b, light.unwrap_or(Vec3::ZERO), &mut pj);
+            for i in a..b {
+                let j = i - a;
+                let (px, d, nu) = ([pj.sx[j], pj.sy[j]], pj.depth[j], pj.nu[j]);
+                if !(d > 0.0) || px[0] < -margin || px[1] < -margin || px[0] > w + margin || px[1] > h + margin {
+                    st.offscreen += 1;
+                    continue;
+                }
+                let xi = input.xi[i];
+                let kind = input.kind[i];
+                let p_depth = match (&lut_depth, depth) {
+                    (Some(l), Some((near, far))) => l.at(((d as f64 - near) / (far - near)) as f32),
+                    _ => 1.0,
+                };
+                let mut sp = ShadedPoint {
+                    px,
+                    depth: d,
+                    index: i as u32,
+                    mark: [0, 0],
+                    ink: 0,
+                    mask: 0,
+                    class: PointClass::Front,
+                    kind,
+                    duplicate: false,
+                };
+                if nu < -delta {
+                    st.front += 1;
+                    sp.mask = q(lut_front.at(-nu));
+                    let mut p = p_depth * zoom;
+                    if light.is_some() {
+                        p *= 1.0 - lut_light.at(pj.nl[j]);
+                    }
+                    if !spheres.is_empty() || !cfg.style.allows(kind) {
+                        let x = Vec3::new(input.x[i], input.y[i], input.z[i]);
+                        p *= style_probability(cfg.style, &spheres, x, kind);
+                    }
+                    if xi < p {
+                        sp.ink = ink_q;
+                        st.inked += 1;
+                    }
+                } else if nu > delta {
+                    st.back += 1;
+                    sp.class = PointClass::Back;
+                    sp.mask = q(lut_back.at(nu));
+                    if sp.mask == 0 {
+                        continue;
+                    }
+                } else {
+                    st.silhouette += 1;
+                    sp.class = PointClass::Silhouette;
+                    if xi < p_depth {
+                        sp.ink = ink_q;
+                        st.inked += 1;
+                        if half_mark > 0.0 {
+                            let x = Vec3::new(input.x[i], input.y[i], input.z[i]);
+                            let nrm = Vec3::new(input.nx[i], input.ny[i], input.nz[i]);
+                            let v = if view.persp { (x - view.eye).normalize_or_zero() } else { view.f };
+                            let t = nrm.cross(v);
+                            let dir = view.image_dir(x, t);
+                            sp.mark = [(dir[0] * half_mark * 64.0) as i16, (dir[1] * half_mark * 64.0) as i16];
+                        }
+                    }
+                }
+                ranges.push(reach.bands(&sp).unwrap_or((u16::MAX, 0)));
+                out.push(sp);
+            }
+            let (sorted, off) = bin_chunk(&out, &ranges, reach.nb);
+            (sorted, off, st)
+        })
+        .collect();
+    for (c, o, s) in parts {
+        img.chunks.push(c);
+        img.offsets.push(o);
+        img.stats.front += s.front;
+        img.stats.back += s.back;
+        img.stats.silhouette += s.silhouette;
+        img.stats.inked += s.inked;
+        img.stats.offscreen += s.offscreen;
+    }
+    img
+}
+
+#[inline]
+fn style_probability(global: Style, spheres: &[(Vec3, f32, Style, Decay)], x: Vec3, kind: PointKind) -> f32 {
+    let g_allows = global.allows(kind) as u8 as f32;
+    if spheres.is_empty() {
+        return g_allows;
+    }
+    let mut best = 0.0f32;
+    let mut style = global;
+    for &(c, r, s, decay) in spheres {
+        let q = x.distance_squared(c) / (r * r).max(1e-30);
+        if q <= 1.0 {
+            let g = match decay {
+                Decay::Quadratic => 1.0 - q,
+                Decay::Exponential => (-4.0 * q).exp(),
+            };
+            if g > best {
+                best = g;
+                style = s;
+            }
+        }
+    }
+    best * style.allows(kind) as u8 as f32 + (1.0 - best) * g_allows
+}
