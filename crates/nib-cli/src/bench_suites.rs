@@ -125,9 +125,11 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         });
     }
     // Point generation on the 4,096-sample head.
+    // Seeds are blue-noise samples of the head: 2,032 seeds × 4⁴ stipple children = 520,192
+    // points, the paper's count.
     let mut stip = PointsConfig::default();
-    stip.seeds.source = SeedSource::Grid;
-    stip.seeds.resolution = if quick { 8 } else { 13 };
+    let seeds = samples(&head, if quick { 256 } else { 2032 })?;
+    stip.seeds.source = SeedSource::Samples(seeds.points);
     stip.refine.stipple_levels = 4;
     log("stipple points on the head");
     let t = Instant::now();
@@ -142,7 +144,8 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         detail: format!("{} seeds, {} points", set.seeds.points.len(), set.points.len()),
     });
     let mut hatch = PointsConfig::default();
-    hatch.seeds.source = SeedSource::Samples(pts4k.points.clone());
+    // 3,375 seeds × 2⁶ direction points (both directions, 5 levels) = 216,000, the paper's count.
+    hatch.seeds.source = SeedSource::Samples(samples(&head, if quick { 256 } else { 3375 })?.points);
     hatch.refine.stipple_levels = 0;
     hatch.refine.hatch = Some(nib_points::DirectionField::Principal);
     hatch.refine.hatch_levels = if quick { 3 } else { 5 };
@@ -159,8 +162,9 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         detail: format!("{} seeds, {} points", hset.seeds.points.len(), hset.points.len()),
     });
     // Per-view re-render of ~700K points at 1024².
+    // 2,734 seeds × 256 = 699,904 points.
     let mut big = stip.clone();
-    big.seeds.resolution = if quick { 8 } else { 15 };
+    big.seeds.source = SeedSource::Samples(samples(&head, if quick { 256 } else { 2734 })?.points);
     log("per-view re-render");
     let set = PointSet::generate(&head_f, &big).map_err(|e| e.to_string())?;
     let b = nib_field::Field::bounds(&head_f);

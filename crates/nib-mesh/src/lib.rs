@@ -56,13 +56,22 @@ use topology::Topology;
 use visibility::{Bvh, VisRuns, VisibilityConfig, VisibilityMethod, VisibilityOracle, ZBuffer};
 
 /// How silhouettes are found.
+///
+/// The default is [`ContourMode::Edges`]: the silhouette edges *are* the outline of the
+/// faceted mesh, and the B-spline filter (12 px cut-off) removes their zig-zag while staying
+/// within a pixel of that outline (recall and precision ≥ 99 % at 1 px against the ray-cast
+/// reference on the low-res bunny, fandisk and skull). Interpolated contours are the contour
+/// of the smooth surface the vertex normals describe; on a coarse mesh that curve lies up to
+/// several pixels inside the faceted outline and partly behind the facets in front of it, so
+/// against the mesh it misses ~8–10 % of the outline (bunny 92 %, skull 90 % recall). Choose
+/// it for dense meshes, where the two agree, or when the smooth surface is what is meant.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum ContourMode {
     /// Silhouette edges of the edge buffer (front face next to back face).
+    #[default]
     Edges,
     /// Zero crossings of the interpolated `n·V` on faces; at sharp edges (creases), where
     /// interpolated normals mean nothing, the silhouette edges are used instead.
-    #[default]
     Interpolated,
 }
 
@@ -106,7 +115,7 @@ impl Default for MeshRenderConfig {
             boundaries: true,
             creases: true,
             crease_angle_deg: 35.0,
-            contour: ContourMode::Interpolated,
+            contour: ContourMode::Edges,
             chain: ChainConfig::default(),
             filter: FilterConfig::default(),
             crease_filter: FilterConfig { kind: FilterKind::None, ..FilterConfig::default() },

@@ -115,7 +115,6 @@ fn transition(
                     (a, xa) = (m, xm);
                 }
             }
-            _ => break,
         }
     }
     let keep = silhouette

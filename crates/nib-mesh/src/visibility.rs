@@ -206,7 +206,7 @@ impl Bvh {
             }
             if n.count > 0 {
                 for k in n.first as usize..(n.first + n.count) as usize {
-                    if skip.iter().any(|v| self.ids[k].contains(v)) {
+                    if skips(&self.ids[k], skip) {
                         continue;
                     }
                     if let Some(t) = intersect(o, d, &self.tris[k]) {
@@ -222,6 +222,22 @@ impl Bvh {
             }
         }
         false
+    }
+}
+
+/// Whether the depth-offset rule exempts triangle `t` for a point on a stroke whose own mesh
+/// vertices are `skip`: with one vertex, the triangles of its star; with more (the ends of a
+/// stroke edge, or of the two edges a contour segment joins), only the triangles sharing an
+/// edge with those (two or more of the vertices), i.e. the faces the point lies on or
+/// borders. Skipping whole vertex stars instead let coarse meshes draw silhouette edges
+/// through the faces around their end points that really hide them (2 % hidden ink on the
+/// low-res bunny); the hits of the exempt faces' neighbours near the point are what the
+/// `t_min` offset is for.
+fn skips(t: &[u32; 3], skip: &[u32]) -> bool {
+    match skip.len() {
+        0 => false,
+        1 => t.contains(&skip[0]),
+        _ => t.iter().filter(|v| skip.contains(v)).count() >= 2,
     }
 }
 
