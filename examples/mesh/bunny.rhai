@@ -1,9 +1,10 @@
 // [FT] Ch. 3 on a mesh: the low-resolution Stanford bunny (3,674 triangles) from the shared test
-// data. Interpolated contours (far fewer zig-zags than raw silhouette edges), B-spline artifact
-// filtering, ray-cast hidden lines, and per-edge strokes in the concave creases.
+// data. Silhouette edges with B-spline artifact filtering (the zig-zags are the high
+// frequencies), ray-cast hidden lines, and per-edge strokes in the concave creases.
+// `contour: "interpolated"` traces the smooth surface of the vertex normals instead: fewer
+// zig-zags, but on a mesh this coarse it runs up to a few pixels inside the faceted outline.
 scene(#{
     model: mesh("../../../shared/data/models/bunny-lowres.obj", #{
-        contour: "interpolated",
         filter: "bspline",
         edges: #{ concave: 6.0, depth: 0.6 },
     }),

@@ -242,7 +242,8 @@ struct RawLine {
     class: StrokeClass,
     style: usize,
     samples: Vec<Sample>,
-    /// Vertex ids whose triangles may not hide segment `i`.
+    /// Vertex ids whose triangles may not hide segment `i` (an edge's two ends: the faces it
+    /// borders; a contour segment's four: their stars).
     skip: Vec<[u32; 4]>,
     closed: bool,
 }

@@ -42,7 +42,8 @@ pub fn reference(model: &MeshModel, cam: &Camera, ss: u32) -> Reference {
         model.bvh.first_hit(o, d, 0.0, f64::INFINITY).map(|(t, f)| (o + d * t, f))
     };
     let centre = |k: usize| DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
-    let hits: Vec<Option<(DVec3, u32)>> = (0..w * h).into_par_iter().with_min_len(1024).map(|k| cast(centre(k))).collect();
+    let hits: Vec<Option<(DVec3, u32)>> =
+        (0..w * h).into_par_iter().with_min_len(1024).map(|k| cast(centre(k))).collect();
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(p, _)| cam.project(p).depth)).collect();
     let normal: Vec<DVec3> = hits
         .par_iter()

@@ -4,10 +4,10 @@
 //! Two methods answer "is this point on a stroke seen by the eye?":
 //! - **Ray casting** against a BVH of the triangles: a point is hidden when a triangle lies on
 //!   the segment from the point to the eye. Depth-offset rule, so that a silhouette or contour
-//!   is never hidden by its own faces: triangles touching the stroke's own mesh vertices (the
-//!   stars of the edge's end points, or of the face a contour segment crosses) are skipped,
-//!   and hits closer than `offset` (a fraction of the mean edge length) to the point are
-//!   ignored.
+//!   is never hidden by its own faces: for a stroke along a mesh edge the two faces it
+//!   borders are skipped, for an interpolated contour segment the stars of the vertices of
+//!   the two edges it joins (see `skips`), and hits closer than `offset` (a fraction of the
+//!   mean edge length) to the point are ignored.
 //! - A **z-buffer**: triangle depths rasterised at the camera resolution (in fixed chunks of
 //!   triangles, one buffer each, merged by `min`, so deterministic). A point is visible when
 //!   its depth is at most the largest depth in its 3×3 pixel neighbourhood plus a tolerance —
@@ -226,18 +226,21 @@ impl Bvh {
 }
 
 /// Whether the depth-offset rule exempts triangle `t` for a point on a stroke whose own mesh
-/// vertices are `skip`: with one vertex, the triangles of its star; with more (the ends of a
-/// stroke edge, or of the two edges a contour segment joins), only the triangles sharing an
-/// edge with those (two or more of the vertices), i.e. the faces the point lies on or
-/// borders. Skipping whole vertex stars instead let coarse meshes draw silhouette edges
-/// through the faces around their end points that really hide them (2 % hidden ink on the
-/// low-res bunny); the hits of the exempt faces' neighbours near the point are what the
-/// `t_min` offset is for.
+/// vertices are `skip`:
+/// - two vertices (a stroke along a mesh edge: silhouette, boundary or crease edge): only the
+///   triangles containing both, i.e. the faces the edge borders. Skipping the whole stars of
+///   the two end points instead let coarse meshes draw silhouette edges through the faces
+///   around their end points that really hide them (2.7 % hidden ink on the low-res bunny).
+///   An exact silhouette edge is not hidden by the faces beyond these, so nothing visible is
+///   lost; hits of faces very near the point are what the `t_min` offset is for.
+/// - one vertex (a mark at a vertex) or four (an interpolated contour segment, given by the
+///   two edges it joins): the stars of all of them. An interpolated contour is a curve of
+///   the smooth surface the vertex normals describe; it lies on faces that may face away,
+///   just behind their front-facing neighbours, which must not hide it.
 fn skips(t: &[u32; 3], skip: &[u32]) -> bool {
     match skip.len() {
-        0 => false,
-        1 => t.contains(&skip[0]),
-        _ => t.iter().filter(|v| skip.contains(v)).count() >= 2,
+        2 => skip.iter().all(|v| t.contains(v)),
+        _ => t.iter().any(|v| skip.contains(v)),
     }
 }
 

@@ -124,7 +124,8 @@ fn cube_creases_are_its_twelve_edges() {
     let cls = model.edges.classify(&front, 35f64.to_radians());
     assert_eq!(cls.silhouette.len(), 6);
     assert_eq!(cls.crease.len(), 3);
-    let (d, st) = render(&model, &cam, &MeshRenderConfig::default());
+    let cfg = MeshRenderConfig { contour: ContourMode::Interpolated, ..MeshRenderConfig::default() };
+    let (d, st) = render(&model, &cam, &cfg);
     assert_eq!(st.crease_edges, 3);
     // Interpolated normals mean nothing at sharp edges: no contour there; the outline is the
     // six silhouette edges, one closed hexagon.
