@@ -200,7 +200,7 @@ pub fn mesh_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         ("dragon-res3.ply", 0, "[FT] 45K-face error removal 60 ms"),
         ("bunny-manifold-3k.obj", 100_000, "[FT] ~110K: 6 s / 1 s"),
         ("hand-closed.obj", 250_000, "[FT] ~270K: 14 s / 2 s"),
-        ("dragon-res3.ply", 700_000, "[FT] ~725K: 235 s / 7 s"),
+        ("elephant.obj", 700_000, "[FT] ~725K: 235 s / 7 s"),
     ];
     for (name, min_tris, paper) in cases {
         if quick && min_tris > 100_000 {

@@ -107,9 +107,15 @@ impl Hrbf {
     #[inline]
     pub(crate) fn value_n(&self, y: DVec3) -> f64 {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { value_avx2(self, y) };
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F (checked just above).
+                return unsafe { value_avx512(self, y) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { value_avx2(self, y) };
+            }
         }
         value_kernel(self, y)
     }
@@ -118,9 +124,15 @@ impl Hrbf {
     #[inline]
     pub(crate) fn jet_n(&self, y: DVec3) -> Jet {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2 (checked just above).
-            return unsafe { jet_avx2(self, y) };
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F (checked just above).
+                return unsafe { jet_avx512(self, y) };
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                return unsafe { jet_avx2(self, y) };
+            }
         }
         jet_kernel(self, y)
     }
@@ -159,62 +171,47 @@ fn value_kernel(h: &Hrbf, y: DVec3) -> f64 {
 
 #[inline(always)]
 fn jet_kernel(h: &Hrbf, y: DVec3) -> Jet {
-    // Ten accumulators of L lanes: value, gradient (3), Hessian (6). Each stage is its own
-    // lane loop over fixed arrays, a shape the SLP vectoriser reliably turns into packed code
-    // (one fused loop body stayed scalar).
-    let mut acc = [[0.0; L]; 10];
+    // Ten accumulators of L lanes: value, gradient (3), Hessian (6). Every accumulator is its
+    // own named array and each stage a lane loop over fixed arrays with no indirection: with
+    // arrays of arrays (or arrays of references) LLVM left most of the body scalar.
+    let mut av = [0.0; L];
+    let (mut gx, mut gy, mut gz) = ([0.0; L], [0.0; L], [0.0; L]);
+    let (mut hxx, mut hxy, mut hxz, mut hyy, mut hyz, mut hzz) =
+        ([0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L], [0.0; L]);
     for b in &h.blocks {
-        let mut d = [[0.0; L]; 3];
-        let mut r = [0.0; L];
-        let mut r2 = [0.0; L];
-        let mut ir = [0.0; L];
-        let mut k = [0.0; L];
         for l in 0..L {
-            d[0][l] = y.x - b.cx[l];
-            d[1][l] = y.y - b.cy[l];
-            d[2][l] = y.z - b.cz[l];
-        }
-        for l in 0..L {
-            r2[l] = d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l];
-            r[l] = r2[l].sqrt();
-            k[l] = b.bx[l] * d[0][l] + b.by[l] * d[1][l] + b.bz[l] * d[2][l];
-        }
-        for l in 0..L {
+            let dx = y.x - b.cx[l];
+            let dy = y.y - b.cy[l];
+            let dz = y.z - b.cz[l];
+            let r2 = dx * dx + dy * dy + dz * dz;
+            let r = r2.sqrt();
+            let (ux, uy, uz) = (b.bx[l], b.by[l], b.bz[l]);
+            let k = ux * dx + uy * dy + uz * dz;
             // 1/r, and 0 at a centre.
-            ir[l] = if r[l] > 0.0 { 1.0 / r[l] } else { 0.0 };
-        }
-        let mut c0 = [0.0; L];
-        let mut c1 = [0.0; L];
-        let mut c2 = [0.0; L];
-        for l in 0..L {
+            let ir = if r > 0.0 { 1.0 / r } else { 0.0 };
             let a = b.al[l];
-            c0[l] = 3.0 * (a * r[l] - k[l] * ir[l]);
-            c1[l] = 3.0 * ir[l] * (a + k[l] * ir[l] * ir[l]);
-            c2[l] = -3.0 * ir[l];
-            acc[0][l] += r[l] * (a * r2[l] - 3.0 * k[l]);
-        }
-        let u = [&b.bx, &b.by, &b.bz];
-        for m in 0..3 {
-            for l in 0..L {
-                acc[1 + m][l] += c0[l] * d[m][l] - 3.0 * r[l] * u[m][l];
-            }
-        }
-        // Hessian entries [xx, xy, xz, yy, yz, zz].
-        const IJ: [(usize, usize); 6] = [(0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)];
-        for (e, &(i, j)) in IJ.iter().enumerate() {
-            let diag = if i == j { 1.0 } else { 0.0 };
-            for l in 0..L {
-                acc[4 + e][l] +=
-                    diag * c0[l] + c1[l] * d[i][l] * d[j][l] + c2[l] * (u[i][l] * d[j][l] + u[j][l] * d[i][l]);
-            }
+            let c0 = 3.0 * (a * r - k * ir);
+            let c1 = 3.0 * ir * (a + k * ir * ir);
+            let c2 = -3.0 * ir;
+            let r3 = 3.0 * r;
+            av[l] += r * (a * r2 - 3.0 * k);
+            gx[l] += c0 * dx - r3 * ux;
+            gy[l] += c0 * dy - r3 * uy;
+            gz[l] += c0 * dz - r3 * uz;
+            hxx[l] += c0 + c1 * dx * dx + c2 * (ux * dx + ux * dx);
+            hxy[l] += c1 * dx * dy + c2 * (ux * dy + uy * dx);
+            hxz[l] += c1 * dx * dz + c2 * (ux * dz + uz * dx);
+            hyy[l] += c0 + c1 * dy * dy + c2 * (uy * dy + uy * dy);
+            hyz[l] += c1 * dy * dz + c2 * (uy * dz + uz * dy);
+            hzz[l] += c0 + c1 * dz * dz + c2 * (uz * dz + uz * dz);
         }
     }
     let sum = |a: &[f64; L]| ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
     let p = &h.poly;
     Jet {
-        v: sum(&acc[0]) + p[0] + p[1] * y.x + p[2] * y.y + p[3] * y.z,
-        g: [sum(&acc[1]) + p[1], sum(&acc[2]) + p[2], sum(&acc[3]) + p[3]],
-        h: [sum(&acc[4]), sum(&acc[5]), sum(&acc[6]), sum(&acc[7]), sum(&acc[8]), sum(&acc[9])],
+        v: sum(&av) + p[0] + p[1] * y.x + p[2] * y.y + p[3] * y.z,
+        g: [sum(&gx) + p[1], sum(&gy) + p[2], sum(&gz) + p[3]],
+        h: [sum(&hxx), sum(&hxy), sum(&hxz), sum(&hyy), sum(&hyz), sum(&hzz)],
     }
 }
 
@@ -227,6 +224,18 @@ unsafe fn value_avx2(h: &Hrbf, y: DVec3) -> f64 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn jet_avx2(h: &Hrbf, y: DVec3) -> Jet {
+    jet_kernel(h, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn value_avx512(h: &Hrbf, y: DVec3) -> f64 {
+    value_kernel(h, y)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn jet_avx512(h: &Hrbf, y: DVec3) -> Jet {
     jet_kernel(h, y)
 }
 
