@@ -14,8 +14,11 @@
 //! The centres are stored as structure-of-arrays padded to a multiple of 8 with zero
 //! coefficients, and each point sums over the centres in 8 independent lanes, a loop the
 //! compiler vectorises. The single-point calls and the batch calls run the same code, so
-//! they agree to the bit. The kernels are compiled for the baseline target and for AVX2,
-//! picked at run time. Cost is O(N) per point and no far-field expansion is implemented: for
+//! they agree to the bit. The kernels are compiled for the baseline target and for AVX2, and,
+//! with the crate feature `avx512` (needs Rust 1.89, above the workspace's MSRV), written
+//! with AVX-512 intrinsics; the variant is picked at run time. None contracts to FMA, and all
+//! do the same operations in the same order, so all give the same bits (tested).
+//! Cost is O(N) per point and no far-field expansion is implemented: for
 //! large N use [`crate::pou`], where a point only sees the few local fits whose balls hold it.
 
 use glam::DVec3;
@@ -108,6 +111,7 @@ impl Hrbf {
     pub(crate) fn value_n(&self, y: DVec3) -> f64 {
         #[cfg(target_arch = "x86_64")]
         {
+            #[cfg(feature = "avx512")]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F (checked just above).
                 return unsafe { value_avx512(self, y) };
@@ -125,6 +129,7 @@ impl Hrbf {
     pub(crate) fn jet_n(&self, y: DVec3) -> Jet {
         #[cfg(target_arch = "x86_64")]
         {
+            #[cfg(feature = "avx512")]
             if std::arch::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F (checked just above).
                 return unsafe { jet_avx512(self, y) };
@@ -150,7 +155,8 @@ impl Hrbf {
 }
 
 // The kernels are written once and compiled twice: for the baseline target and with AVX2
-// (chosen at run time). No FMA contraction happens in either, so both give the same bits.
+// (chosen at run time); the optional AVX-512 versions below spell out the same operations.
+// No FMA contraction happens in any, so all give the same bits.
 #[inline(always)]
 fn value_kernel(h: &Hrbf, y: DVec3) -> f64 {
     let mut acc = [0.0; L];
@@ -215,10 +221,42 @@ fn jet_kernel(h: &Hrbf, y: DVec3) -> Jet {
     }
 }
 
+/// [`value_kernel`] with AVX intrinsics, a block as two 4-lane halves (lanes 0–3 and 4–7
+/// keep their own sums, so the same operations in the same order: the same bits). LLVM made
+/// 2-wide code of the portable loop; this measured 1.7x faster on the shared box.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn value_avx2(h: &Hrbf, y: DVec3) -> f64 {
-    value_kernel(h, y)
+    use std::arch::x86_64::*;
+    let (yx, yy, yz) = (_mm256_set1_pd(y.x), _mm256_set1_pd(y.y), _mm256_set1_pd(y.z));
+    let three = _mm256_set1_pd(3.0);
+    let mut acc = [_mm256_setzero_pd(); 2];
+    for b in &h.blocks {
+        for (half, a) in acc.iter_mut().enumerate() {
+            let o = 4 * half;
+            // SAFETY: each field of a block is an array of L = 8 f64; `o + 4 <= 8`.
+            let ld = |v: &[f64; L]| unsafe { _mm256_loadu_pd(v.as_ptr().add(o)) };
+            let dx = _mm256_sub_pd(yx, ld(&b.cx));
+            let dy = _mm256_sub_pd(yy, ld(&b.cy));
+            let dz = _mm256_sub_pd(yz, ld(&b.cz));
+            let r2 = _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+            let r = _mm256_sqrt_pd(r2);
+            let k = _mm256_add_pd(
+                _mm256_add_pd(_mm256_mul_pd(ld(&b.bx), dx), _mm256_mul_pd(ld(&b.by), dy)),
+                _mm256_mul_pd(ld(&b.bz), dz),
+            );
+            let t = _mm256_mul_pd(r, _mm256_sub_pd(_mm256_mul_pd(ld(&b.al), r2), _mm256_mul_pd(three, k)));
+            *a = _mm256_add_pd(*a, t);
+        }
+    }
+    let mut a = [0.0; L];
+    // SAFETY: `a` holds 8 f64.
+    unsafe {
+        _mm256_storeu_pd(a.as_mut_ptr(), acc[0]);
+        _mm256_storeu_pd(a.as_mut_ptr().add(4), acc[1]);
+    }
+    let s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
+    s + h.poly[0] + h.poly[1] * y.x + h.poly[2] * y.y + h.poly[3] * y.z
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -227,16 +265,88 @@ unsafe fn jet_avx2(h: &Hrbf, y: DVec3) -> Jet {
     jet_kernel(h, y)
 }
 
-#[cfg(target_arch = "x86_64")]
+/// [`value_kernel`] written out with AVX-512 intrinsics, one block per register: LLVM turned
+/// the portable loop into 2-wide code even with AVX-512 enabled (measured 3 ns per centre;
+/// this is the same arithmetic in the same order, so the same bits).
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
 #[target_feature(enable = "avx512f")]
 unsafe fn value_avx512(h: &Hrbf, y: DVec3) -> f64 {
-    value_kernel(h, y)
+    use std::arch::x86_64::*;
+    let (yx, yy, yz) = (_mm512_set1_pd(y.x), _mm512_set1_pd(y.y), _mm512_set1_pd(y.z));
+    let three = _mm512_set1_pd(3.0);
+    let mut acc = _mm512_setzero_pd();
+    for b in &h.blocks {
+        // SAFETY: each field of a block is an array of L = 8 f64, one unaligned 512-bit load.
+        let ld = |a: &[f64; L]| unsafe { _mm512_loadu_pd(a.as_ptr()) };
+        let dx = _mm512_sub_pd(yx, ld(&b.cx));
+        let dy = _mm512_sub_pd(yy, ld(&b.cy));
+        let dz = _mm512_sub_pd(yz, ld(&b.cz));
+        let r2 = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+        let r = _mm512_sqrt_pd(r2);
+        let k = _mm512_add_pd(
+            _mm512_add_pd(_mm512_mul_pd(ld(&b.bx), dx), _mm512_mul_pd(ld(&b.by), dy)),
+            _mm512_mul_pd(ld(&b.bz), dz),
+        );
+        let t = _mm512_mul_pd(r, _mm512_sub_pd(_mm512_mul_pd(ld(&b.al), r2), _mm512_mul_pd(three, k)));
+        acc = _mm512_add_pd(acc, t);
+    }
+    let mut a = [0.0; L];
+    // SAFETY: `a` holds 8 f64.
+    unsafe { _mm512_storeu_pd(a.as_mut_ptr(), acc) };
+    let s = ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]));
+    s + h.poly[0] + h.poly[1] * y.x + h.poly[2] * y.y + h.poly[3] * y.z
 }
 
-#[cfg(target_arch = "x86_64")]
+/// [`jet_kernel`] written out with AVX-512 intrinsics (same operations in the same order, so
+/// the same bits): the portable loop kept values in memory between stages.
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
 #[target_feature(enable = "avx512f")]
 unsafe fn jet_avx512(h: &Hrbf, y: DVec3) -> Jet {
-    jet_kernel(h, y)
+    use std::arch::x86_64::*;
+    let add = |a, b| _mm512_add_pd(a, b);
+    let sub = |a, b| _mm512_sub_pd(a, b);
+    let mul = |a, b| _mm512_mul_pd(a, b);
+    let (yx, yy, yz) = (_mm512_set1_pd(y.x), _mm512_set1_pd(y.y), _mm512_set1_pd(y.z));
+    let (zero, one, three, m3) = (_mm512_setzero_pd(), _mm512_set1_pd(1.0), _mm512_set1_pd(3.0), _mm512_set1_pd(-3.0));
+    let mut acc = [zero; 10];
+    for b in &h.blocks {
+        // SAFETY: each field of a block is an array of L = 8 f64, one unaligned 512-bit load.
+        let ld = |a: &[f64; L]| unsafe { _mm512_loadu_pd(a.as_ptr()) };
+        let (dx, dy, dz) = (sub(yx, ld(&b.cx)), sub(yy, ld(&b.cy)), sub(yz, ld(&b.cz)));
+        let (ux, uy, uz, a) = (ld(&b.bx), ld(&b.by), ld(&b.bz), ld(&b.al));
+        let r2 = add(add(mul(dx, dx), mul(dy, dy)), mul(dz, dz));
+        let r = _mm512_sqrt_pd(r2);
+        let k = add(add(mul(ux, dx), mul(uy, dy)), mul(uz, dz));
+        // 1/r, and 0 at a centre.
+        let ir = _mm512_maskz_div_pd(_mm512_cmp_pd_mask::<_CMP_GT_OQ>(r, zero), one, r);
+        let c0 = mul(three, sub(mul(a, r), mul(k, ir)));
+        let c1 = mul(mul(three, ir), add(a, mul(mul(k, ir), ir)));
+        let c2 = mul(m3, ir);
+        let r3 = mul(three, r);
+        acc[0] = add(acc[0], mul(r, sub(mul(a, r2), mul(three, k))));
+        acc[1] = add(acc[1], sub(mul(c0, dx), mul(r3, ux)));
+        acc[2] = add(acc[2], sub(mul(c0, dy), mul(r3, uy)));
+        acc[3] = add(acc[3], sub(mul(c0, dz), mul(r3, uz)));
+        let two = |ui, dj, uj, di| add(mul(ui, dj), mul(uj, di));
+        acc[4] = add(acc[4], add(add(c0, mul(mul(c1, dx), dx)), mul(c2, two(ux, dx, ux, dx))));
+        acc[5] = add(acc[5], add(mul(mul(c1, dx), dy), mul(c2, two(ux, dy, uy, dx))));
+        acc[6] = add(acc[6], add(mul(mul(c1, dx), dz), mul(c2, two(ux, dz, uz, dx))));
+        acc[7] = add(acc[7], add(add(c0, mul(mul(c1, dy), dy)), mul(c2, two(uy, dy, uy, dy))));
+        acc[8] = add(acc[8], add(mul(mul(c1, dy), dz), mul(c2, two(uy, dz, uz, dy))));
+        acc[9] = add(acc[9], add(add(c0, mul(mul(c1, dz), dz)), mul(c2, two(uz, dz, uz, dz))));
+    }
+    let sum = |v: __m512d| {
+        let mut a = [0.0; L];
+        // SAFETY: `a` holds 8 f64.
+        unsafe { _mm512_storeu_pd(a.as_mut_ptr(), v) };
+        ((a[0] + a[4]) + (a[1] + a[5])) + ((a[2] + a[6]) + (a[3] + a[7]))
+    };
+    let p = &h.poly;
+    Jet {
+        v: sum(acc[0]) + p[0] + p[1] * y.x + p[2] * y.y + p[3] * y.z,
+        g: [sum(acc[1]) + p[1], sum(acc[2]) + p[2], sum(acc[3]) + p[3]],
+        h: [sum(acc[4]), sum(acc[5]), sum(acc[6]), sum(acc[7]), sum(acc[8]), sum(acc[9])],
+    }
 }
 
 impl Field for Hrbf {
@@ -267,6 +377,57 @@ impl Field for Hrbf {
     fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
         for (i, o) in out.iter_mut().enumerate() {
             *o = self.jet(DVec3::new(xs[i], ys[i], zs[i]));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn random_hrbf(n: usize, seed: u64) -> Hrbf {
+        let mut rng = fastrand::Rng::with_seed(seed);
+        let mut u = || 2.0 * rng.f64() - 1.0;
+        let ys: Vec<DVec3> = (0..n).map(|_| DVec3::new(u(), u(), u())).collect();
+        let coef: Vec<f64> = (0..4 * n).map(|_| u()).collect();
+        let poly = [u(), u(), u(), u()];
+        Hrbf::from_parts(DVec3::new(0.3, -0.2, 0.1), 1.7, &ys, &coef, poly, Aabb::around(DVec3::ZERO, DVec3::ONE))
+    }
+
+    #[test]
+    fn every_kernel_variant_gives_the_same_bits() {
+        // Baseline, AVX2 and AVX-512 builds of the kernels do the same arithmetic in the same
+        // order (no FMA): batch, single and any CPU agree exactly, including at a centre.
+        for n in [1, 7, 8, 61] {
+            let h = random_hrbf(n, n as u64);
+            let mut rng = fastrand::Rng::with_seed(2);
+            let mut pts: Vec<DVec3> =
+                (0..200).map(|_| DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5) * 3.0).collect();
+            let b = &h.blocks[0];
+            pts.push(DVec3::new(b.cx[0], b.cy[0], b.cz[0]));
+            for y in pts {
+                let (v, j) = (value_kernel(&h, y), jet_kernel(&h, y));
+                assert_eq!(h.value_n(y).to_bits(), v.to_bits());
+                assert_eq!(h.jet_n(y), j);
+                #[cfg(target_arch = "x86_64")]
+                {
+                    if std::arch::is_x86_feature_detected!("avx2") {
+                        // SAFETY: AVX2 is available (checked just above).
+                        unsafe {
+                            assert_eq!(value_avx2(&h, y).to_bits(), v.to_bits());
+                            assert_eq!(jet_avx2(&h, y), j);
+                        }
+                    }
+                    #[cfg(feature = "avx512")]
+                    if std::arch::is_x86_feature_detected!("avx512f") {
+                        // SAFETY: AVX-512F is available (checked just above).
+                        unsafe {
+                            assert_eq!(value_avx512(&h, y).to_bits(), v.to_bits());
+                            assert_eq!(jet_avx512(&h, y), j);
+                        }
+                    }
+                }
+            }
         }
     }
 }

@@ -14,6 +14,11 @@
 //! - the blend `f = Σ wₖ fₖ / Σ wₖ` with Wendland weights `wₖ = φ(|x − cₖ|)` of support `Rₖ`
 //!   (C², so the blend has an exact gradient and Hessian by the product and quotient rules).
 //!
+//! Evaluation locates the point's leaf cell by descending the octree (each leaf lists every
+//! ball meeting its cell, ascending; points outside the cube query a BVH of all balls) and
+//! blends the fits of the balls holding it, each evaluated by the dense fit's 8-lane kernel.
+//! The batch calls are the single-point calls in a loop, so they agree to the bit.
+//!
 //! Guarantees: because a ball's weight is zero outside it and every ball that contains a
 //! sample fitted that sample, the blend interpolates exactly like the dense fit:
 //! `f(xᵢ) = 0` and `∇f(xᵢ) = nᵢ` up to the local solvers' round-off (the fit is checked at
@@ -133,8 +138,101 @@ pub struct PouHrbf {
     balls: Vec<Ball>,
     fits: Vec<Hrbf>,
     coarse: Hrbf,
+    /// All balls, for points outside the octree's cube.
     bvh: Bvh,
+    lookup: Lookup,
     bounds: Aabb,
+}
+
+/// The fit's octree again, for point location: a point inside the root cube descends to its
+/// leaf cell (at most `max_depth` steps) and finds there the list of every ball that meets
+/// that cell. This replaces a BVH query, which over balls this strongly overlapping visits
+/// many nodes and cost as much as the local fits themselves (measured: 1.8 µs per point on a
+/// 4,096-sample head, where a point lies in about 7 balls).
+#[derive(Clone, Debug)]
+struct Lookup {
+    centre: DVec3,
+    half: f64,
+    /// Per node: first of its 8 children (octant `o` has `+x` when `o & 1`, as in the build),
+    /// or `LEAF`.
+    kids: Vec<u32>,
+    /// Per node: its range in `cands` (leaves only).
+    range: Vec<(u32, u32)>,
+    /// Ball indices, ascending within each leaf.
+    cands: Vec<u32>,
+}
+
+const LEAF: u32 = u32::MAX;
+
+impl Lookup {
+    fn build(centre: DVec3, half: f64, balls: &[Ball], depth: &[usize], bvh: &Bvh) -> Lookup {
+        let mut lk = Lookup { centre, half, kids: vec![LEAF], range: vec![(0, 0)], cands: vec![] };
+        let mut leaves = Vec::with_capacity(balls.len());
+        for (b, &d) in balls.iter().zip(depth) {
+            // Descend from the root along the ball's centre (its leaf cell's centre), creating
+            // the inner nodes on the way; the cell centres are exact binary fractions of the
+            // root's, so the octant tests below are exact.
+            let (mut node, mut c, mut h) = (0usize, centre, half);
+            for _ in 0..d {
+                if lk.kids[node] == LEAF {
+                    lk.kids[node] = lk.kids.len() as u32;
+                    lk.kids.extend([LEAF; 8]);
+                    lk.range.extend([(0, 0); 8]);
+                }
+                let (o, cc) = octant(b.c, c, h);
+                node = lk.kids[node] as usize + o;
+                c = cc;
+                h *= 0.5;
+            }
+            leaves.push((node, c, h));
+        }
+        let mut tmp = Vec::new();
+        for (node, c, h) in leaves {
+            // Every ball that meets the closed cell (conservatively: the evaluation tests the
+            // distance again).
+            let cell = Aabb::around(c, DVec3::splat(h));
+            tmp.clear();
+            bvh.query_box(&cell, |i| {
+                let b = &balls[i];
+                let d = ((b.c - c).abs() - DVec3::splat(h)).max(DVec3::ZERO);
+                if d.length_squared() <= b.r * b.r * (1.0 + 1e-9) {
+                    tmp.push(i as u32);
+                }
+            });
+            tmp.sort_unstable();
+            lk.range[node] = (lk.cands.len() as u32, (lk.cands.len() + tmp.len()) as u32);
+            lk.cands.extend_from_slice(&tmp);
+        }
+        lk
+    }
+
+    /// The candidate balls of the leaf cell holding `p`, or `None` outside the root cube.
+    #[inline]
+    fn cell(&self, p: DVec3) -> Option<&[u32]> {
+        let (mut c, mut h) = (self.centre, self.half);
+        if !((p - c).abs().max_element() <= h) {
+            return None;
+        }
+        let mut node = 0usize;
+        while self.kids[node] != LEAF {
+            let (o, cc) = octant(p, c, h);
+            node = self.kids[node] as usize + o;
+            c = cc;
+            h *= 0.5;
+        }
+        let (a, b) = self.range[node];
+        Some(&self.cands[a as usize..b as usize])
+    }
+}
+
+/// The child octant of the cell `(c, h)` holding `p` (upper half on ties), and its centre.
+#[inline]
+fn octant(p: DVec3, c: DVec3, h: f64) -> (usize, DVec3) {
+    let (bx, by, bz) = (p.x >= c.x, p.y >= c.y, p.z >= c.z);
+    let o = bx as usize | (by as usize) << 1 | (bz as usize) << 2;
+    let q = 0.5 * h;
+    let s = |b: bool| if b { q } else { -q };
+    (o, c + DVec3::new(s(bx), s(by), s(bz)))
 }
 
 /// Fits a partition-of-unity HRBF to cleaned samples.
@@ -165,6 +263,8 @@ pub fn fit_pou(pts: &OrientedPoints, cfg: &PouConfig) -> Result<(PouHrbf, PouSta
     let grid = Grid::new(&pts.points, 2.0 * spacing, 4 * n);
     let ratio = cfg.overlap.max(1.0001) * 3f64.sqrt();
     let mut balls = Vec::new();
+    // Octree depth of each ball's leaf cell (for the lookup tree).
+    let mut leaf_depth: Vec<usize> = Vec::new();
     let mut members: Vec<Vec<usize>> = Vec::new();
     let mut stack = vec![(bb.center(), half, 0usize)];
     let mut tmp = Vec::new();
@@ -186,6 +286,7 @@ pub fn fit_pou(pts: &OrientedPoints, cfg: &PouConfig) -> Result<(PouHrbf, PouSta
         stats.depth = stats.depth.max(depth);
         if tmp.is_empty() {
             balls.push(Ball { c, r, fit: FAR });
+            leaf_depth.push(depth);
             continue;
         }
         if tmp.len() > cfg.leaf_max {
@@ -221,6 +322,7 @@ pub fn fit_pou(pts: &OrientedPoints, cfg: &PouConfig) -> Result<(PouHrbf, PouSta
             stats.grown += 1;
         }
         balls.push(Ball { c, r, fit: members.len() as u32 });
+        leaf_depth.push(depth);
         members.push(tmp.clone());
     }
     stats.build_s = t.elapsed().as_secs_f64();
@@ -238,7 +340,9 @@ pub fn fit_pou(pts: &OrientedPoints, cfg: &PouConfig) -> Result<(PouHrbf, PouSta
     stats.mean_local = members.iter().map(|m| m.len()).sum::<usize>() as f64 / members.len().max(1) as f64;
 
     let boxes: Vec<Aabb> = balls.iter().map(|b| Aabb::around(b.c, DVec3::splat(b.r))).collect();
-    let pou = PouHrbf { bvh: Bvh::build(&boxes), balls, fits, coarse, bounds: bb.expand(cfg.pad * diag) };
+    let bvh = Bvh::build(&boxes);
+    let lookup = Lookup::build(bb.center(), half, &balls, &leaf_depth, &bvh);
+    let pou = PouHrbf { bvh, lookup, balls, fits, coarse, bounds: bb.expand(cfg.pad * diag) };
 
     if cfg.check {
         let t = Instant::now();
@@ -319,10 +423,22 @@ impl PouHrbf {
     }
 }
 
+impl PouHrbf {
+    /// Calls `visit(i)` for every ball that may contain `p` (the caller tests the distance),
+    /// in a fixed order for a given `p`.
+    #[inline]
+    fn for_balls(&self, p: DVec3, mut visit: impl FnMut(usize)) {
+        match self.lookup.cell(p) {
+            Some(c) => c.iter().for_each(|&i| visit(i as usize)),
+            None => self.bvh.query_point(p, visit),
+        }
+    }
+}
+
 impl Field for PouHrbf {
     fn value(&self, p: DVec3) -> f64 {
         let (mut num, mut den, mut far) = (0.0, 0.0, 0.0);
-        self.bvh.query_point(p, |i| {
+        self.for_balls(p, |i| {
             let b = &self.balls[i];
             let r2 = (p - b.c).length_squared();
             if r2 >= b.r * b.r {
@@ -352,7 +468,7 @@ impl Field for PouHrbf {
         let mut den = Jet::default();
         let mut far = Jet::default();
         let mut any_far = false;
-        self.bvh.query_point(p, |i| {
+        self.for_balls(p, |i| {
             let b = &self.balls[i];
             if (p - b.c).length_squared() >= b.r * b.r {
                 return;
@@ -386,5 +502,114 @@ impl Field for PouHrbf {
     }
     fn has_creases(&self) -> bool {
         false
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ellipsoid(n: usize) -> OrientedPoints {
+        let mut rng = fastrand::Rng::with_seed(21);
+        let s = DVec3::new(1.1, 0.8, 0.5);
+        let mut pts = OrientedPoints::default();
+        while pts.len() < n {
+            let v = DVec3::new(rng.f64() * 2.0 - 1.0, rng.f64() * 2.0 - 1.0, rng.f64() * 2.0 - 1.0);
+            let l = v.length();
+            if l > 0.1 && l <= 1.0 {
+                let p = v / l * s;
+                pts.points.push(p);
+                pts.normals.push((p / (s * s)).normalize());
+            }
+        }
+        pts
+    }
+
+    /// The balls holding `p` by the octree lookup and by a plain scan of all balls.
+    fn holders(f: &PouHrbf, p: DVec3) -> (Vec<usize>, Vec<usize>) {
+        let inside = |i: usize| (p - f.balls[i].c).length_squared() < f.balls[i].r * f.balls[i].r;
+        let mut a = vec![];
+        f.for_balls(p, |i| {
+            if inside(i) {
+                a.push(i)
+            }
+        });
+        a.sort_unstable();
+        (a, (0..f.balls.len()).filter(|&i| inside(i)).collect())
+    }
+
+    #[test]
+    fn octree_lookup_finds_exactly_the_balls_holding_a_point() {
+        let pts = ellipsoid(900);
+        let (f, st) = fit_pou(&pts, &PouConfig { leaf_max: 40, coarse_samples: 80, ..Default::default() }).unwrap();
+        assert!(st.depth >= 3, "a deep enough octree: {st:?}");
+        let cube = (f.lookup.centre, f.lookup.half);
+        let mut rng = fastrand::Rng::with_seed(5);
+        let mut outside = 0;
+        for k in 0..6000 {
+            // Near the samples, anywhere in (and beyond) the cube, and on cell faces, where the
+            // octant test breaks ties.
+            let p = match k % 3 {
+                0 => pts.points[rng.usize(..pts.len())] + 0.05 * DVec3::new(rng.f64(), rng.f64(), rng.f64()),
+                1 => cube.0 + 1.3 * cube.1 * DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5) * 2.0,
+                _ => {
+                    let h = cube.1 / (1 << rng.usize(1..4)) as f64;
+                    let snap = |v: f64, c: f64| c + ((v - c) / h).round() * h;
+                    let q = pts.points[rng.usize(..pts.len())];
+                    DVec3::new(snap(q.x, cube.0.x), q.y, snap(q.z, cube.0.z))
+                }
+            };
+            outside += f.lookup.cell(p).is_none() as usize;
+            let (a, b) = holders(&f, p);
+            assert_eq!(a, b, "at {p}");
+        }
+        assert!(outside > 100, "some points outside the cube took the BVH path: {outside}");
+    }
+
+    #[test]
+    fn lookup_blend_matches_the_bvh_blend() {
+        // The blend in the BVH's visiting order (the previous evaluation) against the octree's:
+        // the same terms summed in another order.
+        let pts = ellipsoid(700);
+        let (f, _) = fit_pou(&pts, &PouConfig { leaf_max: 50, coarse_samples: 64, ..Default::default() }).unwrap();
+        let reference = |p: DVec3| {
+            let (mut num, mut den, mut far, mut any) = (Jet::default(), Jet::default(), Jet::default(), false);
+            f.bvh.query_point(p, |i| {
+                let b = &f.balls[i];
+                if (p - b.c).length_squared() >= b.r * b.r {
+                    return;
+                }
+                let w = weight_jet(p, b);
+                if b.fit == FAR {
+                    far = far + w;
+                    any = true;
+                } else {
+                    num = num + w * f.fits[b.fit as usize].jet(p);
+                }
+                den = den + w;
+            });
+            if !(den.v > 0.0) {
+                return f.coarse.jet(p);
+            }
+            if any {
+                num = num + far * f.coarse.jet(p);
+            }
+            num / den
+        };
+        let mut rng = fastrand::Rng::with_seed(9);
+        for _ in 0..2000 {
+            let p = pts.points[rng.usize(..pts.len())] * (0.8 + 0.4 * rng.f64());
+            let (a, b) = (f.jet(p), reference(p));
+            let scale = 1.0 + b.grad().length();
+            assert!((a.v - b.v).abs() <= 1e-12 * scale, "value {} vs {}", a.v, b.v);
+            for k in 0..3 {
+                assert!((a.g[k] - b.g[k]).abs() <= 1e-12 * scale, "gradient");
+            }
+            let hs = 1.0 + b.h.iter().fold(0.0f64, |m, h| m.max(h.abs()));
+            for k in 0..6 {
+                assert!((a.h[k] - b.h[k]).abs() <= 1e-12 * hs, "hessian {k}: {} vs {}", a.h[k], b.h[k]);
+            }
+            assert!((f.value(p) - b.v).abs() <= 1e-12 * scale);
+        }
     }
 }

@@ -6,6 +6,13 @@
 //! (`1e-6`, optionally times the model size); failure after 16 iterations or when
 //! `|∇φ| < 1e-6`: the point is discarded and counted by the caller.
 //!
+//! The full step (`i = 0`) is tried with a jet rather than a value: it is accepted nearly
+//! always (the step is Newton's for `φ = 0` along the gradient), and then that jet is the next
+//! iterate's, so a step costs one field call instead of a value and a jet. Backtracking
+//! trials (`i ≥ 1`) take values only. The iterates and decisions are those of the paper's
+//! iteration; only `φ(p_{k+1})` at a full step comes from the field's jet instead of its value
+//! (equal up to the field's round-off).
+//!
 //! Guarantees: no panic for any input (non-finite values are a [`FailReason::NonFinite`]
 //! failure); every accepted step satisfies the Armijo decrease condition; the iteration and the
 //! backtracking are capped. On success the outcome carries `φ`, `∇φ`, `Hφ` at the returned
@@ -132,9 +139,9 @@ pub fn project(s: &Surface, p: DVec3, cfg: &ProjectionConfig) -> Projected {
 pub fn project_traced(s: &Surface, p0: DVec3, cfg: &ProjectionConfig, on_step: &mut dyn FnMut(Step)) -> Projected {
     let tol = cfg.value_tol(s);
     let mut p = p0;
+    let mut l = s.local(p);
     let mut k = 0;
     loop {
-        let l = s.local(p);
         match check(&l, k, tol, cfg) {
             Check::Done => return Projected::Converged { p, local: l, iterations: k },
             Check::Fail(reason) => return Projected::Failed { p, reason },
@@ -142,15 +149,19 @@ pub fn project_traced(s: &Surface, p0: DVec3, cfg: &ProjectionConfig, on_step: &
                 let f2 = l.phi * l.phi;
                 let mut t = 1.0;
                 let mut accepted = false;
-                for _ in 0..=cfg.max_backtrack {
+                for b in 0..=cfg.max_backtrack {
                     let q = p - t * d;
-                    let fq = s.phi(q);
+                    // The full step is usually accepted: its trial takes the whole jet, which
+                    // is then the next iterate's (one field call per step instead of two).
+                    let lq = if b == 0 { Some(s.local(q)) } else { None };
+                    let fq = lq.map_or_else(|| s.phi(q), |l| l.phi);
                     if !fq.is_finite() {
                         return Projected::Failed { p, reason: FailReason::NonFinite };
                     }
                     if fq * fq <= f2 * (1.0 - 2.0 * cfg.sigma * t) {
                         on_step(Step { f2, f2_next: fq * fq, t });
                         p = q;
+                        l = lq.unwrap_or_else(|| s.local(q));
                         accepted = true;
                         break;
                     }
@@ -199,7 +210,6 @@ pub struct Scratch {
     zs: Vec<f64>,
     vals: Vec<f64>,
     jets: Vec<Jet>,
-    idx: Vec<usize>,
 }
 
 /// Project many points (lock-step, batch field calls); `out[i]` is the outcome for `pts[i]`.
@@ -221,29 +231,34 @@ pub fn project_batch_with(s: &Surface, pts: &[DVec3], cfg: &ProjectionConfig, sc
     let mut p: Vec<DVec3> = pts.to_vec();
     let mut out: Vec<Option<Projected>> = vec![None; n];
     let mut iter = vec![0usize; n];
-    // Lanes needing a jet at their current iterate.
-    let mut need_jet: Vec<usize> = (0..n).collect();
+    let local = |jt: &Jet| Local { phi: sign * (jt.v - iso), grad: sign * jt.grad(), hess: sign * jt.hess() };
+    // Lanes with the jet at their current iterate, ascending by lane.
+    let all: Vec<usize> = (0..n).collect();
+    gather(&p, &all, sc);
+    sc.jets.clear();
+    sc.jets.resize(n, Jet::default());
+    field.jets(&sc.xs, &sc.ys, &sc.zs, &mut sc.jets);
+    let mut ready: Vec<(usize, Local)> = all.iter().map(|&lane| (lane, local(&sc.jets[lane]))).collect();
+    // Lanes needing a jet at their current iterate (accepted after backtracking).
+    let mut need_jet: Vec<usize> = Vec::new();
     // Lanes in a line search: (lane, f², direction, t, backtracks).
     let mut trial: Vec<(usize, f64, DVec3, f64, usize)> = Vec::new();
-    while !need_jet.is_empty() {
-        gather(&p, &need_jet, sc);
-        sc.jets.clear();
-        sc.jets.resize(need_jet.len(), Jet::default());
-        field.jets(&sc.xs, &sc.ys, &sc.zs, &mut sc.jets);
+    while !ready.is_empty() {
         trial.clear();
-        for (j, &lane) in need_jet.iter().enumerate() {
-            let jt = &sc.jets[j];
-            let l = Local { phi: sign * (jt.v - iso), grad: sign * jt.grad(), hess: sign * jt.hess() };
+        for &(lane, l) in &ready {
             match check(&l, iter[lane], tol, cfg) {
                 Check::Done => out[lane] = Some(Projected::Converged { p: p[lane], local: l, iterations: iter[lane] }),
                 Check::Fail(reason) => out[lane] = Some(Projected::Failed { p: p[lane], reason }),
                 Check::Step(d) => trial.push((lane, l.phi * l.phi, d, 1.0, 0)),
             }
         }
+        ready.clear();
         need_jet.clear();
-        // Line searches in lock-step until every lane has accepted or failed.
+        // Line searches in lock-step until every lane has accepted or failed. The first round
+        // (full steps, usually accepted) takes jets, which become the next iterates' jets;
+        // later rounds take values only (as [`project_traced`]).
+        let mut first = true;
         while !trial.is_empty() {
-            sc.idx.clear();
             sc.xs.clear();
             sc.ys.clear();
             sc.zs.clear();
@@ -253,19 +268,29 @@ pub fn project_batch_with(s: &Surface, pts: &[DVec3], cfg: &ProjectionConfig, sc
                 sc.ys.push(q.y);
                 sc.zs.push(q.z);
             }
-            sc.vals.clear();
-            sc.vals.resize(trial.len(), 0.0);
-            field.values(&sc.xs, &sc.ys, &sc.zs, &mut sc.vals);
+            if first {
+                sc.jets.clear();
+                sc.jets.resize(trial.len(), Jet::default());
+                field.jets(&sc.xs, &sc.ys, &sc.zs, &mut sc.jets);
+            } else {
+                sc.vals.clear();
+                sc.vals.resize(trial.len(), 0.0);
+                field.values(&sc.xs, &sc.ys, &sc.zs, &mut sc.vals);
+            }
             let mut keep = 0;
             for j in 0..trial.len() {
                 let (lane, f2, d, t, b) = trial[j];
-                let fq = sign * (sc.vals[j] - iso);
+                let fq = if first { sign * (sc.jets[j].v - iso) } else { sign * (sc.vals[j] - iso) };
                 if !fq.is_finite() {
                     out[lane] = Some(Projected::Failed { p: p[lane], reason: FailReason::NonFinite });
                 } else if fq * fq <= f2 * (1.0 - 2.0 * cfg.sigma * t) {
                     p[lane] -= t * d;
                     iter[lane] += 1;
-                    need_jet.push(lane);
+                    if first {
+                        ready.push((lane, local(&sc.jets[j])));
+                    } else {
+                        need_jet.push(lane);
+                    }
                 } else if b >= cfg.max_backtrack {
                     out[lane] = Some(Projected::Failed { p: p[lane], reason: FailReason::LineSearch });
                 } else {
@@ -274,8 +299,18 @@ pub fn project_batch_with(s: &Surface, pts: &[DVec3], cfg: &ProjectionConfig, sc
                 }
             }
             trial.truncate(keep);
+            first = false;
         }
-        need_jet.sort_unstable();
+        if !need_jet.is_empty() {
+            need_jet.sort_unstable();
+            gather(&p, &need_jet, sc);
+            sc.jets.clear();
+            sc.jets.resize(need_jet.len(), Jet::default());
+            field.jets(&sc.xs, &sc.ys, &sc.zs, &mut sc.jets);
+            ready.extend(need_jet.iter().zip(&sc.jets).map(|(&lane, jt)| (lane, local(jt))));
+        }
+        // Lane order does not change any lane's result; ascending keeps the batches tidy.
+        ready.sort_unstable_by_key(|&(lane, _)| lane);
     }
     out.into_iter()
         .zip(p)

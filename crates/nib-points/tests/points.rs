@@ -571,3 +571,120 @@ fn zooming_out_removes_front_points_coherently() {
     assert!(c.len() < b.len());
     assert!(c.iter().filter(|i| both.contains(i)).all(|i| b.contains(i)));
 }
+
+/// A field that counts the point evaluations made through it (batch calls count per point).
+struct Counting<'a> {
+    f: &'a dyn Field,
+    values: std::sync::atomic::AtomicUsize,
+    jets: std::sync::atomic::AtomicUsize,
+}
+
+impl Field for Counting<'_> {
+    fn value(&self, p: DVec3) -> f64 {
+        self.values.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.f.value(p)
+    }
+    fn jet(&self, p: DVec3) -> nib_field::Jet {
+        self.jets.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.f.jet(p)
+    }
+    fn bounds(&self) -> nib_field::Aabb {
+        self.f.bounds()
+    }
+    fn iso(&self) -> f64 {
+        self.f.iso()
+    }
+    fn inside(&self) -> nib_field::Inside {
+        self.f.inside()
+    }
+}
+
+#[test]
+fn an_accepted_full_step_costs_one_jet_and_no_value() {
+    // On a sphere's SDF the first step φ/|∇φ|² ∇φ lands on the sphere: one step, accepted at
+    // t = 1. The jet of that trial is the converged point's, so the projection makes exactly
+    // two jet calls (start, trial) and no value call, single and batch alike.
+    let m = sphere(1.0);
+    let c = Counting { f: &m, values: 0.into(), jets: 0.into() };
+    let s = Surface::new(&c);
+    let cfg = ProjectionConfig::default();
+    let pts = [DVec3::new(1.7, 0.2, -0.3), DVec3::new(0.1, 0.4, 0.2), DVec3::new(-0.3, -2.0, 0.9)];
+    for &p in &pts {
+        c.jets.store(0, std::sync::atomic::Ordering::Relaxed);
+        match project(&s, p, &cfg) {
+            Projected::Converged { p: q, local, iterations } => {
+                assert_eq!(iterations, 1);
+                assert!((q.length() - 1.0).abs() < 1e-12 && (local.grad - q).length() < 1e-12);
+            }
+            r => panic!("expected convergence, got {r:?}"),
+        }
+        assert_eq!(c.jets.load(std::sync::atomic::Ordering::Relaxed), 2);
+    }
+    c.jets.store(0, std::sync::atomic::Ordering::Relaxed);
+    let batch = project_batch(&s, &pts, &cfg);
+    assert!(batch.iter().all(|r| matches!(r, Projected::Converged { iterations: 1, .. })));
+    assert_eq!(c.jets.load(std::sync::atomic::Ordering::Relaxed), 2 * pts.len());
+    assert_eq!(c.values.load(std::sync::atomic::Ordering::Relaxed), 0);
+}
+
+#[test]
+fn backtracking_trials_take_values_and_the_accepted_point_one_jet() {
+    // Batch and single projections make the same calls per point, also where the full step is
+    // rejected: a field f = |p|² − 1 (not a distance) overshoots from far away.
+    struct Quad;
+    impl Field for Quad {
+        fn value(&self, p: DVec3) -> f64 {
+            p.length_squared() - 1.0
+        }
+        fn jet(&self, p: DVec3) -> nib_field::Jet {
+            let h = [2.0, 0.0, 0.0, 2.0, 0.0, 2.0];
+            nib_field::Jet { v: self.value(p), g: (2.0 * p).to_array(), h }
+        }
+        fn bounds(&self) -> nib_field::Aabb {
+            nib_field::Aabb::around(DVec3::ZERO, DVec3::splat(2.0))
+        }
+        fn iso(&self) -> f64 {
+            0.0
+        }
+        fn inside(&self) -> nib_field::Inside {
+            nib_field::Inside::Below
+        }
+    }
+    let c = Counting { f: &Quad, values: 0.into(), jets: 0.into() };
+    let s = Surface::new(&c);
+    let cfg = ProjectionConfig::default();
+    let pts: Vec<DVec3> = (0..40).map(|i| DVec3::new(0.05 + 0.3 * i as f64, 0.3, -0.2)).collect();
+    let single: Vec<_> = pts.iter().map(|&p| project(&s, p, &cfg)).collect();
+    let (v1, j1) =
+        (c.values.swap(0, std::sync::atomic::Ordering::Relaxed), c.jets.swap(0, std::sync::atomic::Ordering::Relaxed));
+    let batch = project_batch(&s, &pts, &cfg);
+    let (v2, j2) =
+        (c.values.load(std::sync::atomic::Ordering::Relaxed), c.jets.load(std::sync::atomic::Ordering::Relaxed));
+    assert_eq!((v1, j1), (v2, j2));
+    assert!(v1 > 0, "some full steps were rejected");
+    let mut steps = 0;
+    for (a, b) in single.iter().zip(&batch) {
+        match (a, b) {
+            (Projected::Converged { p, iterations, .. }, Projected::Converged { p: q, iterations: k, .. }) => {
+                assert_eq!((p, iterations), (q, k));
+                assert!((p.length() - 1.0).abs() < 1e-6);
+                steps += iterations;
+            }
+            r => panic!("expected convergence, got {r:?}"),
+        }
+    }
+    // One jet per start and per full-step trial, one more per step accepted after
+    // backtracking; one value per backtracking trial.
+    let (mut backtracked, mut trials) = (0, 0);
+    for &p in &pts {
+        project_traced(&s, p, &cfg, &mut |st| {
+            if st.t < 1.0 {
+                backtracked += 1;
+                trials += (st.t.log10() / cfg.delta.log10()).round() as usize;
+            }
+        });
+    }
+    assert!(backtracked > 0);
+    assert_eq!(j1, pts.len() + steps + backtracked);
+    assert_eq!(v1, trials);
+}
