@@ -97,8 +97,9 @@ pub struct SceneSpec {
     pending: Rc<Pending>,
 }
 
-/// What the scene's model is.
+/// What the scene's model is. (Built once per load: the variants' sizes do not matter.)
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 enum Subject {
     Tree(Arc<Model>),
     Mesh(sources::SMesh),
@@ -153,8 +154,10 @@ pub struct MeshScene {
     pub preprocess_seconds: f64,
 }
 
-/// Everything a scene file describes, for whichever pipeline draws it.
+/// Everything a scene file describes, for whichever pipeline draws it. (Built once per load:
+/// the variants' sizes do not matter.)
 #[derive(Clone)]
+#[allow(clippy::large_enum_variant)]
 pub enum Document {
     /// An implicit surface drawn with traced strokes.
     Strokes(Scene),

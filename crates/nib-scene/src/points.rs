@@ -66,7 +66,7 @@ fn pair(v: &Dynamic, what: &str) -> R<DVec2> {
     }
 }
 
-fn maps<'a>(v: &'a Dynamic, what: &str) -> R<Vec<Map>> {
+fn maps(v: &Dynamic, what: &str) -> R<Vec<Map>> {
     let Some(a) = v.clone().try_cast::<Array>() else { return err(format!("{what}: expected an array of #{{...}}")) };
     a.iter()
         .enumerate()
