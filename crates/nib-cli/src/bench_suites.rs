@@ -76,22 +76,35 @@ fn framed(lo: DVec3, hi: DVec3, w: u32, h: u32, view: DVec3) -> Camera {
 pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
     let mut rows = vec![];
     let head = load_mesh("max-planck-decimated.obj")?;
-    // Fits.
-    for (n, paper, target) in [(1024usize, "5 s", "≤ 0.5 s"), (4096, "283 s", "≤ 40 s")] {
+    // Fits: the default null-space Cholesky and the paper's LBLᵀ (LAPACK DSYSV's method); the
+    // 1,024-sample fits are the median of three.
+    use nib_hrbf::fit::DenseSolver;
+    for (n, solver, paper, target) in [
+        (1024usize, DenseSolver::NullSpaceCholesky, "5 s", "≤ 0.5 s"),
+        (1024, DenseSolver::Lblt, "5 s", "≤ 0.5 s"),
+        (4096, DenseSolver::NullSpaceCholesky, "283 s", "≤ 40 s"),
+        (4096, DenseSolver::Lblt, "283 s", "≤ 40 s"),
+    ] {
         if quick && n > 1024 {
             continue;
         }
-        log(&format!("dense fit, {n} samples"));
+        log(&format!("dense fit, {n} samples, {solver:?}"));
         let pts = samples(&head, n)?;
-        let (_, st) = fit_dense(&pts, &DenseConfig::default()).map_err(|e| e.to_string())?;
+        let cfg = DenseConfig { solver, ..DenseConfig::default() };
+        let mut runs = vec![];
+        for _ in 0..if n <= 1024 { 3 } else { 1 } {
+            runs.push(fit_dense(&pts, &cfg).map_err(|e| e.to_string())?.1);
+        }
+        runs.sort_by(|a, b| a.total_s().total_cmp(&b.total_s()));
+        let st = &runs[runs.len() / 2];
         rows.push(Row {
-            row: format!("fit, {n} samples, dense exact"),
+            row: format!("fit, {n} samples, dense exact ({solver:?})"),
             paper: paper.into(),
             target: target.into(),
             measured: format!("{:.2} s", st.total_s()),
             seconds: st.total_s(),
             detail: format!(
-                "assemble {:.2} s, LBLᵀ {:.2} s at {:.1} GFLOP/s, max |f(xᵢ)|/size {:.1e}",
+                "assemble {:.2} s, factor {:.2} s at {:.1} GFLOP/s (n³/3 of the full system), max |f(xᵢ)|/size {:.1e}",
                 st.assemble_s, st.factor_s, st.factor_gflops, st.max_value_residual
             ),
         });
