@@ -1,5 +1,6 @@
 // Igea from 13,387 oriented points (igea-13k.pwn): a partition-of-unity fit of the raw scan
-// samples, drawn with traced silhouettes and curvature hatching ([F05] on an HRBF).
+// samples, drawn with traced silhouettes and curvature hatching ([F05] on an HRBF), seen from
+// behind. (About 25 s: ray marching an HRBF has no Lipschitz bound, so rays take fixed steps.)
 scene(#{
     model: hrbf("../../../shared/data/models/igea-13k.pwn"),
     camera: camera(#{ view: [0.3, 0.1, 1.0], fov: 30, width: 800, height: 800 }),
