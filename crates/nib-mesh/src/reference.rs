@@ -50,27 +50,10 @@ pub fn reference(model: &MeshModel, cam: &Camera, ss: u32) -> Reference {
         .with_min_len(1024)
         .map(|h| h.map_or(DVec3::ZERO, |(p, f)| interpolated_normal(model, f as usize, p)))
         .collect();
-    let contours: Vec<DVec2> = (0..w * h)
-        .into_par_iter()
-        .with_min_len(1024)
-        .flat_map_iter(|k| {
-            let (i, j) = (k % w, k / w);
-            let mut out = Vec::new();
-            for (di, dj) in [(1usize, 0usize), (0, 1)] {
-                let (i2, j2) = (i + di, j + dj);
-                if i2 >= w || j2 >= h {
-                    continue;
-                }
-                let k2 = i2 + j2 * w;
-                let ha = hits[k].map(|h| h.0);
-                let hb = hits[k2].map(|h| h.0);
-                if let Some(m) = transition(&hi, &|px| cast(px).map(|h| h.0), centre(k), centre(k2), ha, hb) {
-                    out.push(m / ss as f64);
-                }
-            }
-            out
-        })
-        .collect();
+    let contours = nib_render::reference::neighbour_contours(w, h, |k, k2| {
+        let (ha, hb) = (hits[k].map(|h| h.0), hits[k2].map(|h| h.0));
+        transition(&hi, &|px| cast(px).map(|h| h.0), centre(k), centre(k2), ha, hb).map(|m| m / ss as f64)
+    });
     Reference { ss, width: w, height: h, depth, normal, contours, size: model.diagonal }
 }
 

@@ -60,31 +60,39 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
     let normal: Vec<DVec3> =
         hits.par_iter().map(|h| h.and_then(|(_, p)| s.local(p).normal()).unwrap_or(DVec3::ZERO)).collect();
-    let contours: Vec<DVec2> = (0..w * h)
+    let contours = neighbour_contours(w, h, |k, k2| {
+        let edge = match (hits[k], hits[k2]) {
+            (Some(_), None) | (None, Some(_)) => true,
+            (Some(a), Some(b)) => depth_jump(s, cam, a.1, b.1),
+            _ => false,
+        };
+        // Midway between the two pixel centres.
+        edge.then(|| {
+            let c = |k: usize| DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
+            0.5 * (c(k) + c(k2))
+        })
+    })
+    .into_iter()
+    .map(|m| m / ss as f64)
+    .collect();
+    Reference { ss, width: w, height: h, depth, normal, contours, size: s.bounds().diagonal() }
+}
+
+/// Contour points between each pixel and its right and lower neighbours of a `w × h` image:
+/// `at(k, k2)` gives the point (in the image's pixels) where pixels `k` and `k2` are split by a
+/// contour, if they are. Parallel over pixels, collected in pixel order (deterministic). Shared
+/// by every reference (implicit surfaces here, meshes in `nib-mesh`).
+pub fn neighbour_contours(w: usize, h: usize, at: impl Fn(usize, usize) -> Option<DVec2> + Sync) -> Vec<DVec2> {
+    (0..w * h)
         .into_par_iter()
+        .with_min_len(1024)
         .flat_map_iter(|k| {
             let (i, j) = (k % w, k / w);
-            let mut out = Vec::new();
-            for (di, dj) in [(1usize, 0usize), (0, 1)] {
-                let (i2, j2) = (i + di, j + dj);
-                if i2 >= w || j2 >= h {
-                    continue;
-                }
-                let k2 = i2 + j2 * w;
-                let edge = match (hits[k], hits[k2]) {
-                    (Some(_), None) | (None, Some(_)) => true,
-                    (Some(a), Some(b)) => depth_jump(s, cam, a.1, b.1),
-                    _ => false,
-                };
-                if edge {
-                    let m = DVec2::new(i as f64 + 0.5 + 0.5 * di as f64, j as f64 + 0.5 + 0.5 * dj as f64);
-                    out.push(m / ss as f64);
-                }
-            }
-            out
+            let right = (i + 1 < w).then(|| k + 1);
+            let down = (j + 1 < h).then(|| k + w);
+            [right, down].into_iter().flatten().filter_map(|k2| at(k, k2)).collect::<Vec<_>>()
         })
-        .collect();
-    Reference { ss, width: w, height: h, depth, normal, contours, size: s.bounds().diagonal() }
+        .collect()
 }
 
 /// Scores of a drawing against the reference.
