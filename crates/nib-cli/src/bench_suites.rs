@@ -182,12 +182,14 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
     let set = PointSet::generate(&head_f, &big).map_err(|e| e.to_string())?;
     let b = nib_field::Field::bounds(&head_f);
     let cam0 = framed(b.min, b.max, 1024, 1024, DVec3::new(0.3, 0.2, 1.0));
+    // An interactive re-render keeps its buffers between views.
     let mut out = nib_points::GrayImage::default();
+    let (mut bufs, mut img) = (nib_points::shade::ShadeBuffers::default(), nib_points::PointImage::default());
     let mut times = vec![];
-    for f in 0..7 {
+    for f in 0..9 {
         let cam = cam0.orbit((5.0 * f as f64).to_radians());
         let t = Instant::now();
-        let img = set.shade(&cam, &big.shade);
+        set.shade_into(&cam, &big.shade, &mut bufs, &mut img);
         nib_points::splat::splat_into(&img, &mut out);
         times.push(t.elapsed().as_secs_f64());
     }

@@ -92,13 +92,18 @@ fn per_view(c: &mut Criterion) {
     eprintln!("per-view: {} points", set.points.len());
     let mut g = c.benchmark_group("per_view_700k_1024");
     g.sample_size(10);
-    g.bench_function("shade", |b| b.iter(|| set.shade(&cam, &sc).stats.inked));
-    let img = set.shade(&cam, &sc);
+    let (mut bufs, mut img) = (nib_points::shade::ShadeBuffers::default(), nib_points::PointImage::default());
+    g.bench_function("shade", |b| {
+        b.iter(|| {
+            set.shade_into(&cam, &sc, &mut bufs, &mut img);
+            img.stats.inked
+        })
+    });
     let mut out = splat::GrayImage::default();
     g.bench_function("splat", |b| b.iter(|| splat::splat_into(&img, &mut out)));
     g.bench_function("shade_and_splat", |b| {
         b.iter(|| {
-            let img = set.shade(&cam, &sc);
+            set.shade_into(&cam, &sc, &mut bufs, &mut img);
             splat::splat_into(&img, &mut out);
             out.data[0]
         })

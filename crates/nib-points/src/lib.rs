@@ -131,6 +131,12 @@ impl PointSet {
         shade::shade(&self.input, cam, cfg)
     }
 
+    /// [`PointSet::shade`] into a reused image and scratch: what an interactive re-render or an
+    /// orbit calls each view (same result, no allocation once warm).
+    pub fn shade_into(&self, cam: &Camera, cfg: &ShadeConfig, bufs: &mut shade::ShadeBuffers, img: &mut PointImage) {
+        shade::shade_into(&self.input, cam, cfg, bufs, img)
+    }
+
     /// Counts, with the per-view counts of `img`.
     pub fn stats(&self, img: Option<&PointImage>) -> PointStats {
         PointStats {

@@ -32,6 +32,13 @@
 //! [`nib_render::drawing::Drawing`]. Occlusion of front ink by nearer front surface is resolved
 //! in the splatter by a point z-buffer (the paper relies on the GPU's depth buffer); nothing here
 //! casts rays. Runs in parallel over fixed chunks of points (deterministic), in `f32`.
+//!
+//! **Back-point cull.** A back point only ever draws its mask, and a mask acts only on ink more
+//! than `z_tol` behind it. On a closed surface most back points have no ink behind them, so a
+//! second pass drops them before binning, against a conservative per-tile bound on the ink's
+//! depth ([`InkDepthGrid`]): the image is bit-identical with and without the cull (a property
+//! test), and the splatter handles a third to a half of the points it used to.
+//! [`shade_into`] reuses the image's and a [`ShadeBuffers`]' memory between views.
 
 use crate::refine::{PointKind, RenderPoints};
 use glam::{DVec3, Vec3};
@@ -354,6 +361,8 @@ fn max_mark(pts: &[ShadedPoint]) -> f32 {
 struct Reach {
     front: f32,
     back: f32,
+    /// Reach of a point's ink alone (dot or mark, plus the rim).
+    ink: f32,
     h: f32,
     nb: usize,
 }
@@ -362,7 +371,8 @@ impl Reach {
     fn new(img: &PointImage, mark: f32) -> Reach {
         let r = &img.radii;
         let front = r.front_ink.max(r.silhouette_ink + mark).max(r.front_mask).max(r.z + 0.5) + 1.0;
-        Reach { front, back: r.back_mask + 1.0, h: img.height as f32, nb: img.bands().max(1) }
+        let ink = r.front_ink.max(r.silhouette_ink + mark) + 1.0;
+        Reach { front, back: r.back_mask + 1.0, ink, h: img.height as f32, nb: img.bands().max(1) }
     }
     /// First and last band a point reaches, or `None` when it is above or below the image.
     #[inline]
@@ -381,7 +391,21 @@ impl Reach {
 /// Stable counting sort of one chunk's points by band, duplicating band straddlers; `ranges`
 /// are the points' bands from [`Reach::bands`] (`u16::MAX` first: off the image).
 fn bin_chunk(pts: &[ShadedPoint], ranges: &[(u16, u16)], nb: usize) -> (Vec<ShadedPoint>, Vec<u32>) {
-    let mut off = vec![0u32; nb + 1];
+    let (mut out, mut off) = (vec![], vec![]);
+    bin_chunk_into(pts, ranges, nb, &mut out, &mut off);
+    (out, off)
+}
+
+/// [`bin_chunk`] into reused vectors.
+fn bin_chunk_into(
+    pts: &[ShadedPoint],
+    ranges: &[(u16, u16)],
+    nb: usize,
+    out: &mut Vec<ShadedPoint>,
+    off: &mut Vec<u32>,
+) {
+    off.clear();
+    off.resize(nb + 1, 0);
     for &(b0, b1) in ranges {
         if b0 != u16::MAX {
             for b in b0..=b1 {
@@ -392,7 +416,8 @@ fn bin_chunk(pts: &[ShadedPoint], ranges: &[(u16, u16)], nb: usize) -> (Vec<Shad
     for b in 0..nb {
         off[b + 1] += off[b];
     }
-    let mut out = vec![DUMMY; off[nb] as usize];
+    out.clear();
+    out.resize(off[nb] as usize, DUMMY);
     let mut fill: Vec<u32> = off[..nb].to_vec();
     for (p, &(b0, b1)) in pts.iter().zip(ranges) {
         if b0 == u16::MAX {
@@ -405,7 +430,6 @@ fn bin_chunk(pts: &[ShadedPoint], ranges: &[(u16, u16)], nb: usize) -> (Vec<Shad
             fill[b as usize] += 1;
         }
     }
-    (out, off)
 }
 
 fn ranges_of(pts: &[ShadedPoint], reach: &Reach) -> Vec<(u16, u16)> {
@@ -490,6 +514,19 @@ impl ShadeInput {
     }
 }
 
+thread_local! {
+    /// Each worker's projection scratch, kept across chunks and views.
+    static PROJECTED: std::cell::RefCell<Projected> = std::cell::RefCell::new(Projected::default());
+}
+
+/// Run `f` with this thread's projection scratch.
+fn with_projected<R>(f: impl FnOnce(&mut Projected) -> R) -> R {
+    PROJECTED.with(|p| match p.try_borrow_mut() {
+        Ok(mut pj) => f(&mut pj),
+        Err(_) => f(&mut Projected::default()),
+    })
+}
+
 /// Per-chunk projected quantities, computed in one vectorisable pass.
 #[derive(Default)]
 struct Projected {
@@ -524,13 +561,63 @@ impl View {
                 let k = self.inv_s / depth.max(1e-12);
                 sx[j] = self.hw + pr * k;
                 sy[j] = self.hh - pu * k;
-                let len = (dx * dx + dy * dy + dz * dz).sqrt().max(1e-30);
-                nu[j] = (nx[j] * dx + ny[j] * dy + nz[j] * dz) / len;
             } else {
                 sx[j] = self.hw + pr * self.inv_s;
                 sy[j] = self.hh - pu * self.inv_s;
-                nu[j] = nx[j] * f.x + ny[j] * f.y + nz[j] * f.z;
             }
+            nu[j] = self.nu([dx, dy, dz], [nx[j], ny[j], nz[j]]);
+        }
+    }
+    /// `ν = n·v` at offset `d` = point − eye with normal `n` (the same operations everywhere,
+    /// so that a recomputed `ν` has the same bits).
+    #[inline(always)]
+    fn nu(&self, d: [f32; 3], n: [f32; 3]) -> f32 {
+        if self.persp {
+            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-30);
+            (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]) / len
+        } else {
+            n[0] * self.f.x + n[1] * self.f.y + n[2] * self.f.z
+        }
+    }
+    /// [`View::nu`] of point `i` of `inp`.
+    #[inline]
+    fn nu_of(&self, inp: &ShadeInput, i: usize) -> f32 {
+        let e = self.eye;
+        self.nu([inp.x[i] - e.x, inp.y[i] - e.y, inp.z[i] - e.z], [inp.nx[i], inp.ny[i], inp.nz[i]])
+    }
+}
+
+/// A tone curve on `[0, 1]`: the common exponents exactly, others by table.
+enum Curve {
+    /// `x ↦ 0`.
+    Zero,
+    /// `x ↦ x`.
+    Identity,
+    /// `x ↦ x²`.
+    Square,
+    /// Anything else.
+    Table(Lut),
+}
+
+impl Curve {
+    /// `x^e` on `[0, 1]` (`e = 0`: the table, since `0⁰ = 1` there).
+    fn power(e: f64) -> Curve {
+        match e {
+            1.0 => Curve::Identity,
+            2.0 => Curve::Square,
+            _ => Curve::Table(Lut::new(|x| x.powf(e))),
+        }
+    }
+    #[inline(always)]
+    fn at(&self, x: f32) -> f32 {
+        match self {
+            Curve::Zero => 0.0,
+            Curve::Identity => x.clamp(0.0, 1.0),
+            Curve::Square => {
+                let c = x.clamp(0.0, 1.0);
+                c * c
+            }
+            Curve::Table(l) => l.at(x),
         }
     }
 }
@@ -639,13 +726,47 @@ impl View {
     }
 }
 
+/// Scratch memory of [`shade_into`], kept between views so that re-rendering an orbit
+/// allocates (and page-faults) nothing.
+#[derive(Default)]
+pub struct ShadeBuffers {
+    parts: Vec<Part>,
+}
+
+impl std::fmt::Debug for ShadeBuffers {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ShadeBuffers").field("chunks", &self.parts.len()).finish()
+    }
+}
+
 /// Shade render points for one view.
 pub fn shade(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig) -> PointImage {
+    let mut img = PointImage::default();
+    shade_into(input, cam, cfg, &mut ShadeBuffers::default(), &mut img);
+    img
+}
+
+/// [`shade`] into a caller-owned image, reusing its memory and `bufs` (same result).
+pub fn shade_into(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig, bufs: &mut ShadeBuffers, img: &mut PointImage) {
+    shade_impl(input, cam, cfg, bufs, img, true)
+}
+
+/// [`shade_into`]; `cull` = false keeps every back point with a mask (the reference that the
+/// tests compare the cull against).
+fn shade_impl(
+    input: &ShadeInput,
+    cam: &Camera,
+    cfg: &ShadeConfig,
+    bufs: &mut ShadeBuffers,
+    img: &mut PointImage,
+    cull: bool,
+) {
     let view = View::new(cam);
     let lambda = cfg.hla_lambda.max(0.0);
-    let lut_front = Lut::new(|x| alpha_front(x, lambda));
+    // α_f = |ν|^{2λ}, τ = max(n·l, 0)^λ_l (the table needs the clamp of `light_tone` at 0).
+    let lut_front = if lambda > 0.0 { Curve::power(2.0 * lambda) } else { Curve::Zero };
     let lut_back = Lut::new(|x| alpha_back(x, lambda));
-    let lut_light = Lut::new(|x| light_tone(x, cfg.light_exponent.max(0.0)));
+    let lut_light = Curve::power(cfg.light_exponent.max(0.0));
     let light = cfg.light.and_then(|l| l.try_normalize()).map(|l| l.as_vec3());
     let center_depth = cam.project(input.center).depth;
     let depth = cfg.depth.map(|d| {
@@ -683,23 +804,24 @@ pub fn shade(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig) -> PointImage 
     let chunk = cfg.chunk.max(1);
     let n = input.len();
     let starts: Vec<usize> = (0..n).step_by(chunk).collect();
-    let mut img = PointImage {
-        width: cam.width,
-        height: cam.height,
-        radii,
-        z_tol: (3.0 * input.spacing).max(2.0 * wpp) as f32,
-        ..Default::default()
-    };
-    let reach = Reach::new(&img, half_mark);
-    let parts: Vec<(Vec<ShadedPoint>, Vec<u32>, ShadeStats)> = starts
-        .par_iter()
-        .map(|&a| {
+    img.width = cam.width;
+    img.height = cam.height;
+    img.radii = radii;
+    img.z_tol = (3.0 * input.spacing).max(2.0 * wpp) as f32;
+    img.stats = ShadeStats::default();
+    let reach = Reach::new(img, half_mark);
+    // Pass 1: classify, tone and attenuate every point, in fixed chunks.
+    let parts = &mut bufs.parts;
+    parts.resize_with(starts.len(), Part::default);
+    parts.par_iter_mut().zip(&starts).for_each(|(part, &a)| {
+        with_projected(|pj| {
             let b = (a + chunk).min(n);
-            let mut out = Vec::with_capacity(b - a);
-            let mut ranges = Vec::with_capacity(b - a);
-            let mut st = ShadeStats::default();
-            let mut pj = Projected::default();
-            view.project_chunk(input, a, b, light.unwrap_or(Vec3::ZERO), &mut pj);
+            let Part { out, ranges, backs, stats: st } = part;
+            out.clear();
+            ranges.clear();
+            backs.clear();
+            *st = ShadeStats::default();
+            view.project_chunk(input, a, b, light.unwrap_or(Vec3::ZERO), pj);
             for i in a..b {
                 let j = i - a;
                 let (px, d, nu) = ([pj.sx[j], pj.sy[j]], pj.depth[j], pj.nu[j]);
@@ -741,11 +863,12 @@ pub fn shade(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig) -> PointImage 
                     }
                 } else if nu > delta {
                     st.back += 1;
-                    sp.class = PointClass::Back;
-                    sp.mask = q(lut_back.at(nu));
-                    if sp.mask == 0 {
-                        continue;
+                    // α_b = 0 up to ν = 0.05. The mask is computed in pass 2, for the few
+                    // back points that survive.
+                    if nu > 0.05 && lambda > 0.0 {
+                        backs.push(BackCandidate { index: i as u32, px, depth: d });
                     }
+                    continue;
                 } else {
                     st.silhouette += 1;
                     sp.class = PointClass::Silhouette;
@@ -765,20 +888,132 @@ pub fn shade(input: &ShadeInput, cam: &Camera, cfg: &ShadeConfig) -> PointImage 
                 ranges.push(reach.bands(&sp).unwrap_or((u16::MAX, 0)));
                 out.push(sp);
             }
-            let (sorted, off) = bin_chunk(&out, &ranges, reach.nb);
-            (sorted, off, st)
         })
-        .collect();
-    for (c, o, s) in parts {
-        img.chunks.push(c);
-        img.offsets.push(o);
+    });
+    // Pass 2: a back point only ever draws its mask, and a mask acts only on ink more than
+    // `z_tol` behind it. Most back points (the far side of a closed surface) have no ink behind
+    // them at all: drop those before binning, by a conservative tile bound on the ink's depth.
+    let deepest = InkDepthGrid::new(img, &reach, parts);
+    let z_tol = img.z_tol;
+    img.chunks.resize_with(parts.len(), Vec::new);
+    img.offsets.resize_with(parts.len(), Vec::new);
+    parts.par_iter_mut().zip(img.chunks.par_iter_mut().zip(img.offsets.par_iter_mut())).for_each(
+        |(part, (chunk, offsets))| {
+            let Part { out, ranges, backs, .. } = part;
+            for c in backs.iter() {
+                let mut sp = ShadedPoint {
+                    px: c.px,
+                    depth: c.depth,
+                    index: c.index,
+                    mark: [0, 0],
+                    ink: 0,
+                    mask: 0,
+                    class: PointClass::Back,
+                    kind: input.kind[c.index as usize],
+                    duplicate: false,
+                };
+                if cull && !deepest.any_deeper(&sp, c.depth + z_tol) {
+                    continue;
+                }
+                sp.mask = q(lut_back.at(view.nu_of(input, c.index as usize)));
+                if sp.mask > 0 {
+                    ranges.push(reach.bands(&sp).unwrap_or((u16::MAX, 0)));
+                    out.push(sp);
+                }
+            }
+            bin_chunk_into(out, ranges, reach.nb, chunk, offsets);
+        },
+    );
+    for s in parts.iter().map(|p| p.stats) {
         img.stats.front += s.front;
         img.stats.back += s.back;
         img.stats.silhouette += s.silhouette;
         img.stats.inked += s.inked;
         img.stats.offscreen += s.offscreen;
     }
-    img
+}
+
+/// One chunk's output of the first pass: its front and silhouette points (with their bands)
+/// and the back points that may carry a mask.
+#[derive(Default)]
+struct Part {
+    out: Vec<ShadedPoint>,
+    ranges: Vec<(u16, u16)>,
+    backs: Vec<BackCandidate>,
+    stats: ShadeStats,
+}
+
+/// A back-facing point before the test of [`InkDepthGrid`].
+struct BackCandidate {
+    index: u32,
+    px: [f32; 2],
+    depth: f32,
+}
+
+/// Tile size of [`InkDepthGrid`], pixels.
+const INK_TILE: usize = 8;
+
+/// Per 8 × 8 pixel tile, an upper bound on the depth of any ink a back mask centred in the tile
+/// could reach: the greatest depth of the inked points centred within `k` tiles, where `k`
+/// tiles cover the ink's reach plus the back mask's (−∞: no ink). One write per inked point and
+/// one read per back point.
+struct InkDepthGrid {
+    gw: usize,
+    gh: usize,
+    max_depth: Vec<f32>,
+}
+
+impl InkDepthGrid {
+    fn new(img: &PointImage, reach: &Reach, parts: &[Part]) -> InkDepthGrid {
+        let (gw, gh) = ((img.width as usize).div_ceil(INK_TILE), (img.height as usize).div_ceil(INK_TILE));
+        let mut g = InkDepthGrid { gw, gh, max_depth: vec![] };
+        let empty = || vec![f32::NEG_INFINITY; gw * gh];
+        // A maximum is exact in any order, so rayon's grouping cannot change the result.
+        let own = parts
+            .par_iter()
+            .fold(empty, |mut acc, part| {
+                for p in part.out.iter().filter(|p| p.ink > 0 && p.class != PointClass::Back) {
+                    // Ink centred off the image may still reach into it: clamp to the border tile.
+                    let k = g.tile_clamped(p.px);
+                    acc[k] = acc[k].max(p.depth);
+                }
+                acc
+            })
+            .reduce(empty, |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, &y)| *x = x.max(y));
+                a
+            });
+        // Dilate by the tiles a mask centre can be from an ink centre and still overlap it.
+        let k = ((reach.ink + reach.back) / INK_TILE as f32).ceil() as usize + 1;
+        let mut rows = vec![f32::NEG_INFINITY; gw * gh];
+        for y in 0..gh {
+            for x in 0..gw {
+                let (x0, x1) = (x.saturating_sub(k), (x + k).min(gw - 1));
+                rows[y * gw + x] = own[y * gw + x0..=y * gw + x1].iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+            }
+        }
+        g.max_depth = vec![f32::NEG_INFINITY; gw * gh];
+        for y in 0..gh {
+            for y2 in y.saturating_sub(k)..=(y + k).min(gh - 1) {
+                for x in 0..gw {
+                    g.max_depth[y * gw + x] = g.max_depth[y * gw + x].max(rows[y2 * gw + x]);
+                }
+            }
+        }
+        g
+    }
+    /// The tile of image position `c`, clamped to the grid.
+    #[inline]
+    fn tile_clamped(&self, c: [f32; 2]) -> usize {
+        // Truncation is the floor once clamped at 0 (and `floorf` is a libm call here).
+        let t = |v: f32, n: usize| ((v * (1.0 / INK_TILE as f32)).max(0.0) as usize).min(n - 1);
+        t(c[1], self.gh) * self.gw + t(c[0], self.gw)
+    }
+    /// Whether ink deeper than `depth` may lie under a back mask centred at `p`.
+    #[inline]
+    fn any_deeper(&self, p: &ShadedPoint, depth: f32) -> bool {
+        self.max_depth[self.tile_clamped(p.px)] > depth
+    }
 }
 
 #[inline]
@@ -803,4 +1038,85 @@ fn style_probability(global: Style, spheres: &[(Vec3, f32, Style, Decay)], x: Ve
         }
     }
     best * style.allows(kind) as u8 as f32 + (1.0 - best) * g_allows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::splat;
+    use proptest::prelude::*;
+
+    /// Points on a torus (major radius 1, minor 0.35) with exact normals: from an oblique eye
+    /// the near tube's back side lies in front of the far tube, so back masks matter.
+    fn torus_points(n_u: usize, n_v: usize, seed: u64) -> ShadeInput {
+        let mut rng = fastrand::Rng::with_seed(seed);
+        let mut inp = ShadeInput { center: DVec3::ZERO, radius: 1.35, spacing: 6.3 / n_u as f64, ..Default::default() };
+        for i in 0..n_u {
+            for j in 0..n_v {
+                let (u, v) = (
+                    std::f64::consts::TAU * (i as f64 + rng.f64()) / n_u as f64,
+                    std::f64::consts::TAU * (j as f64 + rng.f64()) / n_v as f64,
+                );
+                let n = DVec3::new(v.cos() * u.cos(), v.sin(), v.cos() * u.sin());
+                let p = DVec3::new(u.cos(), 0.0, u.sin()) + 0.35 * n;
+                for (vec, val) in [(&mut inp.x, p.x), (&mut inp.y, p.y), (&mut inp.z, p.z)] {
+                    vec.push(val as f32);
+                }
+                for (vec, val) in [(&mut inp.nx, n.x), (&mut inp.ny, n.y), (&mut inp.nz, n.z)] {
+                    vec.push(val as f32);
+                }
+                inp.kind.push(PointKind::Stipple);
+                inp.xi.push(rng.f32());
+            }
+        }
+        inp
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(12))]
+        /// Dropping back points whose mask has no ink behind it is exact: the same pixels and
+        /// the same vector drawing as keeping every back point, from any side, with halos.
+        #[test]
+        fn back_mask_cull_never_changes_the_image(
+            az in 0.0f64..6.3, el in -1.2f64..1.2, dist in 2.2f64..6.0, seed in 0u64..1000, halo in 1.0f64..3.0,
+        ) {
+            let inp = torus_points(400, 120, seed);
+            let eye = dist * DVec3::new(el.cos() * az.cos(), el.sin(), el.cos() * az.sin());
+            let cam = Camera { eye, width: 160, height: 120, ..Camera::default() };
+            let cfg = ShadeConfig { halo_scale: halo, chunk: 4096, ..Default::default() };
+            let (mut a, mut b) = (PointImage::default(), PointImage::default());
+            shade_impl(&inp, &cam, &cfg, &mut ShadeBuffers::default(), &mut a, true);
+            shade_impl(&inp, &cam, &cfg, &mut ShadeBuffers::default(), &mut b, false);
+            let (na, nb) = (a.chunks.iter().map(Vec::len).sum::<usize>(), b.chunks.iter().map(Vec::len).sum::<usize>());
+            prop_assert!(na <= nb);
+            prop_assert_eq!(a.stats, b.stats);
+            prop_assert_eq!(splat::splat(&a).data, splat::splat(&b).data);
+            let (da, db) = (a.to_drawing(&cam, Some(&inp)), b.to_drawing(&cam, Some(&inp)));
+            prop_assert_eq!(da.strokes.len(), db.strokes.len());
+            for (sa, sb) in da.strokes.iter().zip(&db.strokes) {
+                prop_assert_eq!(&sa.points, &sb.points);
+                prop_assert_eq!(&sa.width, &sb.width);
+            }
+        }
+    }
+
+    #[test]
+    fn the_cull_drops_most_back_points_of_a_torus_and_reused_buffers_change_nothing() {
+        let inp = torus_points(800, 240, 7);
+        let cam = Camera { eye: DVec3::new(0.5, 2.5, 3.0), width: 640, height: 480, ..Camera::default() };
+        let cfg = ShadeConfig::default();
+        let fresh = shade(&inp, &cam, &cfg);
+        let count = |img: &PointImage, c: PointClass| img.points().filter(|p| p.class == c).count();
+        let mut all = PointImage::default();
+        shade_impl(&inp, &cam, &cfg, &mut ShadeBuffers::default(), &mut all, false);
+        // Most back points lie behind the front surface with no ink behind them.
+        let (kept, every) = (count(&fresh, PointClass::Back), count(&all, PointClass::Back));
+        assert!(kept * 2 < every, "{kept} of {every} back points kept");
+        // A reused image and scratch (after a different view) give the same image.
+        let (mut bufs, mut img) = (ShadeBuffers::default(), PointImage::default());
+        let other = Camera { eye: DVec3::new(-3.0, 0.3, 0.4), ..cam };
+        shade_into(&inp, &other, &cfg, &mut bufs, &mut img);
+        shade_into(&inp, &cam, &cfg, &mut bufs, &mut img);
+        assert_eq!(img, fresh);
+    }
 }

@@ -17,8 +17,11 @@
 //!    the (larger) back masks of a near part spill over farther surface beyond its contour.
 //!
 //! Parallel over bands of rows: [`crate::shade::shade`] already bins the points by band (a point
-//! straddling two bands is drawn in both, clipped), each band composes its own rows; the result does not depend on the
-//! thread count. Written by hand because no crate does ordered, layered coverage splatting.
+//! straddling two bands is drawn in both, clipped), each band composes its own rows; the result
+//! does not depend on the thread count. Each worker keeps its band buffers across bands and views
+//! (fresh ones cost more in page faults than the splatting). Masks are rejected per 16 × 8 pixel
+//! tile before any pixel is touched (see `compose`). Written by hand because no crate does
+//! ordered, layered coverage splatting.
 //!
 //! **Drawing.** Each inked point becomes one stroke: a dot ([`StrokeClass::Stipple`] for stipple
 //! points, [`StrokeClass::Interior`] for direction points, [`StrokeClass::Silhouette`] for
@@ -37,6 +40,8 @@ use rayon::prelude::*;
 
 /// Columns per tile of the mask rejection test.
 const TILE: usize = 16;
+/// Rows per tile of the mask rejection test.
+const TILE_ROWS: usize = 8;
 
 /// `⌊x⌋` without a libm call (no SSE4.1 `roundss` in the baseline target).
 #[inline(always)]
@@ -120,29 +125,42 @@ impl Stencil {
         }
         Stencil { h, side, data }
     }
-    /// Call `op(pixel index in band, value)` for the stencil's non-zero entries at `c`.
+    /// Call `op(first pixel index in band, values)` for each row of the stencil at `c`, clipped
+    /// to the band (values may be 0 at the corners). Whole rows, so that the callers' loops zip
+    /// slices without bounds checks.
     #[inline(always)]
-    fn apply(&self, band: &Band, c: [f32; 2], mut op: impl FnMut(usize, f32)) {
+    fn apply_rows(&self, band: &Band, c: [f32; 2], mut op: impl FnMut(usize, &[f32])) {
         let (ix, iy) = (floor_i(c[0]), floor_i(c[1]));
+        let j0 = (band.y0 - (iy - self.h)).max(0);
+        let j1 = (band.y0 + band.rows - (iy - self.h)).min(self.side as i32);
+        let i0 = (-(ix - self.h)).max(0);
+        let i1 = (band.w - (ix - self.h)).min(self.side as i32);
+        // Band straddlers often reach the other band only with their larger shapes.
+        if i0 >= i1 || j0 >= j1 {
+            return;
+        }
         let sx = (((c[0] - ix as f32) * Self::SUB as f32) as usize).min(Self::SUB - 1);
         let sy = (((c[1] - iy as f32) * Self::SUB as f32) as usize).min(Self::SUB - 1);
         let st = &self.data[(sy * Self::SUB + sx) * self.side * self.side..][..self.side * self.side];
-        let j0 = (band.y0 - (iy - self.h)).max(0);
-        let j1 = (band.y0 + band.rows - 1 - (iy - self.h)).min(self.side as i32 - 1);
-        let i0 = (-(ix - self.h)).max(0);
-        let i1 = (band.w - 1 - (ix - self.h)).min(self.side as i32 - 1);
-        if i0 > i1 {
-            return;
-        }
-        for j in j0..=j1 {
-            let row = ((iy - self.h + j - band.y0) * band.w + (ix - self.h)) as isize;
-            let srow = &st[j as usize * self.side..][..self.side];
-            for i in i0..=i1 {
-                let v = srow[i as usize];
-                if v > 0.0 {
-                    op((row + i as isize) as usize, v);
+        let row0 = (iy - self.h - band.y0) * band.w + (ix - self.h);
+        // Unclipped rows of the common small stencils get a compile-time length (unrolled, one
+        // bounds check per row in the callers).
+        match (self.side, i0 == 0 && i1 == self.side as i32) {
+            (3, true) => Self::rows_fixed::<3>(st, row0, band.w, j0, j1, op),
+            (5, true) => Self::rows_fixed::<5>(st, row0, band.w, j0, j1, op),
+            _ => {
+                for j in j0..j1 {
+                    let srow = &st[j as usize * self.side..][..self.side];
+                    op((row0 + j * band.w + i0) as usize, &srow[i0 as usize..i1 as usize]);
                 }
             }
+        }
+    }
+    #[inline(always)]
+    fn rows_fixed<const S: usize>(st: &[f32], row0: i32, w: i32, j0: i32, j1: i32, mut op: impl FnMut(usize, &[f32])) {
+        for j in j0..j1 {
+            let srow: &[f32; S] = st[j as usize * S..][..S].try_into().expect("stencil row");
+            op((row0 + j * w) as usize, srow);
         }
     }
 }
@@ -186,6 +204,8 @@ struct BandBufs {
     trans: Vec<f32>,
     zc: Vec<f32>,
     tmp: Vec<f32>,
+    /// Per-column ink depth maxima (all ink, hidden ink) of the mask rejection test.
+    cols: (Vec<f32>, Vec<f32>),
 }
 
 impl BandBufs {
@@ -195,10 +215,27 @@ impl BandBufs {
             v.resize(n, x);
         }
         fill(&mut self.ink, n, 0.0);
-        fill(&mut self.zb, n, f32::INFINITY);
+        // The z-buffer is overwritten whole by the min filter: only its length matters.
+        self.zb.resize(n, f32::INFINITY);
         fill(&mut self.ink_depth, n, f32::INFINITY);
         fill(&mut self.trans, if trans { n } else { 0 }, 1.0);
     }
+}
+
+thread_local! {
+    /// Each worker's band buffers, kept across bands and views: fresh ones cost page faults
+    /// that took longer than the splatting. Every band resets what it reads, so the result does
+    /// not depend on which thread drew which band before.
+    static BAND_BUFS: std::cell::RefCell<BandBufs> = std::cell::RefCell::new(BandBufs::default());
+}
+
+/// Run `f` with this thread's band buffers.
+fn with_band_bufs<R>(f: impl FnOnce(&mut BandBufs) -> R) -> R {
+    BAND_BUFS.with(|b| match b.try_borrow_mut() {
+        Ok(mut bufs) => f(&mut bufs),
+        // Re-entered on this thread (a nested rayon job): use fresh buffers.
+        Err(_) => f(&mut BandBufs::default()),
+    })
 }
 
 /// The coverage stencils of one view's radii (built once per view).
@@ -238,13 +275,15 @@ pub fn splat_into(img: &PointImage, out: &mut GrayImage) {
         return;
     }
     let st = Stencils::new(&img.radii);
-    out.data.par_chunks_mut(BAND_ROWS * w).enumerate().for_each_init(BandBufs::default, |bufs, (b, rows)| {
-        let nrows = rows.len() / w;
-        bufs.reset(nrows * w, false);
-        compose(img, &st, b, nrows, w, bufs, false);
-        for (o, &v) in rows.iter_mut().zip(&bufs.ink) {
-            *o = (255.0 * (1.0 - v.clamp(0.0, 1.0)) + 0.5) as u8;
-        }
+    out.data.par_chunks_mut(BAND_ROWS * w).enumerate().for_each(|(b, rows)| {
+        with_band_bufs(|bufs| {
+            let nrows = rows.len() / w;
+            bufs.reset(nrows * w, false);
+            compose(img, &st, b, nrows, w, bufs, false);
+            for (o, &v) in rows.iter_mut().zip(&bufs.ink) {
+                *o = (255.0 * (1.0 - v.clamp(0.0, 1.0)) + 0.5) as u8;
+            }
+        })
     });
 }
 
@@ -256,11 +295,13 @@ pub fn coverage(img: &PointImage) -> Vec<f32> {
         return ink;
     }
     let st = Stencils::new(&img.radii);
-    ink.par_chunks_mut(BAND_ROWS * w).enumerate().for_each_init(BandBufs::default, |bufs, (b, rows)| {
-        let nrows = rows.len() / w;
-        bufs.reset(nrows * w, false);
-        compose(img, &st, b, nrows, w, bufs, false);
-        rows.copy_from_slice(&bufs.ink);
+    ink.par_chunks_mut(BAND_ROWS * w).enumerate().for_each(|(b, rows)| {
+        with_band_bufs(|bufs| {
+            let nrows = rows.len() / w;
+            bufs.reset(nrows * w, false);
+            compose(img, &st, b, nrows, w, bufs, false);
+            rows.copy_from_slice(&bufs.ink);
+        })
     });
     ink
 }
@@ -273,7 +314,7 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
     let r = img.radii;
     let (st_front, st_sil, st_fm, st_bm) = (&st.front, &st.sil, &st.front_mask, &st.back_mask);
     let tol = img.z_tol;
-    let BandBufs { ink, zb, ink_depth, trans, zc, tmp } = bufs;
+    let BandBufs { ink, zb, ink_depth, trans, zc, tmp, cols: bufs_cols } = bufs;
     // 1. z-buffer: each point writes its depth at its centre pixel (in a band buffer with an
     // apron of `hz` rows), then a separable min filter over the stencil's square spreads it:
     // O(pixels) vectorisable work instead of a disc per point. The footprint is the square of
@@ -306,16 +347,18 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
                     ink[k] += a * c * (1.0 - ink[k]);
                     ink_depth[k] = ink_depth[k].min(d);
                 });
-            } else if p.class == PointClass::Silhouette {
-                st_sil.apply(&band, p.px, |k, c| {
-                    ink[k] += a * c * (1.0 - ink[k]);
-                    ink_depth[k] = ink_depth[k].min(d);
-                });
             } else {
-                st_front.apply(&band, p.px, |k, c| {
-                    if d <= zb[k] + tol {
-                        ink[k] += a * c * (1.0 - ink[k]);
-                        ink_depth[k] = ink_depth[k].min(d);
+                let front = p.class == PointClass::Front;
+                let st = if front { st_front } else { st_sil };
+                // Front ink only where the z-buffer shows its surface (silhouettes: always).
+                st.apply_rows(&band, p.px, |k0, vals| {
+                    let n = vals.len();
+                    let px = ink[k0..k0 + n].iter_mut().zip(&mut ink_depth[k0..k0 + n]).zip(&zb[k0..k0 + n]);
+                    for (&c, ((i, id), &z)) in vals.iter().zip(px) {
+                        if c > 0.0 && (!front || d <= z + tol) {
+                            *i += a * c * (1.0 - *i);
+                            *id = id.min(d);
+                        }
                     }
                 });
             }
@@ -323,23 +366,33 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
     }
     // 3. masks, over the ink they are in front of. Most masks have no ink behind them, and a
     // per-tile bound rejects those without touching pixels: a back mask needs ink deeper than
-    // itself (none inside a closed surface's image); a front mask no larger than the z-buffer
-    // footprint covers only pixels whose z-buffer is at most its own depth, so it can only act
-    // on *hidden* ink, ink more than `tol` behind the z-buffer.
+    // itself (none inside a closed surface's image); a front mask whose stencil's support lies
+    // inside the z-buffer footprint (half-side `hz` pixels around its own pixel, where its own
+    // depth was written) covers only pixels whose z-buffer is at most its own depth, so it can
+    // only act on *hidden* ink, ink more than `tol` behind the z-buffer.
+    let front_hidden_only = st_fm.h <= hz;
     let ntiles = w.div_ceil(TILE);
-    let mut tile_any = vec![f32::NEG_INFINITY; ntiles];
-    let mut tile_hidden = vec![f32::NEG_INFINITY; ntiles];
-    for (row_d, row_z) in ink_depth.chunks(w).zip(zb.chunks(w)) {
-        for (t, (sd, sz)) in row_d.chunks(TILE).zip(row_z.chunks(TILE)).enumerate() {
-            for (&d, &z) in sd.iter().zip(sz) {
-                if d.is_finite() {
-                    tile_any[t] = tile_any[t].max(d);
-                    if d > z + tol {
-                        tile_hidden[t] = tile_hidden[t].max(d);
-                    }
-                }
+    let trows = nrows.div_ceil(TILE_ROWS);
+    // Per tile of TILE columns × TILE_ROWS rows, the deepest ink and the deepest hidden ink:
+    // column maxima over the tile's rows first (elementwise: vectorises), then per tile.
+    let (col_any, col_hidden) = (&mut bufs_cols.0, &mut bufs_cols.1);
+    let (mut tile_any, mut tile_hidden) = (Vec::with_capacity(ntiles * trows), Vec::with_capacity(ntiles * trows));
+    for (rows_d, rows_z) in ink_depth.chunks(TILE_ROWS * w).zip(zb.chunks(TILE_ROWS * w)) {
+        col_any.clear();
+        col_any.resize(w, f32::NEG_INFINITY);
+        col_hidden.clear();
+        col_hidden.resize(w, f32::NEG_INFINITY);
+        for (row_d, row_z) in rows_d.chunks_exact(w).zip(rows_z.chunks_exact(w)) {
+            for (((&d, &z), ca), ch) in row_d.iter().zip(row_z).zip(col_any.iter_mut()).zip(col_hidden.iter_mut()) {
+                // `ink_depth` is +∞ where no ink was drawn.
+                let inked = d < f32::INFINITY;
+                *ca = ca.max(if inked { d } else { f32::NEG_INFINITY });
+                *ch = ch.max(if inked && d > z + tol { d } else { f32::NEG_INFINITY });
             }
         }
+        let tile_max = |t: &[f32]| t.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+        tile_any.extend(col_any.chunks(TILE).map(tile_max));
+        tile_hidden.extend(col_hidden.chunks(TILE).map(tile_max));
     }
     let target: &mut [f32] = if to_trans { trans } else { ink };
     for list in img.band(b) {
@@ -352,15 +405,23 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
             let e = rm.max(0.5) + 0.5;
             let t0 = (floor_i(p.px[0] - e).max(0) as usize / TILE).min(ntiles - 1);
             let t1 = (floor_i(p.px[0] + e).max(0) as usize / TILE).min(ntiles - 1);
-            let bound =
-                if p.class == PointClass::Back || rm > r.z { &tile_any[t0..=t1] } else { &tile_hidden[t0..=t1] };
-            if !bound.iter().any(|&m| m > d) {
+            let (y0, y1) = (floor_i(p.px[1] - e) - band.y0, floor_i(p.px[1] + e) - band.y0);
+            if y1 < 0 || y0 >= nrows as i32 {
+                continue;
+            }
+            let r0 = y0.max(0) as usize / TILE_ROWS;
+            let r1 = (y1 as usize / TILE_ROWS).min(trows - 1);
+            let bound = if p.class == PointClass::Back || !front_hidden_only { &tile_any } else { &tile_hidden };
+            if !(r0..=r1).any(|tr| bound[tr * ntiles + t0..=tr * ntiles + t1].iter().any(|&m| m > d)) {
                 continue;
             }
             let st = if p.class == PointClass::Back { &st_bm } else { &st_fm };
-            st.apply(&band, p.px, |k, c| {
-                if d < ink_depth[k] {
-                    target[k] *= 1.0 - a * c;
+            st.apply_rows(&band, p.px, |k0, vals| {
+                let n = vals.len();
+                for (&c, (t, &id)) in vals.iter().zip(target[k0..k0 + n].iter_mut().zip(&ink_depth[k0..k0 + n])) {
+                    if d < id {
+                        *t *= 1.0 - a * c;
+                    }
                 }
             });
         }
