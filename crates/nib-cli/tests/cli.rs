@@ -192,10 +192,18 @@ fn set_overrides_scene_fields_and_rejects_unknown_ones() {
     assert!(sb.matches('Z').count() > 10 * sa.matches('Z').count(), "stippled ink is many dots");
     let out = render(&example("peanut"), &[&d.join("c.svg")], &["--set", "partcles=3"]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown scene field `partcles`"));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(err.contains("error: --set partcles: unknown scene field `partcles`"), "{err}");
     let out = render(&example("peanut"), &[&d.join("c.svg")], &["--set", "ink=\"crayon\""]);
     assert_eq!(out.status.code(), Some(2));
-    assert!(String::from_utf8_lossy(&out.stderr).contains("crayon"));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(err.contains("--set ink") && err.contains("crayon"), "{err}");
+    // A value of the wrong type is blamed on --set, not on the scene file's line.
+    let out = render(&example("peanut"), &[&d.join("c.svg")], &["--set", "particles=\"many\""]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(err.contains("error: --set particles: scene.particles: expected an integer"), "{err}");
+    assert!(!d.join("c.svg").exists(), "nothing written on bad input");
 }
 
 /// The shared test models must sit beside the repository (`../shared/data/models`).

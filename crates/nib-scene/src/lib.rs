@@ -38,7 +38,7 @@ use std::time::{Duration, Instant};
 
 /// A scene-file error with its place.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{file}:{line}:{column}: {message}")]
+#[error("{file}{}: {message}", place(*.line, *.column))]
 pub struct SceneError {
     /// File name as given.
     pub file: String,
@@ -48,6 +48,15 @@ pub struct SceneError {
     pub column: usize,
     /// What went wrong and what was expected.
     pub message: String,
+}
+
+/// `:line:column`, or nothing when the place is unknown (e.g. a `--set` value).
+fn place(line: usize, column: usize) -> String {
+    match (line, column) {
+        (0, _) => String::new(),
+        (l, 0) => format!(":{l}"),
+        (l, c) => format!(":{l}:{c}"),
+    }
 }
 
 /// Sandbox limits.
@@ -947,7 +956,21 @@ pub fn load_document(
             parsed.push((k.clone(), val));
         }
     }
+    let set_keys: Vec<String> = parsed.iter().map(|(k, _)| k.clone()).collect();
     let engine = build_engine(limits, ctx, Rc::new(parsed));
+    // A bad value given with --set is reported against --set, not the scene file's line.
+    let blame_set = |mut e: SceneError| {
+        if let Some(k) = set_keys.iter().find(|k| e.message.starts_with(&format!("scene.{k}:"))) {
+            e.file = format!("--set {k}");
+            (e.line, e.column) = (0, 0);
+        }
+        e
+    };
+    load_spec(&engine, src, file).map_err(blame_set)
+}
+
+/// Run the script and build the document from its `scene(#{...})` value.
+fn load_spec(engine: &Engine, src: &str, file: &str) -> Result<Loaded, SceneError> {
     let ast = engine.compile(src).map_err(|e| located(file, e.1, e.0.to_string()))?;
     let v = engine.eval_ast::<Dynamic>(&ast).map_err(|e| {
         let (pos, msg) = unwrap_error(&e);
