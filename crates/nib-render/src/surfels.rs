@@ -160,25 +160,43 @@ impl ZBuffer {
                     let Some((x0, x1, y0, y1)) = *rect else { continue };
                     let (ya, yb) = (y0.max(by0), y1.min(by1));
                     let rr = d.radius * d.radius;
+                    // Pixel (x, y)'s ray is a + t·b with depth t (b·forward = 1), where a and b
+                    // are affine in the pixel's image-plane offsets: the plane-hit depth is
+                    // t = (num − x·dnum)/(den + x·dden) and the hit, relative to the centre,
+                    // q0 + x·qx + t·(b0 + x·bx) — a few multiply-adds per pixel.
+                    let (nr, nf) = (d.normal.dot(right) * scale, d.normal.dot(fwd));
+                    let cx = |x: u32| x as f64 + 0.5 - 0.5 * w as f64;
                     for y in ya..yb {
                         let sy = (0.5 * h as f64 - (y as f64 + 0.5)) * scale;
+                        let (q0, qx, b0, bx, num, dnum, den, dden) = if persp {
+                            let b0 = fwd + up * sy;
+                            (
+                                cam.eye - d.center,
+                                DVec3::ZERO,
+                                b0,
+                                right * scale,
+                                (d.center - cam.eye).dot(d.normal),
+                                0.0,
+                                b0.dot(d.normal),
+                                nr,
+                            )
+                        } else {
+                            let a0 = cam.eye + up * sy;
+                            (a0 - d.center, right * scale, fwd, DVec3::ZERO, (d.center - a0).dot(d.normal), nr, nf, 0.0)
+                        };
+                        let row = &mut rows[((y - by0) * w) as usize..][..w as usize];
                         for x in x0..x1 {
-                            let sx = (x as f64 + 0.5 - 0.5 * w as f64) * scale;
-                            // The pixel's ray is a + t·b with depth t (b·forward = 1).
-                            let (a, b) = if persp {
-                                (cam.eye, fwd + right * sx + up * sy)
-                            } else {
-                                (cam.eye + right * sx + up * sy, fwd)
-                            };
-                            let den = b.dot(d.normal);
-                            if den.abs() < 1e-12 {
+                            let u = cx(x);
+                            let dn = den + u * dden;
+                            if dn.abs() < 1e-12 {
                                 continue;
                             }
-                            let t = (d.center - a).dot(d.normal) / den;
-                            if !(t > 0.0) || (a + b * t).distance_squared(d.center) > rr {
+                            let t = (num - u * dnum) / dn;
+                            let q = q0 + qx * u + (b0 + bx * u) * t;
+                            if !(t > 0.0) || q.length_squared() > rr {
                                 continue;
                             }
-                            let cell = &mut rows[((y - by0) * w + x) as usize];
+                            let cell = &mut row[x as usize];
                             if t < *cell {
                                 *cell = t;
                             }

@@ -225,3 +225,41 @@ fn surfel_hidden_lines_match_ray_casting() {
     // Approximate by design: a pixel of leak next to the occluding outline is allowed.
     assert!(ev.recall >= 0.98 && ev.precision >= 0.98 && ev.hidden_ink <= 0.015, "{ev:?}");
 }
+
+/// [F05] §9.1: a disc's z-buffer footprint is the ellipse it projects to, at the depth of the
+/// plane under each pixel — checked against a per-pixel ray–plane intersection, for a tilted
+/// disc in perspective and in orthographic projection.
+#[test]
+fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
+    use nib_render::surfels::{Surfel, ZBuffer};
+    for projection in [Projection::Perspective { fov_y_deg: 30.0 }, Projection::Orthographic { height: 3.0 }] {
+        let c = Camera { projection, ..cam(DVec3::new(0.3, 0.4, 4.0), 160, 120) };
+        let disc =
+            Surfel { center: DVec3::new(0.2, -0.1, 0.3), normal: DVec3::new(0.3, 0.2, 1.0).normalize(), radius: 0.5 };
+        let zb = ZBuffer::draw(&c, &[disc]);
+        let (mut inside, mut checked) = (0, 0);
+        for y in 0..c.height {
+            for x in 0..c.width {
+                let (o, d) = c.ray(DVec2::new(x as f64 + 0.5, y as f64 + 0.5));
+                let s = (disc.center - o).dot(disc.normal) / d.dot(disc.normal);
+                let hit = o + d * s;
+                let want = (hit.distance(disc.center) <= disc.radius).then(|| c.project(hit).depth);
+                let got = zb.depth[(y * c.width + x) as usize];
+                // Pixels whose ray grazes the rim by a hair may go either way.
+                if (hit.distance(disc.center) - disc.radius).abs() < 1e-9 {
+                    continue;
+                }
+                checked += 1;
+                match want {
+                    Some(t) => {
+                        inside += 1;
+                        assert!((got - t).abs() < 1e-9 * t, "{projection:?} ({x}, {y}): {got} vs {t}");
+                    }
+                    None => assert!(got.is_infinite(), "{projection:?} ({x}, {y}) is outside the disc: {got}"),
+                }
+            }
+        }
+        assert!(inside > 500 && checked > 19000, "{inside} of {checked}");
+        assert_eq!(zb.fragments, inside);
+    }
+}
