@@ -23,11 +23,11 @@
 //! loops or end where the crease ends (a triple junction or a crease that fades out).
 
 use crate::camera::Camera;
+use crate::particles::CellMap;
 use crate::silhouette::{Chain, End, Seeding};
 use glam::DVec3;
 use nib_field::Surface;
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// How straddling is decided.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -201,7 +201,7 @@ struct Tracker<'a> {
     diag: f64,
     delta: f64,
     nominal: f64,
-    grid: HashMap<(i64, i64, i64), Vec<DVec3>>,
+    grid: CellMap<(i64, i64, i64), Vec<DVec3>>,
 }
 
 impl Tracker<'_> {
@@ -368,7 +368,7 @@ pub fn trace_features(
     let st = Straddle::new(s, cfg.mode, cfg.angle_deg);
     let diag = s.bounds().diagonal();
     let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
-    let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: HashMap::new() };
+    let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: CellMap::default() };
     // Before/after pairs (the paper's seeds).
     let step_pairs: Vec<(DVec3, DVec3)> = match prev {
         Some(prev) if prev.len() == particles.len() => (0..particles.len())

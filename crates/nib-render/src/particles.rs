@@ -23,6 +23,7 @@ use glam::DVec3;
 use nib_field::Surface;
 use rayon::prelude::*;
 use std::collections::HashMap;
+use std::hash::{BuildHasherDefault, Hasher};
 
 /// How particle density varies over the surface.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
@@ -214,16 +215,54 @@ impl Particles {
     }
 }
 
+/// A hasher for integer grid-cell keys (an FxHash-style rotate, xor and multiply per word).
+/// std's default SipHash resists crafted keys, which cell indices of our own points are not, and
+/// costs several times more; neighbour lookups (27 per particle per step) are hot. Written here
+/// rather than pulled in as a crate because it is these few lines. Deterministic: no random state.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct CellHasher(u64);
+
+impl CellHasher {
+    #[inline]
+    fn add(&mut self, v: u64) {
+        self.0 = (self.0.rotate_left(5) ^ v).wrapping_mul(0x51_7c_c1_b7_27_22_0a_95);
+    }
+}
+
+impl Hasher for CellHasher {
+    #[inline]
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.add(b as u64);
+        }
+    }
+    #[inline]
+    fn write_i64(&mut self, v: i64) {
+        self.add(v as u64);
+    }
+    #[inline]
+    fn write_u64(&mut self, v: u64) {
+        self.add(v);
+    }
+}
+
+/// A hash map keyed by grid cells, with [`CellHasher`].
+pub type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
+
 /// A uniform spatial grid over points: cell size `h`, neighbours in the 27 surrounding cells.
 pub struct Grid {
     h: f64,
-    cells: HashMap<(i64, i64, i64), Vec<u32>>,
+    cells: CellMap<(i64, i64, i64), Vec<u32>>,
 }
 
 impl Grid {
     /// Bucket `pts` into cells of size `h` (each cell lists indices in increasing order).
     pub fn new(pts: &[DVec3], h: f64) -> Grid {
-        let mut cells: HashMap<(i64, i64, i64), Vec<u32>> = HashMap::with_capacity(pts.len());
+        let mut cells: CellMap<(i64, i64, i64), Vec<u32>> =
+            CellMap::with_capacity_and_hasher(pts.len(), Default::default());
         for (i, &p) in pts.iter().enumerate() {
             cells.entry(Self::key_of(p, h)).or_default().push(i as u32);
         }

@@ -36,6 +36,12 @@ pub fn clip(b: &Aabb, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<(f64
 
 /// Segments per ray for the Lipschitz bounds (each segment gets its own, tighter bound).
 const SEGMENTS: usize = 16;
+/// Segments for [`crossings`] and [`blocked`], which mostly walk rays to their end (all lines
+/// of particle initialisation; visibility rays from visible points): fewer, looser bounds.
+/// On a model of 13,000 nodes one bound costs some twenty field values; with 4 instead of 16,
+/// stalagmite initialisation ran a third faster and its ray-cast visibility 2.5 times, and the
+/// small models' visibility twice as fast too.
+const FEW_SEGMENTS: usize = 4;
 /// Cap on adaptive steps per ray; past it the rest of the ray is sampled at the fixed step.
 const MAX_ADAPTIVE: usize = 4_000;
 
@@ -45,7 +51,9 @@ const MAX_ADAPTIVE: usize = 4_000;
 /// Where the field bounds its gradient ([`nib_field::Field::lipschitz`]) the walk strides
 /// `|φ|/L`, which cannot step over the surface, for as long as that is longer than the fixed
 /// step; near the surface (or where the bound is loose) it samples at the fixed `step`, eight
-/// samples per batch call.
+/// samples per batch call. `(grow, segments)`: whether fixed-step batches start small (for
+/// walks that stop at a crossing) and how many pieces the ray is cut into for its bounds.
+#[allow(clippy::too_many_arguments)]
 fn walk(
     s: &Surface,
     o: DVec3,
@@ -53,15 +61,16 @@ fn walk(
     t0: f64,
     t1: f64,
     step: f64,
+    (grow, segments): (bool, usize),
     mut on: impl FnMut(f64, f64, f64, f64) -> bool,
 ) -> bool {
     let h_min = step;
-    let seg = (t1 - t0) / SEGMENTS as f64;
+    let seg = (t1 - t0) / segments as f64;
     let mut t = t0;
     let mut f = s.phi(o + d * t0);
     let mut adaptive = 0usize;
-    for k in 0..SEGMENTS {
-        let end = if k + 1 == SEGMENTS { t1 } else { t0 + seg * (k + 1) as f64 };
+    for k in 0..segments {
+        let end = if k + 1 == segments { t1 } else { t0 + seg * (k + 1) as f64 };
         let l = s.lipschitz(&Aabb::of_points([o + d * t, o + d * end]));
         if l == 0.0 {
             // The field is constant along this segment: no crossing inside it.
@@ -93,7 +102,7 @@ fn walk(
             }
         }
         if t < end {
-            match walk_fixed(s, o, d, t, f, end, step, &mut on) {
+            match walk_fixed(s, o, d, t, f, end, step, grow, &mut on) {
                 Ok(()) => (t, f) = (end, s.phi(o + d * end)),
                 Err(()) => return true,
             }
@@ -112,6 +121,7 @@ fn walk_fixed(
     f0: f64,
     t1: f64,
     step: f64,
+    grow: bool,
     on: &mut impl FnMut(f64, f64, f64, f64) -> bool,
 ) -> Result<(), ()> {
     let n = (((t1 - t0) / step).ceil() as usize).clamp(1, 1_000_000);
@@ -119,8 +129,14 @@ fn walk_fixed(
     let (mut prev_t, mut prev) = (t0, f0);
     let (mut xs, mut ys, mut zs, mut out) = ([0.0; LANES], [0.0; LANES], [0.0; LANES], [0.0; LANES]);
     let mut i = 1;
+    // With `grow`, batches grow 2, 4, 8, 8, …: a walk that stops at the first crossing usually
+    // enters here a step or two from the surface, and samples past it are wasted. Walks over
+    // the whole ray keep full batches (one BVH query per batch on large models). The samples
+    // themselves, and so every result, do not depend on the batching.
+    let mut batch = if grow { 2 } else { LANES };
     while i <= n {
-        let m = LANES.min(n + 1 - i);
+        let m = batch.min(n + 1 - i);
+        batch = (2 * batch).min(LANES);
         for l in 0..m {
             let p = o + d * (t0 + dt * (i + l) as f64);
             xs[l] = p.x;
@@ -164,7 +180,7 @@ pub fn first_hit(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
         return Some(t0);
     }
     let mut hit = None;
-    walk(s, o, d, t0, t1, cfg.step, |ta, _, tb, fb| {
+    walk(s, o, d, t0, t1, cfg.step, (true, SEGMENTS), |ta, _, tb, fb| {
         if fb < 0.0 {
             hit = Some((ta, tb));
             true
@@ -175,12 +191,81 @@ pub fn first_hit(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
     hit.map(|(a, b)| bisect(s, o, d, a, b, cfg.bisect))
 }
 
+/// [`first_hit`] refined to a bracket of `tol` by the Illinois variant of regula falsi instead
+/// of bisection: the same crossing (the first sign change the walk brackets), a handful of
+/// evaluations where bisection takes one per halving. The bracket is kept, so the answer is
+/// never further than `tol` from a sign change; a bisection step is forced whenever two secant
+/// steps in a row fail to halve it, and at most `cfg.bisect` steps are taken. It stops when the
+/// bracket is narrower than `tol` or the secant through the bracket ends puts the root within
+/// `tol/4` of the last iterate.
+pub fn first_hit_tol(
+    s: &Surface,
+    cfg: &MarchConfig,
+    o: DVec3,
+    d: DVec3,
+    t_min: f64,
+    t_max: f64,
+    tol: f64,
+) -> Option<f64> {
+    let (t0, t1) = clip(&s.bounds(), o, d, t_min, t_max)?;
+    let f0 = s.phi(o + d * t0);
+    if f0 < 0.0 {
+        return Some(t0);
+    }
+    let mut hit = None;
+    walk(s, o, d, t0, t1, cfg.step, (true, FEW_SEGMENTS), |ta, fa, tb, fb| {
+        if fb < 0.0 {
+            hit = Some((ta, fa, tb, fb));
+            true
+        } else {
+            false
+        }
+    });
+    let (mut a, mut fa, mut b, mut fb) = hit?;
+    // Which end the last two steps moved (-1: a, 1: b), for the Illinois halving.
+    let mut last = 0i8;
+    let mut slow = 0;
+    for _ in 0..cfg.bisect {
+        let w = b - a;
+        if !(w > tol) {
+            break;
+        }
+        let secant = if fa > 0.0 && fb < 0.0 { b - fb * w / (fb - fa) } else { f64::NAN };
+        let m = if slow >= 2 || !(secant > a && secant < b) { 0.5 * (a + b) } else { secant };
+        let fm = s.phi(o + d * m);
+        if fm < 0.0 {
+            (b, fb) = (m, fm);
+            if last == 1 {
+                fa *= 0.5;
+            }
+            last = 1;
+        } else {
+            (a, fa) = (m, fm);
+            if last == -1 {
+                fb *= 0.5;
+            }
+            last = -1;
+        }
+        slow = if b - a > 0.5 * w { slow + 1 } else { 0 };
+        if slow > 2 {
+            slow = 2;
+        }
+        // Done when the secant model puts the root within tol/4 of the iterate (the bracket
+        // need not have shrunk to tol on both sides for that).
+        let slope = (fb - fa) / (b - a);
+        if fm == 0.0 || (slope < 0.0 && (fm / slope).abs() < 0.25 * tol) {
+            return Some(m);
+        }
+    }
+    Some(0.5 * (a + b))
+}
+
 /// All surface crossings along the ray inside the bounds, as ray parameters, in order.
 pub fn crossings(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Vec<f64> {
     let mut out = vec![];
     let Some((t0, t1)) = clip(&s.bounds(), o, d, t_min, t_max) else { return out };
     let mut brackets = vec![];
-    walk(s, o, d, t0, t1, cfg.step, |ta, fa, tb, fb| {
+    walk(s, o, d, t0, t1, cfg.step, (false, FEW_SEGMENTS), |ta, fa, tb, fb| {
         if (fa < 0.0) != (fb < 0.0) {
             brackets.push((ta, tb));
         }
@@ -197,5 +282,137 @@ pub fn crossings(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
 /// stop" — no exact hit is needed).
 pub fn blocked(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
     let Some((t0, t1)) = clip(&s.bounds(), o, d, t_min, t_max) else { return false };
-    walk(s, o, d, t0, t1, cfg.step, |_, _, _, fb| fb < 0.0) || s.phi(o + d * t0) < 0.0
+    walk(s, o, d, t0, t1, cfg.step, (true, FEW_SEGMENTS), |_, _, _, fb| fb < 0.0) || s.phi(o + d * t0) < 0.0
+}
+
+/// A bundle of rays: a cone from an apex (perspective) or a cylinder along an axis
+/// (orthographic). At axial depth `u` (distance along `axis` from `origin`) it is the disc of
+/// radius `r0 + k·u` around `origin + axis·u`; the rays of an image rectangle lie inside the
+/// beam built for it ([`Beam::of_rect`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Beam {
+    /// Apex (perspective) or the centre ray's origin (orthographic).
+    pub origin: DVec3,
+    /// Unit axis.
+    pub axis: DVec3,
+    /// Radius at the origin (0 for a cone).
+    pub r0: f64,
+    /// Radius growth per unit axial depth (`tan` of the half-angle; 0 for a cylinder).
+    pub k: f64,
+}
+
+/// What [`beam_clear`] proved about a beam.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum BeamClear {
+    /// No point of the beam inside the model's bounds is inside the solid: every ray in it
+    /// misses.
+    Empty,
+    /// Every point of the beam at axial depth `≤` this is outside the solid (`φ > 0`); rays
+    /// in the beam may start marching there.
+    Until(f64),
+}
+
+impl Beam {
+    /// The beam holding the camera rays through every point of the image rectangle
+    /// `[lo, hi]` (pixels). A circular cone is convex, so holding the four corner rays it holds
+    /// every ray between them.
+    pub fn of_rect(cam: &crate::camera::Camera, lo: glam::DVec2, hi: glam::DVec2) -> Beam {
+        let (o, axis) = cam.ray(0.5 * (lo + hi));
+        let corners = [lo, hi, glam::DVec2::new(lo.x, hi.y), glam::DVec2::new(hi.x, lo.y)];
+        if cam.is_perspective() {
+            let k = corners
+                .iter()
+                .map(|&c| {
+                    let cos = cam.ray(c).1.dot(axis).clamp(-1.0, 1.0);
+                    if cos <= 1e-6 {
+                        f64::INFINITY
+                    } else {
+                        (1.0 - cos * cos).max(0.0).sqrt() / cos
+                    }
+                })
+                .fold(0.0, f64::max);
+            // A relative margin against rounding in the corner directions.
+            Beam { origin: o, axis, r0: 0.0, k: k * (1.0 + 1e-6) + 1e-12 }
+        } else {
+            let r = corners.iter().map(|&c| (cam.ray(c).0 - o).length()).fold(0.0, f64::max);
+            Beam { origin: o, axis, r0: r * (1.0 + 1e-6) + 1e-12, k: 0.0 }
+        }
+    }
+
+    /// The ray parameter on the unit-direction ray `(o, d)` of this beam at axial depth `u`.
+    /// Rays of a cone start at its apex; those of a cylinder on the plane through its origin
+    /// perpendicular to the axis, so in both cases axial depth is `t·(d·axis)`.
+    pub fn ray_t(&self, d: DVec3, u: f64) -> f64 {
+        let c = d.dot(self.axis);
+        if c > 1e-9 {
+            u / c
+        } else {
+            0.0
+        }
+    }
+
+    fn radius(&self, u: f64) -> f64 {
+        self.r0 + self.k * u
+    }
+}
+
+/// Cap on steps of one [`beam_clear`] march.
+const MAX_BEAM_STEPS: usize = 1_000;
+
+/// Cone marching ([`Beam`]) with the field's Lipschitz bound: walks the beam's axis from axial
+/// depth `from` and proves, for as long as it can, that the whole beam is outside the solid.
+///
+/// At an axis point `c` with `φ(c) > 0` and a bound `L` of `|∇φ|` over a box holding the beam's
+/// stretch, every point within `φ(c)/L` of `c` is outside; the stretch of axial length `Δ` ahead
+/// lies within `Δ + r(u + Δ)` of `c`, so the walk advances by `Δ < (φ/L − r(u))/(1 + k)`. It
+/// stops (returning [`BeamClear::Until`]) where that room falls below `min_room`, where `φ ≤ 0`
+/// on the axis, where the field gives no finite bound, or after [`MAX_BEAM_STEPS`]. Exact as far
+/// as the Lipschitz bound is: a ray of the beam that [`first_hit`] would find inside the solid is
+/// never declared empty, whatever its sampling.
+pub fn beam_clear(s: &Surface, beam: &Beam, from: f64, min_room: f64) -> BeamClear {
+    let bb = s.bounds();
+    if !bb.is_finite() || !beam.k.is_finite() {
+        return BeamClear::Until(from);
+    }
+    let bb = bb.expand(1e-9 * bb.diagonal().max(1e-300));
+    let depths = bb.corners().map(|c| (c - beam.origin).dot(beam.axis));
+    let (dmin, dmax) = depths.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    let u0 = from.max(dmin).max(0.0);
+    if u0 >= dmax {
+        return BeamClear::Empty;
+    }
+    let at = |u: f64| beam.origin + beam.axis * u;
+    let ball_box = |u: f64| Aabb::around(at(u), DVec3::splat(beam.radius(u)));
+    let nseg = SEGMENTS;
+    let seg = (dmax - u0) / nseg as f64;
+    let mut u = u0;
+    let mut steps = 0;
+    for k in 0..nseg {
+        let end = if k + 1 == nseg { dmax } else { u0 + seg * (k + 1) as f64 };
+        // The stretch's box: the bounding box of the balls at its two ends holds the truncated
+        // cone (the convex hull of its end discs), and with it every segment from an axis point
+        // to a beam point of the stretch.
+        let l = s.lipschitz(&ball_box(u).union(&ball_box(end)));
+        if l == 0.0 {
+            // Constant over the stretch: its sign is that of the axis point.
+            if s.phi(at(u)) > 0.0 {
+                u = end;
+                continue;
+            }
+            return BeamClear::Until(u);
+        }
+        if !l.is_finite() {
+            return BeamClear::Until(u);
+        }
+        while u < end {
+            steps += 1;
+            let f = s.phi(at(u));
+            let room = if f > 0.0 { f / l - beam.radius(u) } else { -1.0 };
+            if !(room > min_room) || steps > MAX_BEAM_STEPS {
+                return BeamClear::Until(u);
+            }
+            u = (u + 0.999 * room / (1.0 + beam.k)).min(end);
+        }
+    }
+    BeamClear::Empty
 }

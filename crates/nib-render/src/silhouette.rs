@@ -8,8 +8,10 @@
 //! - Seeds: particles with `|n·V| < κ_threshold` (Eq. 12), and — because the paper concedes
 //!   that silhouettes are missed where no particle lands — a fallback that scans camera rays on a
 //!   coarse image grid and seeds wherever neighbouring rays go from hit to miss or jump in depth
-//!   (an occluding contour lies between them). Every visible contour whose image is longer than
-//!   the fallback grid spacing is found; counts per seeding are reported.
+//!   (an occluding contour lies between them), unless a visible stretch of an already traced
+//!   chain passes within half a pixel of the pair ([`fallback_scan`] states the guarantee).
+//!   Rays are culled by cone marching with the field's Lipschitz bound (a beam quadtree over the
+//!   grid), which never turns a hit into a miss. Counts per seeding are reported.
 //! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
 //!   [`Tracer`]'s notes), then a corrector. The
 //!   paper's two correctors (Eqs. 14–16) are damped steps along `∇φ` and along `U × ∇φ`; we take
@@ -25,11 +27,11 @@
 
 use crate::camera::Camera;
 use crate::feature_lines::Straddle;
-use crate::raycast::{first_hit, MarchConfig};
+use crate::particles::CellMap;
+use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// Silhouette settings.
 #[derive(Clone, Copy, Debug)]
@@ -117,6 +119,10 @@ pub struct SilhouetteStats {
     pub fallback_seeds: usize,
     /// Chains traced from fallback seeds (silhouettes the particles missed).
     pub fallback_chains: usize,
+    /// Fallback ray pairs skipped because a traced chain already explains them.
+    pub fallback_covered: usize,
+    /// Fallback rays answered "miss" by the beam test without marching.
+    pub fallback_culled: usize,
     /// Chain-end links made.
     pub links: usize,
     /// Retries with smaller steps.
@@ -137,7 +143,7 @@ pub struct Tracer<'a> {
     tol: f64,
     max_step: f64,
     nominal: f64,
-    grid: HashMap<(i64, i64, i64), Vec<(u32, u32)>>,
+    grid: CellMap<(i64, i64, i64), Vec<(u32, u32)>>,
     chains: Vec<Chain>,
 }
 
@@ -162,7 +168,7 @@ impl<'a> Tracer<'a> {
             tol: 1e-11 * diag,
             max_step,
             nominal,
-            grid: HashMap::new(),
+            grid: CellMap::default(),
             chains: vec![],
         }
     }
@@ -274,6 +280,7 @@ impl<'a> Tracer<'a> {
         let mut prev_t: Option<DVec3> = None;
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let mut travelled = 0.0;
+        let (mut check, mut next_check) = ((x0, 0usize), 1usize);
         for _ in 0..self.cfg.max_points {
             let l = self.s.local(x);
             let n = match l.normal() {
@@ -322,6 +329,17 @@ impl<'a> Tracer<'a> {
                 return (pts, End::Junction);
             }
             let step = (y - x).length();
+            // A walk that comes back onto an earlier point of its own is cycling (seen on the
+            // stalagmite: predictor and corrector revisited the same few points until the point
+            // cap). Brent's checkpoints at powers of two catch a cycle of any period p within
+            // about 2p steps at O(1) cost per step; a real loop ends at its start first.
+            if pts.len() > check.1 + 2 && (y - check.0).length() < 0.25 * step {
+                return (pts, End::Stuck);
+            }
+            if pts.len() == next_check {
+                check = (y, pts.len());
+                next_check *= 2;
+            }
             travelled += step;
             // Loop: back near the start, after leaving it, heading towards it.
             let to_start = own_start - y;
@@ -479,52 +497,390 @@ fn end_point(c: &Chain, e: usize) -> DVec3 {
 }
 
 /// Seeds from the image-space fallback: points on the surface next to hit/miss and depth
-/// transitions between neighbouring rays of a grid with spacing `px`.
+/// transitions between neighbouring rays of a grid with spacing `px` (every transition pair;
+/// see [`fallback_scan`] for the scan that skips pairs already explained by traced chains).
 pub fn fallback_seeds(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -> Vec<DVec3> {
-    if !(px > 0.0) {
-        return vec![];
+    fallback_scan(s, cam, march, px, &[]).seeds
+}
+
+/// What a [`fallback_scan`] found.
+#[derive(Clone, Debug, Default)]
+pub struct FallbackScan {
+    /// Seeds on the surface next to transitions no traced chain explains, in grid order.
+    pub seeds: Vec<DVec3>,
+    /// Neighbouring ray pairs (at least one a hit) skipped because a traced chain passes
+    /// within [`COVER_PX`] of the segment between them.
+    pub covered: usize,
+    /// Grid rays answered "miss" by the beam test without marching.
+    pub culled_rays: usize,
+}
+
+/// A traced chain whose image passes within this many pixels of the segment between two
+/// neighbouring fallback rays explains a transition there. Half the `nib eval` tolerance: at
+/// 1 px the stalagmite lost 1 % of its reference contour (99.5 % → 98.4 % recall), at 0.5 px none.
+pub const COVER_PX: f64 = 0.5;
+
+/// Rays per side of a leaf tile of the beam quadtree.
+const LEAF: usize = 2;
+/// Rays per side of a top tile (LEAF·2^levels).
+const TOP: usize = 16;
+
+/// Per leaf tile: every ray in it misses, or rays may start at this axial depth of its beam.
+#[derive(Clone, Copy, Debug)]
+enum Leaf {
+    Empty,
+    From(Beam, f64),
+}
+
+/// The fallback ray grid with its beam quadtree ([`crate::raycast::beam_clear`]): top tiles of
+/// `TOP²` rays are split into four while their beam is not proven empty, down to leaves of
+/// `LEAF²` rays; each leaf keeps the depth up to which its beam is clear. A ray through a leaf's
+/// cell rectangle (grid rays and the bisection rays between them alike) either misses outright
+/// or starts marching at that depth. The cells tile the image, so every point between two
+/// neighbouring rays lies in one of their leaves.
+struct ScanGrid {
+    px: f64,
+    /// Bracket width at which a hit is accepted.
+    tol: f64,
+    nx: usize,
+    ny: usize,
+    lx: usize,
+    leaves: Vec<Leaf>,
+}
+
+impl ScanGrid {
+    fn new(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -> ScanGrid {
+        let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
+        let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
+        let (lx, ly) = (nx.div_ceil(LEAF), ny.div_ceil(LEAF));
+        let (tx, ty) = (nx.div_ceil(TOP), ny.div_ceil(TOP));
+        // Top tiles in parallel, each a pure function of its rectangle; leaves written by index.
+        let found: Vec<Vec<(usize, Leaf)>> = (0..tx * ty)
+            .into_par_iter()
+            .map(|k| {
+                let mut out = vec![];
+                descend(s, cam, march.step, px, (nx, ny), ((k % tx) * TOP, (k / tx) * TOP), TOP, 0.0, lx, &mut out);
+                out
+            })
+            .collect();
+        let mut leaves = vec![Leaf::Empty; lx * ly];
+        for (i, l) in found.into_iter().flatten() {
+            leaves[i] = l;
+        }
+        ScanGrid { px, tol: march.step / 1024.0, nx, ny, lx, leaves }
     }
-    let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
-    let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
-    let pos = |i: usize, j: usize| DVec2::new((i as f64 + 0.5) * px, (j as f64 + 0.5) * px);
-    // Seeds are corrected onto the contour afterwards, so hits need only a fraction of the
-    // march step (12 bisections: step/4096), not the reference's precision.
-    let march = MarchConfig { bisect: march.bisect.min(12), ..*march };
-    let cast = |p: DVec2| -> Option<(f64, DVec3)> {
+
+    fn pos(&self, i: usize, j: usize) -> DVec2 {
+        DVec2::new((i as f64 + 0.5) * self.px, (j as f64 + 0.5) * self.px)
+    }
+
+    /// The first hit of the camera ray through image point `p`, as (ray parameter, point).
+    fn cast(&self, s: &Surface, cam: &Camera, march: &MarchConfig, p: DVec2) -> Option<(f64, DVec3)> {
         let (o, d) = cam.ray(p);
-        first_hit(s, &march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
-    };
-    let hits: Vec<Option<(f64, DVec3)>> = (0..nx * ny).into_par_iter().map(|k| cast(pos(k % nx, k / nx))).collect();
-    let mut pairs = vec![];
-    for j in 0..ny {
-        for i in 0..nx {
-            if i + 1 < nx {
-                pairs.push((i + j * nx, i + 1 + j * nx));
+        let cell = LEAF as f64 * self.px;
+        let (li, lj) = ((p.x / cell).floor(), (p.y / cell).floor());
+        let mut t0 = 0.0;
+        if li >= 0.0 && lj >= 0.0 && (li as usize) < self.lx && (lj as usize) < self.leaves.len() / self.lx {
+            match self.leaves[li as usize + lj as usize * self.lx] {
+                Leaf::Empty => return None,
+                Leaf::From(beam, u) => t0 = beam.ray_t(d, u),
             }
-            if j + 1 < ny {
-                pairs.push((i + j * nx, i + (j + 1) * nx));
+        }
+        first_hit_tol(s, march, o, d, t0, f64::INFINITY, self.tol).map(|t| (t, o + d * t))
+    }
+}
+
+/// One quadtree node: the tile of `size²` rays at ray `(i0, j0)`, whose beam is clear up to
+/// axial depth `from` of its parent's beam (0 at the top).
+#[allow(clippy::too_many_arguments)]
+fn descend(
+    s: &Surface,
+    cam: &Camera,
+    min_room: f64,
+    px: f64,
+    (nx, ny): (usize, usize),
+    (i0, j0): (usize, usize),
+    size: usize,
+    from: f64,
+    lx: usize,
+    out: &mut Vec<(usize, Leaf)>,
+) {
+    let (i1, j1) = ((i0 + size).min(nx), (j0 + size).min(ny));
+    if i0 >= i1 || j0 >= j1 {
+        return;
+    }
+    let beam = Beam::of_rect(cam, DVec2::new(i0 as f64, j0 as f64) * px, DVec2::new(i1 as f64, j1 as f64) * px);
+    // A point of this beam at its own axial depth w is at most w/cos α from the apex, so at
+    // parent depth ≤ w·√(1+k²): the parent's clear depth `from` is `from/√(1+k²)` here.
+    let from = from / (1.0 + beam.k * beam.k).sqrt();
+    let clear = beam_clear(s, &beam, from, min_room);
+    let leaves = |f: &mut dyn FnMut(usize)| {
+        for lj in (j0 / LEAF)..j1.div_ceil(LEAF) {
+            for li in (i0 / LEAF)..i1.div_ceil(LEAF) {
+                f(li + lj * lx);
+            }
+        }
+    };
+    match clear {
+        BeamClear::Empty => leaves(&mut |i| out.push((i, Leaf::Empty))),
+        BeamClear::Until(u) if size <= LEAF => leaves(&mut |i| out.push((i, Leaf::From(beam, u)))),
+        BeamClear::Until(u) => {
+            let h = size / 2;
+            for (di, dj) in [(0, 0), (h, 0), (0, h), (h, h)] {
+                descend(s, cam, min_room, px, (nx, ny), (i0 + di, j0 + dj), h, u, lx, out);
             }
         }
     }
-    let seeds: Vec<Option<DVec3>> = pairs
+}
+
+/// Which neighbouring-ray pairs of the fallback grid have the image of a visible stretch of a
+/// traced chain within [`COVER_PX`] of the segment between them: `h[i + j·nx]` for rays
+/// `(i, j)–(i+1, j)`, `v[i + j·nx]` for `(i, j)–(i, j+1)`.
+///
+/// Only visible stretches count: a hidden contour crosses visible ones in the image (where it
+/// passes behind them) without explaining the transition there.
+struct Coverage {
+    nx: usize,
+    h: Vec<bool>,
+    v: Vec<bool>,
+}
+
+impl Coverage {
+    fn new(
+        s: &Surface,
+        cam: &Camera,
+        march: &MarchConfig,
+        nx: usize,
+        ny: usize,
+        px: f64,
+        chains: &[Chain],
+    ) -> Coverage {
+        let mut c = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
+        let vcfg = crate::visibility::VisibilityConfig::default();
+        // Every other point is tested (chain points are `step_px` apart, so tested ones are
+        // about a grid spacing apart); one between two tested points takes both their answers.
+        let tested: Vec<DVec3> = chains
+            .iter()
+            .flat_map(|c| {
+                let n = c.points.len();
+                (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
+            })
+            .collect();
+        let tv: Vec<bool> =
+            tested.par_iter().map(|&x| crate::visibility::point_visible(s, cam, march, &vcfg, x)).collect();
+        let mut first = 0;
+        for ch in chains {
+            let n = ch.points.len();
+            let m = n.div_ceil(2) + usize::from(n > 1 && n % 2 == 0);
+            let t = &tv[first..first + m];
+            first += m;
+            let vis: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { t[i / 2] } else { t[i / 2] && t[i / 2 + 1] }).collect();
+            let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
+            let n = q.len();
+            let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
+            for k in 0..segs {
+                let (a, b) = (q[k], q[(k + 1) % n]);
+                if !(a.is_finite() && b.is_finite() && vis[k] && vis[(k + 1) % n]) {
+                    continue;
+                }
+                mark(&mut c.h, nx, nx, ny, px, a, b);
+                // Vertical pairs are horizontal ones of the transposed grid.
+                let tr = |p: DVec2| DVec2::new(p.y, p.x);
+                mark_t(&mut c.v, nx, ny, nx, px, tr(a), tr(b));
+            }
+            if n == 1 && vis[0] {
+                mark(&mut c.h, nx, nx, ny, px, q[0], q[0]);
+                mark_t(&mut c.v, nx, ny, nx, px, DVec2::new(q[0].y, q[0].x), DVec2::new(q[0].y, q[0].x));
+            }
+        }
+        c
+    }
+
+    /// Whether the pair of rays `a`, `b` (`b = a + 1` or `a + nx`) is covered.
+    fn covered(&self, a: usize, b: usize) -> bool {
+        if b == a + 1 {
+            self.h[a]
+        } else {
+            debug_assert_eq!(b, a + self.nx);
+            self.v[a]
+        }
+    }
+}
+
+/// Mark the pairs along grid rows (rays `(i, j)–(i+1, j)`, index `i + j·stride`) that come
+/// within [`COVER_PX`] of the image segment `a–b`; `cols × rows` rays.
+fn mark(out: &mut [bool], stride: usize, cols: usize, rows: usize, px: f64, a: DVec2, b: DVec2) {
+    mark_gen(out, |i, j| i + j * stride, cols, rows, px, a, b)
+}
+
+/// [`mark`] on the transposed grid (`a`, `b` given transposed): marks `(j, i)` pairs of the
+/// original, index `j + i·stride`.
+fn mark_t(out: &mut [bool], stride: usize, cols: usize, rows: usize, px: f64, a: DVec2, b: DVec2) {
+    mark_gen(out, |i, j| j + i * stride, cols, rows, px, a, b)
+}
+
+fn mark_gen(
+    out: &mut [bool],
+    idx: impl Fn(usize, usize) -> usize,
+    cols: usize,
+    rows: usize,
+    px: f64,
+    a: DVec2,
+    b: DVec2,
+) {
+    let tol = COVER_PX;
+    let (ylo, yhi) = (a.y.min(b.y) - tol, a.y.max(b.y) + tol);
+    // Rows j whose line y_j = (j + ½)·px lies in [ylo, yhi].
+    let j_lo = ((ylo / px - 0.5).ceil()).max(0.0);
+    let j_hi = ((yhi / px - 0.5).floor()).min(rows as f64 - 1.0);
+    if !(j_lo <= j_hi) {
+        return;
+    }
+    for j in j_lo as usize..=j_hi as usize {
+        let y = (j as f64 + 0.5) * px;
+        // Part of the segment within tol of the row line, as an x-range.
+        let dy = b.y - a.y;
+        let (t0, t1) = if dy.abs() < 1e-12 {
+            (0.0, 1.0)
+        } else {
+            let (u, w) = ((y - tol - a.y) / dy, (y + tol - a.y) / dy);
+            (u.min(w).max(0.0), u.max(w).min(1.0))
+        };
+        if t0 > t1 {
+            continue;
+        }
+        let (xa, xb) = (a.x + t0 * (b.x - a.x), a.x + t1 * (b.x - a.x));
+        let (xlo, xhi) = (xa.min(xb) - tol, xa.max(xb) + tol);
+        // Pair i spans x ∈ [(i + ½)px, (i + 1½)px].
+        let i_lo = ((xlo / px - 1.5).ceil()).max(0.0);
+        let i_hi = ((xhi / px - 0.5).floor()).min(cols as f64 - 2.0);
+        if !(i_lo <= i_hi) {
+            continue;
+        }
+        for i in i_lo as usize..=i_hi as usize {
+            out[idx(i, j)] = true;
+        }
+    }
+}
+
+/// The fallback scan ([F05] §5 concedes particles miss silhouettes): camera rays on a grid of
+/// spacing `px`; wherever neighbouring rays go from hit to miss or jump in depth
+/// ([`depth_jump`]) an occluding contour lies between them, and a seed is placed there by
+/// bisection — unless a visible stretch of a chain in `traced` already passes within
+/// [`COVER_PX`] of the segment between the two rays (it then explains the transition; this
+/// skips the bisections and depth tests along every silhouette the particles found). Chain
+/// visibility is tested at every other point with [`crate::visibility::point_visible`].
+///
+/// Guarantee: every neighbouring pair of grid rays that differ (hit/miss or a depth jump) either
+/// has a visible traced stretch within [`COVER_PX`] of the segment between them or yields a
+/// seed. What is not guaranteed: a transition next to a *different* visible traced contour
+/// within [`COVER_PX`] is taken as explained; contours whose image fits between grid rays are
+/// not seen at all (as before).
+///
+/// Rays are culled by a beam quadtree ([`ScanGrid`]): a tile whose cone is proven empty by the
+/// Lipschitz bound misses without marching, the others start marching at the depth up to which
+/// their beam is clear. That changes no hit into a miss; hit points differ from a march from the
+/// eye only within the bisection tolerance.
+pub fn fallback_scan(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, traced: &[Chain]) -> FallbackScan {
+    if !(px > 0.0) {
+        return FallbackScan::default();
+    }
+    // Seeds are corrected onto the contour afterwards, so hits need only a fraction of the
+    // march step (step/1024, some 30 times finer than what the quick depth test of
+    // [`depth_jump_quick`] resolves), not the reference's precision; at most 40 refinements.
+    let march = MarchConfig { bisect: 40, ..*march };
+    let grid = ScanGrid::new(s, cam, &march, px);
+    let (nx, ny) = (grid.nx, grid.ny);
+    let cast = |p: DVec2| grid.cast(s, cam, &march, p);
+    // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
+    let hits: Vec<Option<Hit>> = (0..nx * ny)
+        .into_par_iter()
+        .map(|k| {
+            cast(grid.pos(k % nx, k / nx)).map(|(t, x)| {
+                let l = s.local(x);
+                let g = l.grad.length();
+                let ndv = l.normal().map_or(0.0, |n| n.dot(cam.view_dir(x)));
+                Hit { t, x, g, ndv }
+            })
+        })
+        .collect();
+    let culled = grid.leaves.iter().filter(|l| matches!(l, Leaf::Empty)).count();
+    let cover = Coverage::new(s, cam, &march, nx, ny, px, traced);
+    let mut pairs = vec![];
+    for j in 0..ny {
+        for i in 0..nx {
+            let a = i + j * nx;
+            if i + 1 < nx && (hits[a].is_some() || hits[a + 1].is_some()) {
+                pairs.push((a, a + 1));
+            }
+            if j + 1 < ny && (hits[a].is_some() || hits[a + nx].is_some()) {
+                pairs.push((a, a + nx));
+            }
+        }
+    }
+    let seeds: Vec<Option<Option<DVec3>>> = pairs
         .par_iter()
         .map(|&(a, b)| {
-            let (pa, pb) = (pos(a % nx, a / nx), pos(b % nx, b / nx));
-            match (hits[a], hits[b]) {
-                (Some(ha), None) => Some(bisect_transition(pa, pb, ha, None, &cast)),
-                (None, Some(hb)) => Some(bisect_transition(pb, pa, hb, None, &cast)),
-                (Some(ha), Some(hb)) if depth_jump(s, cam, ha.1, hb.1) => {
-                    if ha.0 < hb.0 {
-                        Some(bisect_transition(pa, pb, ha, Some(hb), &cast))
+            if cover.covered(a, b) {
+                return None;
+            }
+            let (pa, pb) = (grid.pos(a % nx, a / nx), grid.pos(b % nx, b / nx));
+            let th = |h: &Hit| (h.t, h.x);
+            Some(match (&hits[a], &hits[b]) {
+                (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
+                (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
+                (Some(ha), Some(hb)) if depth_jump_quick(s, cam, ha, hb) => {
+                    if ha.t < hb.t {
+                        Some(bisect_transition(pa, pb, th(ha), Some(th(hb)), &cast))
                     } else {
-                        Some(bisect_transition(pb, pa, hb, Some(ha), &cast))
+                        Some(bisect_transition(pb, pa, th(hb), Some(th(ha)), &cast))
                     }
                 }
                 _ => None,
-            }
+            })
         })
         .collect();
-    seeds.into_iter().flatten().collect()
+    let covered = seeds.iter().filter(|s| s.is_none()).count();
+    // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
+    let culled_rays = if culled == 0 {
+        0
+    } else {
+        (0..nx * ny)
+            .filter(|&k| {
+                let (li, lj) = ((k % nx) / LEAF, (k / nx) / LEAF);
+                matches!(grid.leaves[li + lj * grid.lx], Leaf::Empty)
+            })
+            .count()
+    };
+    FallbackScan { seeds: seeds.into_iter().flatten().flatten().collect(), covered, culled_rays }
+}
+
+/// A fallback ray's hit: ray parameter, point, `|∇φ|` and `n·V` there.
+#[derive(Clone, Copy, Debug)]
+struct Hit {
+    t: f64,
+    x: DVec3,
+    g: f64,
+    ndv: f64,
+}
+
+/// [`depth_jump`] with a quick no for the bulk of neighbouring hits on one smooth front-facing
+/// sheet, which costs three values instead of three to five jets: when both hits face the eye
+/// (`|n·V| ≥ 0.3`, so the fold test does not apply) and the chord's three points have
+/// `|φ| ≤ 0.01·|b − a|·min(|∇φ(a)|, |∇φ(b)|)`, the gap test `|φ|/|∇φ| > 0.1·|b − a|` cannot pass
+/// unless `|∇φ|` drops tenfold between the two hits, a few pixels apart. Otherwise the full test.
+fn depth_jump_quick(s: &Surface, cam: &Camera, a: &Hit, b: &Hit) -> bool {
+    let l = (b.x - a.x).length();
+    if l == 0.0 {
+        return false;
+    }
+    if a.ndv.abs() >= 0.3 && b.ndv.abs() >= 0.3 {
+        let lim = 0.01 * l * a.g.min(b.g);
+        if [0.25, 0.5, 0.75].iter().all(|&u| s.phi(a.x.lerp(b.x, u)).abs() <= lim) {
+            return false;
+        }
+    }
+    depth_jump(s, cam, a.x, b.x)
 }
 
 /// True when an occluding contour lies between two neighbouring rays' hit points `a`, `b`
@@ -626,8 +982,11 @@ pub fn trace_silhouettes(
     let seeds: Vec<(DVec3, f64)> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x))).collect();
     stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
     // Fallback seeds: only those not already covered start new chains.
-    let fb = fallback_seeds(s, cam, march, cfg.fallback_px);
+    let scan = fallback_scan(s, cam, march, cfg.fallback_px, &tr.chains);
+    let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
+    stats.fallback_covered = scan.covered;
+    stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<(DVec3, f64)> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
     for _ in 0..cfg.retries {
