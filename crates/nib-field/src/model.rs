@@ -692,13 +692,25 @@ impl Node {
             }
             // Every SDF primitive here is an exact or bounded distance: 1-Lipschitz.
             Node::Sdf(_) => 1.0,
-            Node::Op { op, kids, boxes, .. } => {
+            Node::Op { op, kids, boxes, bvh } => {
                 let blob = family == Family::Blob;
-                let ls = kids
-                    .iter()
-                    .zip(boxes)
-                    .filter(|(_, kb)| !blob || kb.overlaps(b))
-                    .map(|(k, _)| k.lipschitz(family, b));
+                // Only the children whose support meets the box count (BlobTree fields vanish
+                // outside their supports): found by the BVH when there is one (a blend of 13K
+                // primitives costs a handful, not a scan), summed in child order either way.
+                let near: Option<Vec<usize>> = match bvh {
+                    Some(bvh) if blob && b.is_finite() => {
+                        let mut v = vec![];
+                        bvh.query_box(b, |i| v.push(i));
+                        v.sort_unstable();
+                        Some(v)
+                    }
+                    _ => None,
+                };
+                let all = || kids.iter().zip(boxes).filter(|(_, kb)| !blob || kb.overlaps(b)).map(|(k, _)| k);
+                let ls: Box<dyn Iterator<Item = f64>> = match &near {
+                    Some(v) => Box::new(v.iter().map(|&i| kids[i].lipschitz(family, b))),
+                    None => Box::new(all().map(|k| k.lipschitz(family, b))),
+                };
                 match op {
                     Op::Blend
                     | Op::Ricci(_)

@@ -262,3 +262,35 @@ proptest! {
         }
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// A blend large enough for a BVH bounds its gradient by the sum over exactly the children
+    /// whose support meets the box (found by the BVH, not a scan): the same number as summing
+    /// over every overlapping child by hand, and 0 far from all of them.
+    #[test]
+    fn blend_lipschitz_through_the_bvh_is_the_sum_over_overlapping_children(
+        x in -2.0f64..2.0, y in -2.0f64..2.0, z in -2.0f64..2.0, h in 0.01f64..1.0, seed in 0u64..100,
+    ) {
+        // A 64-bit LCG: deterministic centres and radii from the seed.
+        let mut st = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        let mut rnd = move || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (st >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let kids: Vec<Node> = (0..200)
+            .map(|_| {
+                let c = DVec3::new(rnd() * 4.0 - 2.0, rnd() * 4.0 - 2.0, rnd() * 4.0 - 2.0);
+                blob(Skeleton::Point(c), 0.2 + 0.3 * rnd())
+            })
+            .collect();
+        let by_hand = |b: &nib_field::Aabb| -> f64 {
+            kids.iter().filter(|k| k.bounds().overlaps(b)).map(|k| k.lipschitz(Family::Blob, b)).sum()
+        };
+        let node = Node::op(Op::Blend, kids.clone(), Family::Blob);
+        let b = nib_field::Aabb::around(DVec3::new(x, y, z), DVec3::splat(h));
+        prop_assert_eq!(node.lipschitz(Family::Blob, &b), by_hand(&b));
+        let far = nib_field::Aabb::around(DVec3::splat(10.0), DVec3::splat(h));
+        prop_assert_eq!(node.lipschitz(Family::Blob, &far), 0.0);
+    }
+}
