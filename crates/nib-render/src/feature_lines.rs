@@ -88,6 +88,8 @@ pub struct FeatureStats {
     pub lost: usize,
     /// Walks that hit the point cap.
     pub capped: usize,
+    /// Chains carried over from an earlier frame (not traced again).
+    pub known: usize,
 }
 
 /// The surface point on the line `p + t·dir`, `|t| ≤ range`, nearest to `p`: a sign change of
@@ -358,6 +360,21 @@ pub fn trace_features(
     prev: Option<&[DVec3]>,
     radius: f64,
 ) -> (Vec<Chain>, FeatureStats) {
+    trace_features_with(s, cam, cfg, particles, prev, radius, &[])
+}
+
+/// [`trace_features`] given feature lines already traced (on an earlier frame: a crease of the
+/// model does not depend on the view). They are kept, first, and mark the fine grid, so a start
+/// pair on one of them is rejected before any tracing; only lines not yet known are traced.
+pub fn trace_features_with(
+    s: &Surface,
+    cam: &Camera,
+    cfg: &FeatureConfig,
+    particles: &[DVec3],
+    prev: Option<&[DVec3]>,
+    radius: f64,
+    known: &[Chain],
+) -> (Vec<Chain>, FeatureStats) {
     let mut stats = FeatureStats::default();
     if !cfg.enabled || particles.is_empty() {
         return (vec![], stats);
@@ -369,6 +386,9 @@ pub fn trace_features(
     let diag = s.bounds().diagonal();
     let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
     let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: CellMap::default() };
+    for c in known {
+        tr.insert_all(&c.points);
+    }
     // Before/after pairs (the paper's seeds).
     let step_pairs: Vec<(DVec3, DVec3)> = match prev {
         Some(prev) if prev.len() == particles.len() => (0..particles.len())
@@ -398,7 +418,8 @@ pub fn trace_features(
         })
         .collect();
     stats.neighbour_pairs = neighbour_pairs.len();
-    let mut chains = vec![];
+    let mut chains = known.to_vec();
+    stats.known = known.len();
     for (p, q) in step_pairs {
         if let Some(c) = tr.trace_pair(p, q, Seeding::Particle, &mut stats) {
             stats.step_chains += 1;

@@ -184,12 +184,15 @@ pub struct StageTimes {
 pub struct Renderer {
     scene: Scene,
     particles: Option<Particles>,
+    /// Feature lines of earlier frames and the nominal step they were traced at: a crease does
+    /// not move with the camera, so later frames at a similar scale reuse them.
+    features: Option<(Vec<silhouette::Chain>, f64)>,
 }
 
 impl Renderer {
     /// A renderer for a scene.
     pub fn new(scene: Scene) -> Renderer {
-        Renderer { scene, particles: None }
+        Renderer { scene, particles: None, features: None }
     }
 
     /// The scene.
@@ -228,7 +231,16 @@ impl Renderer {
 
         let t = Instant::now();
         let prev = (!parts.prev.is_empty()).then_some(&parts.prev[..]);
-        let (features, fst) = feature_lines::trace_features(&s, cam, &cfg.features, &parts.pos, prev, parts.radius);
+        // Reuse the lines of earlier frames while the tracing step (pixels → world) stays within
+        // 25 %: each later frame only traces creases no earlier frame found.
+        let scale = cam.world_per_px(s.bounds().center());
+        let (known, at) = match self.features.take() {
+            Some((c, at)) if (scale / at - 1.0).abs() <= 0.25 => (c, at),
+            _ => (vec![], scale),
+        };
+        let (features, fst) =
+            feature_lines::trace_features_with(&s, cam, &cfg.features, &parts.pos, prev, parts.radius, &known);
+        self.features = Some((features.clone(), at));
         st.seconds.features = t.elapsed().as_secs_f64();
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.

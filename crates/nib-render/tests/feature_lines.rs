@@ -103,3 +103,49 @@ fn cylinder_minus_box_has_all_its_edge_loops() {
         assert!(chains.iter().any(|c| c.points.iter().filter(|p| on_edge(p)).count() > 5), "notch edge at z = {z}");
     }
 }
+
+/// A crease does not move with the camera: on an orbit, frames after the first keep the lines
+/// already traced (the fine grid rejects start pairs on them) and trace only new ones — the
+/// junction circle stays the known circle, traced once, not once a frame.
+#[test]
+fn orbit_frames_reuse_the_feature_lines_already_traced() {
+    use nib_render::{RenderConfig, Renderer, Scene};
+    let n = Node::op(
+        Op::Union,
+        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
+        Family::Sdf,
+    );
+    let m = Model::new(n, Family::Sdf, None);
+    let sc = Scene {
+        model: std::sync::Arc::new(m),
+        camera: cam(),
+        lights: vec![],
+        config: RenderConfig::default(),
+        seed: 3,
+        nodes: 3,
+    };
+    let mut r = Renderer::new(sc);
+    let (_, first) = r.frame(&cam());
+    assert_eq!(first.features.known, 0);
+    assert!(first.feature_chains >= 1);
+    for k in 1..4 {
+        let (d, st) = r.frame(&cam().orbit(0.1 * k as f64));
+        assert!(st.features.known >= first.feature_chains, "frame {k}: {:?}", st.features);
+        // Nothing traced twice: the circle is still one set of non-overlapping chains.
+        let chains: Vec<nib_render::silhouette::Chain> = d
+            .of_class(nib_render::StrokeClass::Feature)
+            .map(|s| nib_render::silhouette::Chain {
+                points: s.points3.clone(),
+                closed: s.closed,
+                ends: [nib_render::silhouette::End::Loop; 2],
+                seeding: nib_render::silhouette::Seeding::Particle,
+            })
+            .collect();
+        check_circle(&chains, &format!("frame {k}"));
+        assert_eq!(st.feature_chains, st.features.known + st.features.step_chains + st.features.neighbour_chains);
+    }
+    // Zooming in by more than the reuse band traces afresh at the finer step.
+    let close = Camera { eye: DVec3::new(0.25, 1.0, 2.0), ..cam() };
+    let (_, st) = r.frame(&close);
+    assert_eq!(st.features.known, 0);
+}
