@@ -92,6 +92,15 @@ pub struct FeatureStats {
     pub known: usize,
 }
 
+/// A point's smooth-piece identity for the straddling test ([`Straddle::key`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum PieceKey {
+    /// The CSG/blend region (tree traversal).
+    Region(u64),
+    /// The unit normal (black box).
+    Normal(DVec3),
+}
+
 /// The surface point on the line `p + t·dir`, `|t| ≤ range`, nearest to `p`: a sign change of
 /// `φ` found by sampling outwards from `t = 0`, then bisected. Unlike Newton's method this never
 /// ping-pongs between the two pieces of a sharp crease, whose gradients disagree.
@@ -141,6 +150,25 @@ impl<'a> Straddle<'a> {
             self.s.region(a) != self.s.region(b)
         } else {
             self.normal(a).dot(self.normal(b)) < self.cos_thr
+        }
+    }
+
+    /// What [`Straddle::straddles`] compares of a point (its region, or its normal), so that a
+    /// point tested against many neighbours is evaluated once.
+    pub fn key(&self, p: DVec3) -> PieceKey {
+        if self.tree {
+            PieceKey::Region(self.s.region(p))
+        } else {
+            PieceKey::Normal(self.normal(p))
+        }
+    }
+
+    /// [`Straddle::straddles`] from two points' keys (the same answer).
+    pub fn keys_straddle(&self, a: PieceKey, b: PieceKey) -> bool {
+        match (a, b) {
+            (PieceKey::Region(a), PieceKey::Region(b)) => a != b,
+            (PieceKey::Normal(a), PieceKey::Normal(b)) => a.dot(b) < self.cos_thr,
+            _ => true,
         }
     }
 
@@ -390,10 +418,12 @@ pub fn trace_features_with(
         tr.insert_all(&c.points);
     }
     // Before/after pairs (the paper's seeds).
+    // Each particle's piece, once (a particle meets its ~10 neighbours below).
+    let keys: Vec<PieceKey> = particles.par_iter().map(|&x| st.key(x)).collect();
     let step_pairs: Vec<(DVec3, DVec3)> = match prev {
         Some(prev) if prev.len() == particles.len() => (0..particles.len())
             .into_par_iter()
-            .filter(|&i| (prev[i] - particles[i]).length() > 0.0 && st.straddles(prev[i], particles[i]))
+            .filter(|&i| (prev[i] - particles[i]).length() > 0.0 && st.keys_straddle(st.key(prev[i]), keys[i]))
             .map(|i| (prev[i], particles[i]))
             .collect(),
         _ => vec![],
@@ -409,7 +439,7 @@ pub fn trace_features_with(
             grid.for_neighbours(x, |j| {
                 if j > i {
                     let d = (particles[j] - x).length();
-                    if d < radius && best.is_none_or(|(_, bd)| d < bd) && st.straddles(x, particles[j]) {
+                    if d < radius && best.is_none_or(|(_, bd)| d < bd) && st.keys_straddle(keys[i], keys[j]) {
                         best = Some((j, d));
                     }
                 }
