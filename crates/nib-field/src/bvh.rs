@@ -38,7 +38,9 @@ impl Bvh {
         if n > 0 {
             build_rec(boxes, &mut order, 0, n, &mut nodes);
         }
-        Bvh { nodes, order, boxes: boxes.to_vec() }
+        // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
+        let boxes = order.iter().map(|&i| boxes[i as usize]).collect();
+        Bvh { nodes, order, boxes }
     }
 
     /// Calls `visit(i)` for every box that contains `p`, in a fixed order.
@@ -67,8 +69,9 @@ impl Bvh {
                 continue;
             }
             if node.count > 0 {
-                for &i in &self.order[node.start as usize..(node.start + node.count) as usize] {
-                    if hit(&self.boxes[i as usize]) {
+                let leaf = node.start as usize..(node.start + node.count) as usize;
+                for (&i, b) in self.order[leaf.clone()].iter().zip(&self.boxes[leaf]) {
+                    if hit(b) {
                         visit(i as usize);
                     }
                 }
