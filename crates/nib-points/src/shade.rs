@@ -519,11 +519,15 @@ thread_local! {
     static PROJECTED: std::cell::RefCell<Projected> = std::cell::RefCell::new(Projected::default());
 }
 
-/// Run `f` with this thread's projection scratch.
-fn with_projected<R>(f: impl FnOnce(&mut Projected) -> R) -> R {
-    PROJECTED.with(|p| match p.try_borrow_mut() {
-        Ok(mut pj) => f(&mut pj),
-        Err(_) => f(&mut Projected::default()),
+/// Run `f` with this thread's scratch in `key` (fresh scratch if the thread re-enters). Every
+/// user resets what it reads, so results do not depend on which thread ran what before.
+pub(crate) fn with_scratch<T: Default + 'static, R>(
+    key: &'static std::thread::LocalKey<std::cell::RefCell<T>>,
+    f: impl FnOnce(&mut T) -> R,
+) -> R {
+    key.with(|c| match c.try_borrow_mut() {
+        Ok(mut t) => f(&mut t),
+        Err(_) => f(&mut T::default()),
     })
 }
 
@@ -600,12 +604,13 @@ enum Curve {
 }
 
 impl Curve {
-    /// `x^e` on `[0, 1]` (`e = 0`: the table, since `0⁰ = 1` there).
-    fn power(e: f64) -> Curve {
+    /// The curve `f` on `[0, 1]`, known to be `x^e` there: exact for `e` = 1 or 2, else `f`'s
+    /// table.
+    fn power(e: f64, f: impl Fn(f64) -> f64) -> Curve {
         match e {
             1.0 => Curve::Identity,
             2.0 => Curve::Square,
-            _ => Curve::Table(Lut::new(|x| x.powf(e))),
+            _ => Curve::Table(Lut::new(f)),
         }
     }
     #[inline(always)]
@@ -763,10 +768,10 @@ fn shade_impl(
 ) {
     let view = View::new(cam);
     let lambda = cfg.hla_lambda.max(0.0);
-    // α_f = |ν|^{2λ}, τ = max(n·l, 0)^λ_l (the table needs the clamp of `light_tone` at 0).
-    let lut_front = if lambda > 0.0 { Curve::power(2.0 * lambda) } else { Curve::Zero };
+    let lut_front = if lambda > 0.0 { Curve::power(2.0 * lambda, |x| alpha_front(x, lambda)) } else { Curve::Zero };
     let lut_back = Lut::new(|x| alpha_back(x, lambda));
-    let lut_light = Curve::power(cfg.light_exponent.max(0.0));
+    let le = cfg.light_exponent.max(0.0);
+    let lut_light = Curve::power(le, |x| light_tone(x, le));
     let light = cfg.light.and_then(|l| l.try_normalize()).map(|l| l.as_vec3());
     let center_depth = cam.project(input.center).depth;
     let depth = cfg.depth.map(|d| {
@@ -814,7 +819,7 @@ fn shade_impl(
     let parts = &mut bufs.parts;
     parts.resize_with(starts.len(), Part::default);
     parts.par_iter_mut().zip(&starts).for_each(|(part, &a)| {
-        with_projected(|pj| {
+        with_scratch(&PROJECTED, |pj| {
             let b = (a + chunk).min(n);
             let Part { out, ranges, backs, stats: st } = part;
             out.clear();

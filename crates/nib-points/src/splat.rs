@@ -229,15 +229,6 @@ thread_local! {
     static BAND_BUFS: std::cell::RefCell<BandBufs> = std::cell::RefCell::new(BandBufs::default());
 }
 
-/// Run `f` with this thread's band buffers.
-fn with_band_bufs<R>(f: impl FnOnce(&mut BandBufs) -> R) -> R {
-    BAND_BUFS.with(|b| match b.try_borrow_mut() {
-        Ok(mut bufs) => f(&mut bufs),
-        // Re-entered on this thread (a nested rayon job): use fresh buffers.
-        Err(_) => f(&mut BandBufs::default()),
-    })
-}
-
 /// The coverage stencils of one view's radii (built once per view).
 struct Stencils {
     front: Stencil,
@@ -276,7 +267,7 @@ pub fn splat_into(img: &PointImage, out: &mut GrayImage) {
     }
     let st = Stencils::new(&img.radii);
     out.data.par_chunks_mut(BAND_ROWS * w).enumerate().for_each(|(b, rows)| {
-        with_band_bufs(|bufs| {
+        crate::shade::with_scratch(&BAND_BUFS, |bufs| {
             let nrows = rows.len() / w;
             bufs.reset(nrows * w, false);
             compose(img, &st, b, nrows, w, bufs, false);
@@ -296,7 +287,7 @@ pub fn coverage(img: &PointImage) -> Vec<f32> {
     }
     let st = Stencils::new(&img.radii);
     ink.par_chunks_mut(BAND_ROWS * w).enumerate().for_each(|(b, rows)| {
-        with_band_bufs(|bufs| {
+        crate::shade::with_scratch(&BAND_BUFS, |bufs| {
             let nrows = rows.len() / w;
             bufs.reset(nrows * w, false);
             compose(img, &st, b, nrows, w, bufs, false);
