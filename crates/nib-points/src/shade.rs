@@ -26,7 +26,7 @@
 //! `exp(−4 (d/r)²)`, 0 outside. A point takes the sphere of largest `G` (first on ties); its
 //! kind is drawn with probability `G·[sphere style allows it] + (1 − G)·[global style allows it]`.
 //!
-//! Output: a compact [`PointImage`] (one 24-byte [`ShadedPoint`] per point that leaves a trace,
+//! Output: a compact [`PointImage`] (one 28-byte [`ShadedPoint`] per point that leaves a trace,
 //! already binned by bands of [`BAND_ROWS`] image rows for the splatter), which
 //! [`crate::splat`] rasterises and [`PointImage::to_drawing`] turns into a
 //! [`nib_render::drawing::Drawing`]. Occlusion of front ink by nearer front surface is resolved
@@ -206,7 +206,7 @@ impl Default for ShadeConfig {
     }
 }
 
-/// One point's trace in one view: 24 bytes, since a view moves hundreds of thousands of them.
+/// One point's trace in one view: 28 bytes, since a view moves hundreds of thousands of them.
 ///
 /// Radii depend only on the class and are kept once in [`PointImage::radii`]; opacities are
 /// quantised to 1/255, the mark vector to 1/64 pixel.
@@ -304,8 +304,11 @@ pub struct ShadeStats {
     pub offscreen: usize,
 }
 
+/// Largest dot, mark or mask radius, pixels (larger settings are capped).
+pub const MAX_RADIUS_PX: f32 = 512.0;
+
 /// Rows per band of the splatter; [`PointImage`] is binned by band as it is made.
-pub const BAND_ROWS: usize = 32;
+pub const BAND_ROWS: usize = 64;
 
 /// The shaded points of one view, binned by bands of [`BAND_ROWS`] image rows.
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -314,12 +317,11 @@ pub struct PointImage {
     pub width: u32,
     /// Image height, pixels.
     pub height: u32,
-    /// Per fixed chunk of render points, the points that leave a trace (ink, mask or depth),
-    /// sorted by band (stable: point order within a band); a point reaching two bands appears
-    /// in both, the second time with `duplicate` set.
-    pub chunks: Vec<Vec<ShadedPoint>>,
-    /// Per chunk, `bands + 1` offsets: band `b` is `chunks[c][off[b]..off[b + 1]]`.
-    pub offsets: Vec<Vec<u32>>,
+    /// Per fixed chunk of render points, per band, the points that leave a trace there (ink,
+    /// mask or depth), in point order (front and silhouette points, then back points); a point
+    /// reaching two bands appears in both, the second time with `duplicate` set. Every listed
+    /// point's image position lies within [`PointImage::MAX_REACH`] pixels of the image.
+    pub chunks: Vec<Vec<Vec<ShadedPoint>>>,
     /// Radii by class.
     pub radii: Radii,
     /// Depth tolerance of the front-ink z-test and of the masks, world.
@@ -329,25 +331,30 @@ pub struct PointImage {
 }
 
 impl PointImage {
+    /// How far outside the image a listed point's centre may lie, pixels: its shapes reach at
+    /// most this far (marks are at most 500 px long, radii at most a few hundred).
+    pub const MAX_REACH: f32 = 2048.0;
     /// Number of bands.
     pub fn bands(&self) -> usize {
         (self.height as usize).div_ceil(BAND_ROWS)
     }
     /// Every shaded point once (no band duplicates), chunk by chunk.
     pub fn points(&self) -> impl Iterator<Item = &ShadedPoint> + '_ {
-        self.chunks.iter().flatten().filter(|p| !p.duplicate)
+        self.chunks.iter().flatten().flatten().filter(|p| !p.duplicate)
     }
     /// The points of band `b` (duplicates included), chunk by chunk.
     pub fn band(&self, b: usize) -> impl Iterator<Item = &[ShadedPoint]> + '_ {
-        self.chunks.iter().zip(&self.offsets).map(move |(c, o)| &c[o[b] as usize..o[b + 1] as usize])
+        self.chunks.iter().map(move |c| c.get(b).map_or(&[][..], Vec::as_slice))
     }
     /// A view made of given points (in one chunk), e.g. for tests and other producers.
     pub fn from_points(width: u32, height: u32, radii: Radii, z_tol: f32, pts: &[ShadedPoint]) -> PointImage {
         let mut img = PointImage { width, height, radii, z_tol, ..Default::default() };
         let reach = Reach::new(&img, max_mark(pts));
-        let (c, o) = bin_chunk(pts, &ranges_of(pts, &reach), reach.nb);
-        img.chunks.push(c);
-        img.offsets.push(o);
+        let mut bands = vec![Vec::new(); reach.nb];
+        for p in pts {
+            push_banded(&mut bands, &reach, *p);
+        }
+        img.chunks.push(bands);
         img
     }
 }
@@ -364,6 +371,8 @@ struct Reach {
     /// Reach of a point's ink alone (dot or mark, plus the rim).
     ink: f32,
     h: f32,
+    /// Largest `|x|` of a listed centre (see [`PointImage::MAX_REACH`]).
+    w_lim: f32,
     nb: usize,
 }
 
@@ -372,81 +381,35 @@ impl Reach {
         let r = &img.radii;
         let front = r.front_ink.max(r.silhouette_ink + mark).max(r.front_mask).max(r.z + 0.5) + 1.0;
         let ink = r.front_ink.max(r.silhouette_ink + mark) + 1.0;
-        Reach { front, back: r.back_mask + 1.0, ink, h: img.height as f32, nb: img.bands().max(1) }
+        let w_lim = img.width as f32 + PointImage::MAX_REACH;
+        Reach { front, back: r.back_mask + 1.0, ink, h: img.height as f32, w_lim, nb: img.bands().max(1) }
     }
     /// First and last band a point reaches, or `None` when it is above or below the image.
     #[inline]
     fn bands(&self, p: &ShadedPoint) -> Option<(u16, u16)> {
         let e = if p.class == PointClass::Back { self.back } else { self.front };
         let (lo, hi) = (p.px[1] - e, p.px[1] + e);
-        if !(hi >= 0.0 && lo < self.h) {
+        if !(hi >= 0.0 && lo < self.h && p.px[0] >= -PointImage::MAX_REACH && p.px[0] <= self.w_lim) {
             return None;
         }
-        let b0 = (lo.max(0.0) as usize / BAND_ROWS).min(self.nb - 1);
-        let b1 = (hi.min(self.h - 1.0).max(0.0) as usize / BAND_ROWS).min(self.nb - 1);
+        // Through `i32` (one instruction; the values are small and non-negative here).
+        let b0 = (lo.max(0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
+        let b1 = (hi.min(self.h - 1.0).max(0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
         Some((b0 as u16, b1 as u16))
     }
 }
 
-/// Stable counting sort of one chunk's points by band, duplicating band straddlers; `ranges`
-/// are the points' bands from [`Reach::bands`] (`u16::MAX` first: off the image).
-fn bin_chunk(pts: &[ShadedPoint], ranges: &[(u16, u16)], nb: usize) -> (Vec<ShadedPoint>, Vec<u32>) {
-    let (mut out, mut off) = (vec![], vec![]);
-    bin_chunk_into(pts, ranges, nb, &mut out, &mut off);
-    (out, off)
-}
-
-/// [`bin_chunk`] into reused vectors.
-fn bin_chunk_into(
-    pts: &[ShadedPoint],
-    ranges: &[(u16, u16)],
-    nb: usize,
-    out: &mut Vec<ShadedPoint>,
-    off: &mut Vec<u32>,
-) {
-    off.clear();
-    off.resize(nb + 1, 0);
-    for &(b0, b1) in ranges {
-        if b0 != u16::MAX {
-            for b in b0..=b1 {
-                off[b as usize + 1] += 1;
-            }
-        }
+/// Append `p` to the lists of the bands it reaches (the copies after the first marked
+/// `duplicate`); points above, below or far beside the image are dropped (false).
+#[inline]
+fn push_banded(bands: &mut [Vec<ShadedPoint>], reach: &Reach, p: ShadedPoint) -> bool {
+    let Some((b0, b1)) = reach.bands(&p) else { return false };
+    bands[b0 as usize].push(p);
+    for list in &mut bands[b0 as usize + 1..=b1 as usize] {
+        list.push(ShadedPoint { duplicate: true, ..p });
     }
-    for b in 0..nb {
-        off[b + 1] += off[b];
-    }
-    out.clear();
-    out.resize(off[nb] as usize, DUMMY);
-    let mut fill: Vec<u32> = off[..nb].to_vec();
-    for (p, &(b0, b1)) in pts.iter().zip(ranges) {
-        if b0 == u16::MAX {
-            continue;
-        }
-        for b in b0..=b1 {
-            let mut q = *p;
-            q.duplicate = p.duplicate || b != b0;
-            out[fill[b as usize] as usize] = q;
-            fill[b as usize] += 1;
-        }
-    }
+    true
 }
-
-fn ranges_of(pts: &[ShadedPoint], reach: &Reach) -> Vec<(u16, u16)> {
-    pts.iter().map(|p| reach.bands(p).unwrap_or((u16::MAX, 0))).collect()
-}
-
-const DUMMY: ShadedPoint = ShadedPoint {
-    px: [0.0; 2],
-    depth: 0.0,
-    index: 0,
-    mark: [0; 2],
-    ink: 0,
-    mask: 0,
-    class: PointClass::Back,
-    kind: PointKind::Stipple,
-    duplicate: false,
-};
 
 /// Render points in the `f32` structure-of-arrays layout the per-view pass reads (so that the
 /// projection and `n·v` vectorise).
@@ -572,8 +535,7 @@ impl View {
             nu[j] = self.nu([dx, dy, dz], [nx[j], ny[j], nz[j]]);
         }
     }
-    /// `ν = n·v` at offset `d` = point − eye with normal `n` (the same operations everywhere,
-    /// so that a recomputed `ν` has the same bits).
+    /// `ν = n·v` at offset `d` = point − eye with normal `n`.
     #[inline(always)]
     fn nu(&self, d: [f32; 3], n: [f32; 3]) -> f32 {
         if self.persp {
@@ -582,12 +544,6 @@ impl View {
         } else {
             n[0] * self.f.x + n[1] * self.f.y + n[2] * self.f.z
         }
-    }
-    /// [`View::nu`] of point `i` of `inp`.
-    #[inline]
-    fn nu_of(&self, inp: &ShadeInput, i: usize) -> f32 {
-        let e = self.eye;
-        self.nu([inp.x[i] - e.x, inp.y[i] - e.y, inp.z[i] - e.z], [inp.nx[i], inp.ny[i], inp.nz[i]])
     }
 }
 
@@ -795,11 +751,15 @@ fn shade_impl(
     let q = |a: f32| (a.clamp(0.0, 1.0) * 255.0 + 0.5) as u8;
     let spacing_px = (input.spacing / wpp) as f32;
     let mr = cfg.mask_radius_px.map_or((0.75 * spacing_px).max(1.0), |r| r as f32);
+    // Radii are capped so that every shape stays within `PointImage::MAX_REACH` of its centre.
+    let cap = |r: f32| r.clamp(0.0, MAX_RADIUS_PX);
     let radii = Radii {
-        front_ink: cfg.point_radius_px as f32,
-        silhouette_ink: if cfg.silhouette_enhance { cfg.enhance_radius_px } else { cfg.silhouette_radius_px } as f32,
-        front_mask: mr,
-        back_mask: mr * cfg.halo_scale as f32 * zoom,
+        front_ink: cap(cfg.point_radius_px as f32),
+        silhouette_ink: cap(
+            if cfg.silhouette_enhance { cfg.enhance_radius_px } else { cfg.silhouette_radius_px } as f32
+        ),
+        front_mask: cap(mr),
+        back_mask: cap(mr * cfg.halo_scale as f32 * zoom),
         z: (0.75 * spacing_px).clamp(0.75, 16.0),
     };
     let half_mark = if cfg.silhouette_enhance { (0.5 * cfg.enhance_length_px as f32).clamp(0.0, 500.0) } else { 0.0 };
@@ -818,117 +778,127 @@ fn shade_impl(
     // Pass 1: classify, tone and attenuate every point, in fixed chunks.
     let parts = &mut bufs.parts;
     parts.resize_with(starts.len(), Part::default);
-    parts.par_iter_mut().zip(&starts).for_each(|(part, &a)| {
-        with_scratch(&PROJECTED, |pj| {
-            let b = (a + chunk).min(n);
-            let Part { out, ranges, backs, stats: st } = part;
-            out.clear();
-            ranges.clear();
-            backs.clear();
-            *st = ShadeStats::default();
-            view.project_chunk(input, a, b, light.unwrap_or(Vec3::ZERO), pj);
-            for i in a..b {
-                let j = i - a;
-                let (px, d, nu) = ([pj.sx[j], pj.sy[j]], pj.depth[j], pj.nu[j]);
-                if !(d > 0.0) || px[0] < -margin || px[1] < -margin || px[0] > w + margin || px[1] > h + margin {
-                    st.offscreen += 1;
-                    continue;
-                }
-                let xi = input.xi[i];
-                let kind = input.kind[i];
-                let p_depth = match (&lut_depth, depth) {
-                    (Some(l), Some((near, far))) => l.at(((d as f64 - near) / (far - near)) as f32),
-                    _ => 1.0,
-                };
-                let mut sp = ShadedPoint {
-                    px,
-                    depth: d,
-                    index: i as u32,
-                    mark: [0, 0],
-                    ink: 0,
-                    mask: 0,
-                    class: PointClass::Front,
-                    kind,
-                    duplicate: false,
-                };
-                if nu < -delta {
-                    st.front += 1;
-                    sp.mask = q(lut_front.at(-nu));
-                    let mut p = p_depth * zoom;
-                    if light.is_some() {
-                        p *= 1.0 - lut_light.at(pj.nl[j]);
+    img.chunks.resize_with(starts.len(), Vec::new);
+    // Each worker also records, per tile, the deepest ink it listed (a maximum is exact in any
+    // order, so rayon's grouping cannot change the result).
+    let tiles = InkTiles::new(img.width, img.height);
+    let no_ink = || vec![f32::NEG_INFINITY; tiles.len()];
+    // At least 8 chunks per fold: fewer tile grids to clear and merge.
+    let own = parts.par_iter_mut().zip(img.chunks.par_iter_mut()).zip(&starts).with_min_len(8).fold(
+        no_ink,
+        |mut deep, ((part, bands), &a)| {
+            with_scratch(&PROJECTED, |pj| {
+                let b = (a + chunk).min(n);
+                let Part { backs, stats: st } = part;
+                bands.resize_with(reach.nb, Vec::new);
+                bands.iter_mut().for_each(Vec::clear);
+                backs.clear();
+                *st = ShadeStats::default();
+                view.project_chunk(input, a, b, light.unwrap_or(Vec3::ZERO), pj);
+                for i in a..b {
+                    let j = i - a;
+                    let (px, d, nu) = ([pj.sx[j], pj.sy[j]], pj.depth[j], pj.nu[j]);
+                    if !(d > 0.0) || px[0] < -margin || px[1] < -margin || px[0] > w + margin || px[1] > h + margin {
+                        st.offscreen += 1;
+                        continue;
                     }
-                    if !spheres.is_empty() || !cfg.style.allows(kind) {
-                        let x = Vec3::new(input.x[i], input.y[i], input.z[i]);
-                        p *= style_probability(cfg.style, &spheres, x, kind);
-                    }
-                    if xi < p {
-                        sp.ink = ink_q;
-                        st.inked += 1;
-                    }
-                } else if nu > delta {
-                    st.back += 1;
-                    // α_b = 0 up to ν = 0.05. The mask is computed in pass 2, for the few
-                    // back points that survive.
-                    if nu > 0.05 && lambda > 0.0 {
-                        backs.push(BackCandidate { index: i as u32, px, depth: d });
-                    }
-                    continue;
-                } else {
-                    st.silhouette += 1;
-                    sp.class = PointClass::Silhouette;
-                    if xi < p_depth {
-                        sp.ink = ink_q;
-                        st.inked += 1;
-                        if half_mark > 0.0 {
+                    let xi = input.xi[i];
+                    let kind = input.kind[i];
+                    let p_depth = match (&lut_depth, depth) {
+                        (Some(l), Some((near, far))) => l.at(((d as f64 - near) / (far - near)) as f32),
+                        _ => 1.0,
+                    };
+                    let mut sp = ShadedPoint {
+                        px,
+                        depth: d,
+                        index: i as u32,
+                        mark: [0, 0],
+                        ink: 0,
+                        mask: 0,
+                        class: PointClass::Front,
+                        kind,
+                        duplicate: false,
+                    };
+                    if nu < -delta {
+                        st.front += 1;
+                        sp.mask = q(lut_front.at(-nu));
+                        let mut p = p_depth * zoom;
+                        if light.is_some() {
+                            p *= 1.0 - lut_light.at(pj.nl[j]);
+                        }
+                        if !spheres.is_empty() || !cfg.style.allows(kind) {
                             let x = Vec3::new(input.x[i], input.y[i], input.z[i]);
-                            let nrm = Vec3::new(input.nx[i], input.ny[i], input.nz[i]);
-                            let v = if view.persp { (x - view.eye).normalize_or_zero() } else { view.f };
-                            let t = nrm.cross(v);
-                            let dir = view.image_dir(x, t);
-                            sp.mark = [(dir[0] * half_mark * 64.0) as i16, (dir[1] * half_mark * 64.0) as i16];
+                            p *= style_probability(cfg.style, &spheres, x, kind);
+                        }
+                        if xi < p {
+                            sp.ink = ink_q;
+                            st.inked += 1;
+                        }
+                    } else if nu > delta {
+                        st.back += 1;
+                        // α_b = 0 up to ν = 0.05. The mask is computed in pass 2, for the few
+                        // back points that survive.
+                        if nu > 0.05 && lambda > 0.0 {
+                            backs.push(BackCandidate { index: i as u32, px, depth: d, nu });
+                        }
+                        continue;
+                    } else {
+                        st.silhouette += 1;
+                        sp.class = PointClass::Silhouette;
+                        if xi < p_depth {
+                            sp.ink = ink_q;
+                            st.inked += 1;
+                            if half_mark > 0.0 {
+                                let x = Vec3::new(input.x[i], input.y[i], input.z[i]);
+                                let nrm = Vec3::new(input.nx[i], input.ny[i], input.nz[i]);
+                                let v = if view.persp { (x - view.eye).normalize_or_zero() } else { view.f };
+                                let t = nrm.cross(v);
+                                let dir = view.image_dir(x, t);
+                                sp.mark = [(dir[0] * half_mark * 64.0) as i16, (dir[1] * half_mark * 64.0) as i16];
+                            }
                         }
                     }
+                    if push_banded(bands, &reach, sp) && sp.ink > 0 {
+                        // Ink centred off the image may still reach into it: clamp to the border tile.
+                        let k = tiles.clamped(px);
+                        deep[k] = deep[k].max(d);
+                    }
                 }
-                ranges.push(reach.bands(&sp).unwrap_or((u16::MAX, 0)));
-                out.push(sp);
-            }
-        })
+            });
+            deep
+        },
+    );
+    let own = own.reduce(no_ink, |mut a, b| {
+        a.iter_mut().zip(&b).for_each(|(x, &y)| *x = x.max(y));
+        a
     });
     // Pass 2: a back point only ever draws its mask, and a mask acts only on ink more than
     // `z_tol` behind it. Most back points (the far side of a closed surface) have no ink behind
     // them at all: drop those before binning, by a conservative tile bound on the ink's depth.
-    let deepest = InkDepthGrid::new(img, &reach, parts);
+    let deepest = InkDepthGrid::new(tiles, own, &reach);
     let z_tol = img.z_tol;
-    img.chunks.resize_with(parts.len(), Vec::new);
-    img.offsets.resize_with(parts.len(), Vec::new);
-    parts.par_iter_mut().zip(img.chunks.par_iter_mut().zip(img.offsets.par_iter_mut())).for_each(
-        |(part, (chunk, offsets))| {
-            let Part { out, ranges, backs, .. } = part;
-            for c in backs.iter() {
-                let mut sp = ShadedPoint {
-                    px: c.px,
-                    depth: c.depth,
-                    index: c.index,
-                    mark: [0, 0],
-                    ink: 0,
-                    mask: 0,
-                    class: PointClass::Back,
-                    kind: input.kind[c.index as usize],
-                    duplicate: false,
-                };
-                if cull && !deepest.any_deeper(&sp, c.depth + z_tol) {
-                    continue;
-                }
-                sp.mask = q(lut_back.at(view.nu_of(input, c.index as usize)));
-                if sp.mask > 0 {
-                    ranges.push(reach.bands(&sp).unwrap_or((u16::MAX, 0)));
-                    out.push(sp);
-                }
+    parts.par_iter_mut().zip(img.chunks.par_iter_mut()).for_each(|(part, bands)| {
+        for c in part.backs.iter() {
+            let mut sp = ShadedPoint {
+                px: c.px,
+                depth: c.depth,
+                index: c.index,
+                mark: [0, 0],
+                ink: 0,
+                mask: 0,
+                class: PointClass::Back,
+                kind: input.kind[c.index as usize],
+                duplicate: false,
+            };
+            if cull && !deepest.any_deeper(&sp, c.depth + z_tol) {
+                continue;
             }
-            bin_chunk_into(out, ranges, reach.nb, chunk, offsets);
-        },
-    );
+            sp.mask = q(lut_back.at(c.nu));
+            if sp.mask > 0 {
+                push_banded(bands, &reach, sp);
+            }
+        }
+    });
     for s in parts.iter().map(|p| p.stats) {
         img.stats.front += s.front;
         img.stats.back += s.back;
@@ -942,8 +912,6 @@ fn shade_impl(
 /// and the back points that may carry a mask.
 #[derive(Default)]
 struct Part {
-    out: Vec<ShadedPoint>,
-    ranges: Vec<(u16, u16)>,
     backs: Vec<BackCandidate>,
     stats: ShadeStats,
 }
@@ -953,6 +921,7 @@ struct BackCandidate {
     index: u32,
     px: [f32; 2],
     depth: f32,
+    nu: f32,
 }
 
 /// Tile size of [`InkDepthGrid`], pixels.
@@ -963,31 +932,37 @@ const INK_TILE: usize = 8;
 /// tiles cover the ink's reach plus the back mask's (−∞: no ink). One write per inked point and
 /// one read per back point.
 struct InkDepthGrid {
-    gw: usize,
-    gh: usize,
+    tiles: InkTiles,
     max_depth: Vec<f32>,
 }
 
+/// The tiling of [`InkDepthGrid`].
+#[derive(Clone, Copy)]
+struct InkTiles {
+    gw: usize,
+    gh: usize,
+}
+
+impl InkTiles {
+    fn new(width: u32, height: u32) -> InkTiles {
+        InkTiles { gw: (width as usize).div_ceil(INK_TILE).max(1), gh: (height as usize).div_ceil(INK_TILE).max(1) }
+    }
+    fn len(&self) -> usize {
+        self.gw * self.gh
+    }
+    /// The tile of image position `c`, clamped to the grid.
+    #[inline]
+    fn clamped(&self, c: [f32; 2]) -> usize {
+        // Truncation is the floor once clamped at 0 (and `floorf` is a libm call here).
+        let t = |v: f32, n: usize| ((v * (1.0 / INK_TILE as f32)).max(0.0) as i32 as usize).min(n - 1);
+        t(c[1], self.gh) * self.gw + t(c[0], self.gw)
+    }
+}
+
 impl InkDepthGrid {
-    fn new(img: &PointImage, reach: &Reach, parts: &[Part]) -> InkDepthGrid {
-        let (gw, gh) = ((img.width as usize).div_ceil(INK_TILE), (img.height as usize).div_ceil(INK_TILE));
-        let mut g = InkDepthGrid { gw, gh, max_depth: vec![] };
-        let empty = || vec![f32::NEG_INFINITY; gw * gh];
-        // A maximum is exact in any order, so rayon's grouping cannot change the result.
-        let own = parts
-            .par_iter()
-            .fold(empty, |mut acc, part| {
-                for p in part.out.iter().filter(|p| p.ink > 0 && p.class != PointClass::Back) {
-                    // Ink centred off the image may still reach into it: clamp to the border tile.
-                    let k = g.tile_clamped(p.px);
-                    acc[k] = acc[k].max(p.depth);
-                }
-                acc
-            })
-            .reduce(empty, |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, &y)| *x = x.max(y));
-                a
-            });
+    /// From the deepest ink centred in each tile, `own`.
+    fn new(tiles: InkTiles, own: Vec<f32>, reach: &Reach) -> InkDepthGrid {
+        let InkTiles { gw, gh } = tiles;
         // Dilate by the tiles a mask centre can be from an ink centre and still overlap it.
         let k = ((reach.ink + reach.back) / INK_TILE as f32).ceil() as usize + 1;
         let mut rows = vec![f32::NEG_INFINITY; gw * gh];
@@ -997,27 +972,20 @@ impl InkDepthGrid {
                 rows[y * gw + x] = own[y * gw + x0..=y * gw + x1].iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
             }
         }
-        g.max_depth = vec![f32::NEG_INFINITY; gw * gh];
+        let mut max_depth = vec![f32::NEG_INFINITY; gw * gh];
         for y in 0..gh {
             for y2 in y.saturating_sub(k)..=(y + k).min(gh - 1) {
                 for x in 0..gw {
-                    g.max_depth[y * gw + x] = g.max_depth[y * gw + x].max(rows[y2 * gw + x]);
+                    max_depth[y * gw + x] = max_depth[y * gw + x].max(rows[y2 * gw + x]);
                 }
             }
         }
-        g
-    }
-    /// The tile of image position `c`, clamped to the grid.
-    #[inline]
-    fn tile_clamped(&self, c: [f32; 2]) -> usize {
-        // Truncation is the floor once clamped at 0 (and `floorf` is a libm call here).
-        let t = |v: f32, n: usize| ((v * (1.0 / INK_TILE as f32)).max(0.0) as usize).min(n - 1);
-        t(c[1], self.gh) * self.gw + t(c[0], self.gw)
+        InkDepthGrid { tiles, max_depth }
     }
     /// Whether ink deeper than `depth` may lie under a back mask centred at `p`.
     #[inline]
     fn any_deeper(&self, p: &ShadedPoint, depth: f32) -> bool {
-        self.max_depth[self.tile_clamped(p.px)] > depth
+        self.max_depth[self.tiles.clamped(p.px)] > depth
     }
 }
 
@@ -1092,7 +1060,7 @@ mod tests {
             let (mut a, mut b) = (PointImage::default(), PointImage::default());
             shade_impl(&inp, &cam, &cfg, &mut ShadeBuffers::default(), &mut a, true);
             shade_impl(&inp, &cam, &cfg, &mut ShadeBuffers::default(), &mut b, false);
-            let (na, nb) = (a.chunks.iter().map(Vec::len).sum::<usize>(), b.chunks.iter().map(Vec::len).sum::<usize>());
+            let (na, nb) = (a.points().count(), b.points().count());
             prop_assert!(na <= nb);
             prop_assert_eq!(a.stats, b.stats);
             prop_assert_eq!(splat::splat(&a).data, splat::splat(&b).data);

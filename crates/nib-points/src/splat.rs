@@ -19,9 +19,10 @@
 //! Parallel over bands of rows: [`crate::shade::shade`] already bins the points by band (a point
 //! straddling two bands is drawn in both, clipped), each band composes its own rows; the result
 //! does not depend on the thread count. Each worker keeps its band buffers across bands and views
-//! (fresh ones cost more in page faults than the splatting). Masks are rejected per 16 × 8 pixel
-//! tile before any pixel is touched (see `compose`). Written by hand because no crate does
-//! ordered, layered coverage splatting.
+//! (fresh ones cost more in page faults than the splatting). A mask is rejected by one look-up
+//! when no ink within its stencil's square lies behind it (see `compose`; exact), and on x86-64
+//! with AVX2 the compositing runs in a copy compiled for it (same pixels: a test). Written by
+//! hand because no crate does ordered, layered coverage splatting.
 //!
 //! **Drawing.** Each inked point becomes one stroke: a dot ([`StrokeClass::Stipple`] for stipple
 //! points, [`StrokeClass::Interior`] for direction points, [`StrokeClass::Silhouette`] for
@@ -37,11 +38,6 @@ use glam::{DVec2, DVec3};
 use nib_render::camera::Camera;
 use nib_render::drawing::{Drawing, Stroke, StrokeClass};
 use rayon::prelude::*;
-
-/// Columns per tile of the mask rejection test.
-const TILE: usize = 16;
-/// Rows per tile of the mask rejection test.
-const TILE_ROWS: usize = 8;
 
 /// `⌊x⌋` without a libm call (no SSE4.1 `roundss` in the baseline target).
 #[inline(always)]
@@ -62,6 +58,43 @@ fn ceil_i(x: f32) -> i32 {
         i + 1
     } else {
         i
+    }
+}
+
+/// Rounding of the instruction set a compose runs with: the same integers either way (floor
+/// and ceiling are exact), but with SSE4.1 they are one instruction instead of four.
+trait Isa {
+    fn floor(x: f32) -> i32;
+    fn ceil(x: f32) -> i32;
+}
+
+/// The x86-64 baseline (and other targets).
+struct Baseline;
+
+impl Isa for Baseline {
+    #[inline(always)]
+    fn floor(x: f32) -> i32 {
+        floor_i(x)
+    }
+    #[inline(always)]
+    fn ceil(x: f32) -> i32 {
+        ceil_i(x)
+    }
+}
+
+/// Inside a function compiled for SSE4.1 or later, `f32::floor` is `roundss`.
+#[cfg(target_arch = "x86_64")]
+struct Sse41;
+
+#[cfg(target_arch = "x86_64")]
+impl Isa for Sse41 {
+    #[inline(always)]
+    fn floor(x: f32) -> i32 {
+        x.floor() as i32
+    }
+    #[inline(always)]
+    fn ceil(x: f32) -> i32 {
+        x.ceil() as i32
     }
 }
 
@@ -129,8 +162,8 @@ impl Stencil {
     /// to the band (values may be 0 at the corners). Whole rows, so that the callers' loops zip
     /// slices without bounds checks.
     #[inline(always)]
-    fn apply_rows(&self, band: &Band, c: [f32; 2], mut op: impl FnMut(usize, &[f32])) {
-        let (ix, iy) = (floor_i(c[0]), floor_i(c[1]));
+    fn apply_rows<I: Isa>(&self, band: &Band, c: [f32; 2], mut op: impl FnMut(usize, &[f32])) {
+        let (ix, iy) = (I::floor(c[0]), I::floor(c[1]));
         let j0 = (band.y0 - (iy - self.h)).max(0);
         let j1 = (band.y0 + band.rows - (iy - self.h)).min(self.side as i32);
         let i0 = (-(ix - self.h)).max(0);
@@ -168,6 +201,7 @@ impl Stencil {
 /// `out[y][x] = min` of `src` over the `(2h + 1)²` square centred at `(x + h, y + h)`; `src` is
 /// `sw × sh` with an apron of `h` on every side around the `w × rows` output.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn min_filter(src: &[f32], sw: usize, sh: usize, h: usize, out: &mut [f32], w: usize, rows: usize, tmp: &mut Vec<f32>) {
     // Horizontal pass into `tmp` (sh × w), then vertical into `out`.
     tmp.clear();
@@ -194,6 +228,51 @@ fn min_filter(src: &[f32], sw: usize, sh: usize, h: usize, out: &mut [f32], w: u
     }
 }
 
+/// `out` = the maximum of a `w × rows` image (`src(y, row)` fills row `y`) over the square of
+/// half-side `h` around each pixel of the `(w + 2h) × (rows + 2h)` image that extends it by `h`
+/// on every side (pixels off the source count as −∞): the bound of any stencil of half-side `h`
+/// centred there. Separable: rows into `tmp`, then columns.
+#[inline(always)]
+fn max_filter_apron(
+    w: usize,
+    rows: usize,
+    h: usize,
+    src: impl Fn(usize, &mut [f32]),
+    out: &mut Vec<f32>,
+    tmp: &mut Vec<f32>,
+    pad: &mut Vec<f32>,
+) {
+    let (ow, oh) = (w + 2 * h, rows + 2 * h);
+    // Horizontal: source rows padded by 2h of −∞ each side, window of 2h + 1; `tmp` keeps 2h
+    // rows of −∞ above and below for the vertical pass.
+    let pw = w + 4 * h;
+    tmp.clear();
+    tmp.resize((rows + 4 * h) * ow, f32::NEG_INFINITY);
+    pad.clear();
+    pad.resize(pw, f32::NEG_INFINITY);
+    for y in 0..rows {
+        src(y, &mut pad[2 * h..2 * h + w]);
+        let t = &mut tmp[(y + 2 * h) * ow..][..ow];
+        t.copy_from_slice(&pad[..ow]);
+        for dx in 1..=2 * h {
+            for (a, &b) in t.iter_mut().zip(&pad[dx..dx + ow]) {
+                *a = a.max(b);
+            }
+        }
+    }
+    out.clear();
+    out.resize(oh * ow, f32::NEG_INFINITY);
+    for y in 0..oh {
+        let o = &mut out[y * ow..][..ow];
+        o.copy_from_slice(&tmp[y * ow..][..ow]);
+        for dy in 1..=2 * h {
+            for (a, &b) in o.iter_mut().zip(&tmp[(y + dy) * ow..][..ow]) {
+                *a = a.max(b);
+            }
+        }
+    }
+}
+
 /// Per-band buffers of the splatter, reused from band to band by each worker (fresh pages
 /// per band cost more than the splatting at this size).
 #[derive(Default)]
@@ -204,8 +283,9 @@ struct BandBufs {
     trans: Vec<f32>,
     zc: Vec<f32>,
     tmp: Vec<f32>,
-    /// Per-column ink depth maxima (all ink, hidden ink) of the mask rejection test.
-    cols: (Vec<f32>, Vec<f32>),
+    /// The mask rejection bounds (deepest ink, deepest hidden ink, around each pixel) and
+    /// their filter's scratch.
+    cols: (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>),
 }
 
 impl BandBufs {
@@ -272,7 +352,8 @@ pub fn splat_into(img: &PointImage, out: &mut GrayImage) {
             bufs.reset(nrows * w, false);
             compose(img, &st, b, nrows, w, bufs, false);
             for (o, &v) in rows.iter_mut().zip(&bufs.ink) {
-                *o = (255.0 * (1.0 - v.clamp(0.0, 1.0)) + 0.5) as u8;
+                // In [0.5, 255.5] (or NaN → 0): through `i32`, which vectorises.
+                *o = (255.0 * (1.0 - v.clamp(0.0, 1.0)) + 0.5) as i32 as u8;
             }
         })
     });
@@ -301,6 +382,40 @@ pub fn coverage(img: &PointImage) -> Vec<f32> {
 /// masks over the ink behind them. With `to_trans`, masks multiply into `bufs.trans` instead of
 /// `bufs.ink` (to measure the attenuation at each point).
 fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bufs: &mut BandBufs, to_trans: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has the features `compose_avx2` is compiled for.
+        return unsafe { compose_avx2(img, st, b, nrows, w, bufs, to_trans) };
+    }
+    compose_with::<Baseline>(img, st, b, nrows, w, bufs, to_trans)
+}
+
+/// [`compose`] compiled for AVX2 (wider filters, one-instruction rounding): the same pixels,
+/// since nothing here contracts or reassociates floating-point operations.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn compose_avx2(
+    img: &PointImage,
+    st: &Stencils,
+    b: usize,
+    nrows: usize,
+    w: usize,
+    bufs: &mut BandBufs,
+    to_trans: bool,
+) {
+    compose_with::<Sse41>(img, st, b, nrows, w, bufs, to_trans)
+}
+
+#[inline(always)]
+fn compose_with<I: Isa>(
+    img: &PointImage,
+    st: &Stencils,
+    b: usize,
+    nrows: usize,
+    w: usize,
+    bufs: &mut BandBufs,
+    to_trans: bool,
+) {
     let band = Band { y0: (b * BAND_ROWS) as i32, rows: nrows as i32, w: w as i32 };
     let r = img.radii;
     let (st_front, st_sil, st_fm, st_bm) = (&st.front, &st.sil, &st.front_mask, &st.back_mask);
@@ -317,7 +432,7 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
     for list in img.band(b) {
         for p in list {
             if p.class != PointClass::Back {
-                let (x, y) = (floor_i(p.px[0]) + hz, floor_i(p.px[1]) - band.y0 + hz);
+                let (x, y) = (I::floor(p.px[0]) + hz, I::floor(p.px[1]) - band.y0 + hz);
                 if x >= 0 && y >= 0 && (x as usize) < zw && (y as usize) < zh {
                     let k = y as usize * zw + x as usize;
                     zc[k] = zc[k].min(p.depth);
@@ -334,7 +449,7 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
             }
             let (a, d) = (p.ink_opacity(), p.depth);
             if p.class == PointClass::Silhouette && p.mark != [0, 0] {
-                band.raster(p.px, p.mark_px(), r.silhouette_ink, |k, c| {
+                band.raster::<I>(p.px, p.mark_px(), r.silhouette_ink, |k, c| {
                     ink[k] += a * c * (1.0 - ink[k]);
                     ink_depth[k] = ink_depth[k].min(d);
                 });
@@ -342,48 +457,49 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
                 let front = p.class == PointClass::Front;
                 let st = if front { st_front } else { st_sil };
                 // Front ink only where the z-buffer shows its surface (silhouettes: always).
-                st.apply_rows(&band, p.px, |k0, vals| {
+                st.apply_rows::<I>(&band, p.px, |k0, vals| {
                     let n = vals.len();
                     let px = ink[k0..k0 + n].iter_mut().zip(&mut ink_depth[k0..k0 + n]).zip(&zb[k0..k0 + n]);
+                    // Branch-free (the zero corners of a stencil are unpredictable): `c = 0`
+                    // adds exactly 0 to the ink and must not mark the depth.
                     for (&c, ((i, id), &z)) in vals.iter().zip(px) {
-                        if c > 0.0 && (!front || d <= z + tol) {
-                            *i += a * c * (1.0 - *i);
-                            *id = id.min(d);
-                        }
+                        let on = (c > 0.0) & (!front | (d <= z + tol));
+                        let add = a * c * (1.0 - *i);
+                        *i += if on { add } else { 0.0 };
+                        *id = if on { id.min(d) } else { *id };
                     }
                 });
             }
         }
     }
     // 3. masks, over the ink they are in front of. Most masks have no ink behind them, and a
-    // per-tile bound rejects those without touching pixels: a back mask needs ink deeper than
-    // itself (none inside a closed surface's image); a front mask whose stencil's support lies
-    // inside the z-buffer footprint (half-side `hz` pixels around its own pixel, where its own
-    // depth was written) covers only pixels whose z-buffer is at most its own depth, so it can
-    // only act on *hidden* ink, ink more than `tol` behind the z-buffer.
+    // per-pixel bound rejects those without touching their stencil: the deepest ink within the
+    // stencil's square around each pixel (a separable max filter). A back mask needs ink deeper
+    // than itself (none inside a closed surface's image); a front mask whose stencil's support
+    // lies inside the z-buffer footprint (half-side `hz` pixels around its own pixel, where its
+    // own depth was written) covers only pixels whose z-buffer is at most its own depth, so it
+    // can only act on *hidden* ink, ink more than `tol` behind the z-buffer. Exact: a rejected
+    // mask would have changed no pixel.
     let front_hidden_only = st_fm.h <= hz;
-    let ntiles = w.div_ceil(TILE);
-    let trows = nrows.div_ceil(TILE_ROWS);
-    // Per tile of TILE columns × TILE_ROWS rows, the deepest ink and the deepest hidden ink:
-    // column maxima over the tile's rows first (elementwise: vectorises), then per tile.
-    let (col_any, col_hidden) = (&mut bufs_cols.0, &mut bufs_cols.1);
-    let (mut tile_any, mut tile_hidden) = (Vec::with_capacity(ntiles * trows), Vec::with_capacity(ntiles * trows));
-    for (rows_d, rows_z) in ink_depth.chunks(TILE_ROWS * w).zip(zb.chunks(TILE_ROWS * w)) {
-        col_any.clear();
-        col_any.resize(w, f32::NEG_INFINITY);
-        col_hidden.clear();
-        col_hidden.resize(w, f32::NEG_INFINITY);
-        for (row_d, row_z) in rows_d.chunks_exact(w).zip(rows_z.chunks_exact(w)) {
-            for (((&d, &z), ca), ch) in row_d.iter().zip(row_z).zip(col_any.iter_mut()).zip(col_hidden.iter_mut()) {
-                // `ink_depth` is +∞ where no ink was drawn.
-                let inked = d < f32::INFINITY;
-                *ca = ca.max(if inked { d } else { f32::NEG_INFINITY });
-                *ch = ch.max(if inked && d > z + tol { d } else { f32::NEG_INFINITY });
-            }
+    let (deep_any, deep_hidden, deep_tmp, pad) =
+        (&mut bufs_cols.0, &mut bufs_cols.1, &mut bufs_cols.2, &mut bufs_cols.3);
+    // `ink_depth` is +∞ where no ink was drawn: those pixels count as −∞ (nothing to act on).
+    let any_of = |y: usize, row: &mut [f32]| {
+        for (v, &d) in row.iter_mut().zip(&ink_depth[y * w..][..w]) {
+            *v = if d < f32::INFINITY { d } else { f32::NEG_INFINITY };
         }
-        let tile_max = |t: &[f32]| t.iter().fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-        tile_any.extend(col_any.chunks(TILE).map(tile_max));
-        tile_hidden.extend(col_hidden.chunks(TILE).map(tile_max));
+    };
+    let hidden_of = |y: usize, row: &mut [f32]| {
+        for ((v, &d), &z) in row.iter_mut().zip(&ink_depth[y * w..][..w]).zip(&zb[y * w..][..w]) {
+            *v = if d < f32::INFINITY && d > z + tol { d } else { f32::NEG_INFINITY };
+        }
+    };
+    let (hb, hf) = (st_bm.h.max(0) as usize, st_fm.h.max(0) as usize);
+    max_filter_apron(w, nrows, hb, any_of, deep_any, deep_tmp, pad);
+    if front_hidden_only {
+        max_filter_apron(w, nrows, hf, hidden_of, deep_hidden, deep_tmp, pad);
+    } else {
+        max_filter_apron(w, nrows, hf, any_of, deep_hidden, deep_tmp, pad);
     }
     let target: &mut [f32] = if to_trans { trans } else { ink };
     for list in img.band(b) {
@@ -392,27 +508,18 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
                 continue;
             }
             let (a, d) = (p.mask_opacity(), p.depth + tol);
-            let rm = r.mask(p.class);
-            let e = rm.max(0.5) + 0.5;
-            let t0 = (floor_i(p.px[0] - e).max(0) as usize / TILE).min(ntiles - 1);
-            let t1 = (floor_i(p.px[0] + e).max(0) as usize / TILE).min(ntiles - 1);
-            let (y0, y1) = (floor_i(p.px[1] - e) - band.y0, floor_i(p.px[1] + e) - band.y0);
-            if y1 < 0 || y0 >= nrows as i32 {
+            let back = p.class == PointClass::Back;
+            let (deep, hm, st) = if back { (&*deep_any, hb, st_bm) } else { (&*deep_hidden, hf, st_fm) };
+            // The stencil covers the square of half-side `hm` around the pixel of its centre.
+            let (x, y) = (I::floor(p.px[0]) + hm as i32, I::floor(p.px[1]) - band.y0 + hm as i32);
+            let (dw, dh) = (w + 2 * hm, nrows + 2 * hm);
+            if x < 0 || y < 0 || x as usize >= dw || y as usize >= dh || !(deep[y as usize * dw + x as usize] > d) {
                 continue;
             }
-            let r0 = y0.max(0) as usize / TILE_ROWS;
-            let r1 = (y1 as usize / TILE_ROWS).min(trows - 1);
-            let bound = if p.class == PointClass::Back || !front_hidden_only { &tile_any } else { &tile_hidden };
-            if !(r0..=r1).any(|tr| bound[tr * ntiles + t0..=tr * ntiles + t1].iter().any(|&m| m > d)) {
-                continue;
-            }
-            let st = if p.class == PointClass::Back { &st_bm } else { &st_fm };
-            st.apply_rows(&band, p.px, |k0, vals| {
+            st.apply_rows::<I>(&band, p.px, |k0, vals| {
                 let n = vals.len();
                 for (&c, (t, &id)) in vals.iter().zip(target[k0..k0 + n].iter_mut().zip(&ink_depth[k0..k0 + n])) {
-                    if d < id {
-                        *t *= 1.0 - a * c;
-                    }
+                    *t *= if d < id { 1.0 - a * c } else { 1.0 };
                 }
             });
         }
@@ -428,7 +535,7 @@ struct Band {
 impl Band {
     /// Call `op(pixel index in band, coverage)` for the capsule `c ± m` of radius `r`.
     #[inline(always)]
-    fn raster(&self, c: [f32; 2], m: [f32; 2], r: f32, mut op: impl FnMut(usize, f32)) {
+    fn raster<I: Isa>(&self, c: [f32; 2], m: [f32; 2], r: f32, mut op: impl FnMut(usize, f32)) {
         if !(r > 0.0) {
             return;
         }
@@ -440,7 +547,7 @@ impl Band {
         if seg == 0.0 {
             // A disc: walk the exact span of each row; sqrt only in the anti-aliased rim.
             let inner2 = (rr - 0.5) * (rr - 0.5);
-            self.spans(c, e, |row, x0, x1, dy2| {
+            self.spans::<I>(c, e, |row, x0, x1, dy2| {
                 for x in x0..=x1 {
                     let dx = x as f32 + 0.5 - c[0];
                     let d2 = dx * dx + dy2;
@@ -452,10 +559,10 @@ impl Band {
             });
             return;
         }
-        let x0 = floor_i(c[0] - mx - e).max(0);
-        let x1 = ceil_i(c[0] + mx + e).min(self.w - 1);
-        let y0 = floor_i(c[1] - my - e).max(self.y0);
-        let y1 = ceil_i(c[1] + my + e).min(self.y0 + self.rows - 1);
+        let x0 = I::floor(c[0] - mx - e).max(0);
+        let x1 = I::ceil(c[0] + mx + e).min(self.w - 1);
+        let y0 = I::floor(c[1] - my - e).max(self.y0);
+        let y1 = I::ceil(c[1] + my + e).min(self.y0 + self.rows - 1);
         for y in y0..=y1 {
             let py = y as f32 + 0.5 - c[1];
             let row = ((y - self.y0) * self.w) as usize;
@@ -475,9 +582,9 @@ impl Band {
     /// Row spans of the pixels whose centres lie within `e` of `c`, clipped to the band:
     /// `op(row offset, x0, x1, dy²)`.
     #[inline(always)]
-    fn spans(&self, c: [f32; 2], e: f32, mut op: impl FnMut(usize, i32, i32, f32)) {
-        let y0 = ceil_i(c[1] - e - 0.5).max(self.y0);
-        let y1 = floor_i(c[1] + e - 0.5).min(self.y0 + self.rows - 1);
+    fn spans<I: Isa>(&self, c: [f32; 2], e: f32, mut op: impl FnMut(usize, i32, i32, f32)) {
+        let y0 = I::ceil(c[1] - e - 0.5).max(self.y0);
+        let y1 = I::floor(c[1] + e - 0.5).min(self.y0 + self.rows - 1);
         for y in y0..=y1 {
             let dy = y as f32 + 0.5 - c[1];
             let s2 = e * e - dy * dy;
@@ -485,8 +592,8 @@ impl Band {
                 continue;
             }
             let s = s2.sqrt();
-            let x0 = ceil_i(c[0] - s - 0.5).max(0);
-            let x1 = floor_i(c[0] + s - 0.5).min(self.w - 1);
+            let x0 = I::ceil(c[0] - s - 0.5).max(0);
+            let x1 = I::floor(c[0] + s - 0.5).min(self.w - 1);
             if x0 <= x1 {
                 op(((y - self.y0) * self.w) as usize, x0, x1, dy * dy);
             }
@@ -495,15 +602,16 @@ impl Band {
 }
 
 /// Per-point drawing decision: effective ink opacity of every entry (0: not drawn), per chunk.
-fn effective_opacity(img: &PointImage) -> Vec<Vec<f32>> {
+fn effective_opacity(img: &PointImage) -> Vec<Vec<Vec<f32>>> {
     let (w, h) = (img.width as usize, img.height as usize);
-    let mut eff: Vec<Vec<f32>> = img.chunks.iter().map(|c| vec![0f32; c.len()]).collect();
+    let mut eff: Vec<Vec<Vec<f32>>> =
+        img.chunks.iter().map(|c| c.iter().map(|l| vec![0f32; l.len()]).collect()).collect();
     if w == 0 || h == 0 {
         return eff;
     }
     // Per band: z-buffer and mask transmittance, then a look-up at each point's own pixel.
     let st = Stencils::new(&img.radii);
-    let per_band: Vec<Vec<(u32, u32, f32)>> = (0..img.bands())
+    let per_band: Vec<Vec<(u64, f32)>> = (0..img.bands())
         .into_par_iter()
         .map_init(BandBufs::default, |bufs, b| {
             let y0 = b * BAND_ROWS;
@@ -511,9 +619,8 @@ fn effective_opacity(img: &PointImage) -> Vec<Vec<f32>> {
             bufs.reset(nrows * w, true);
             compose(img, &st, b, nrows, w, bufs, true);
             let mut v = Vec::new();
-            for (c, (chunk, off)) in img.chunks.iter().zip(&img.offsets).enumerate() {
-                let (a, z) = (off[b] as usize, off[b + 1] as usize);
-                for (j, p) in chunk[a..z].iter().enumerate() {
+            for (c, list) in img.band(b).enumerate() {
+                for (j, p) in list.iter().enumerate() {
                     let (x, y) = (floor_i(p.px[0]) as i64, floor_i(p.px[1]) as i64);
                     if p.ink == 0 || x < 0 || x >= w as i64 || y < y0 as i64 || y >= (y0 + nrows) as i64 {
                         continue;
@@ -524,18 +631,24 @@ fn effective_opacity(img: &PointImage) -> Vec<Vec<f32>> {
                         PointClass::Front if p.depth <= bufs.zb[k] + img.z_tol => p.ink_opacity() * bufs.trans[k],
                         _ => 0.0,
                     };
-                    v.push((c as u32, (a + j) as u32, o));
+                    eff_push(&mut v, c, j, o);
                 }
             }
             v
         })
         .collect();
-    for v in per_band {
-        for (c, j, o) in v {
-            eff[c as usize][j as usize] = o;
+    for (b, v) in per_band.into_iter().enumerate() {
+        for (cj, o) in v {
+            eff[(cj >> 32) as usize][b][(cj & 0xffff_ffff) as usize] = o;
         }
     }
     eff
+}
+
+/// Record opacity `o` of entry `j` of chunk `c` (one word per key).
+#[inline]
+fn eff_push(v: &mut Vec<(u64, f32)>, c: usize, j: usize, o: f32) {
+    v.push(((c as u64) << 32 | j as u64, o));
 }
 
 /// The capsule polygon of a mark from `a` to `b` with radius `r` (two half 12-gons).
@@ -560,8 +673,8 @@ impl PointImage {
     pub fn to_drawing(&self, cam: &Camera, points: Option<&ShadeInput>) -> Drawing {
         let eff = effective_opacity(self);
         let mut strokes = Vec::new();
-        for (chunk, e) in self.chunks.iter().zip(&eff) {
-            for (p, &o) in chunk.iter().zip(e) {
+        for (p, &o) in self.chunks.iter().flatten().flatten().zip(eff.iter().flatten().flatten()) {
+            {
                 // A point is looked up in the band of its own pixel, which may hold its duplicate.
                 if o < 0.05 {
                     continue;
@@ -611,5 +724,61 @@ impl PointImage {
             StrokeClass::Silhouette => 3,
         });
         Drawing { camera: Some(*cam), strokes }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::shade::{Radii, ShadedPoint};
+
+    /// Random points of every class, with marks, masks and depths, some off the image.
+    fn random_view(seed: u64) -> PointImage {
+        let mut rng = fastrand::Rng::with_seed(seed);
+        let (w, h) = (97u32, 150u32);
+        let pts: Vec<ShadedPoint> = (0..3000)
+            .map(|i| {
+                let class = [PointClass::Front, PointClass::Back, PointClass::Silhouette][rng.usize(0..3)];
+                let mark = if class == PointClass::Silhouette && rng.bool() {
+                    [rng.i16(-200..200), rng.i16(-200..200)]
+                } else {
+                    [0, 0]
+                };
+                ShadedPoint {
+                    px: [rng.f32() * (w as f32 + 20.0) - 10.0, rng.f32() * (h as f32 + 20.0) - 10.0],
+                    depth: 1.0 + rng.f32(),
+                    index: i,
+                    mark,
+                    ink: if class == PointClass::Back { 0 } else { rng.u8(..) },
+                    mask: rng.u8(..),
+                    class,
+                    kind: PointKind::Stipple,
+                    duplicate: false,
+                }
+            })
+            .collect();
+        let radii = Radii { front_ink: 0.6, silhouette_ink: 0.9, front_mask: 1.3, back_mask: 2.6, z: 1.2 };
+        PointImage::from_points(w, h, radii, 0.05, &pts)
+    }
+
+    #[test]
+    fn every_instruction_set_composes_the_same_bits() {
+        for seed in 0..4 {
+            let img = random_view(seed);
+            let (w, h) = (img.width as usize, img.height as usize);
+            let st = Stencils::new(&img.radii);
+            for b in 0..img.bands() {
+                let nrows = BAND_ROWS.min(h - b * BAND_ROWS);
+                let (mut fast, mut base) = (BandBufs::default(), BandBufs::default());
+                for (bufs, to_trans) in [(&mut fast, false), (&mut base, false)] {
+                    bufs.reset(nrows * w, to_trans);
+                }
+                compose(&img, &st, b, nrows, w, &mut fast, false);
+                compose_with::<Baseline>(&img, &st, b, nrows, w, &mut base, false);
+                let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+                assert_eq!(bits(&fast.ink), bits(&base.ink), "seed {seed}, band {b}");
+                assert!(fast.ink.iter().any(|&v| v > 0.0));
+            }
+        }
     }
 }
