@@ -4,8 +4,10 @@
 //! A *straddling* test `t(a, b)` says whether two surface points lie on different smooth
 //! pieces: by tree traversal (the CSG branch that wins differs, [`nib_field::Field::region`]) or
 //! as a black box (the angle between the normals exceeds a threshold). Start pairs come from
-//! particles that straddle before/after a relaxation step (the paper's seeds) and, for
-//! completeness, from neighbouring particles that straddle.
+//! particles that straddle before/after a relaxation step (the paper's seeds), for
+//! completeness from neighbouring particles that straddle, and — for visible creases too small
+//! for particles (a distant wheel's, a few pixels across) — from neighbouring rays of the
+//! silhouette fallback scan that hit different pieces ([`FeatureConfig::image_seeds`]).
 //!
 //! Each pair is tightened by the Shrinkwrap-like bisection of §6.1 (midpoint, project, keep the
 //! side it belongs to) until the two points are `δ` from the crease. Tracking then keeps one
@@ -19,8 +21,13 @@
 //!   surface as in Eq. 19 — then tightened by bisection to `δ` from the crease;
 //! - crossing fix: if a side point lands on the wrong piece, the step is halved and retried.
 //!
-//! Traced feature points go into a fine grid so no crease is traced twice; chains close into
-//! loops or end where the crease ends (a triple junction or a crease that fades out).
+//! Traced feature points go into a fine grid, with the crease's mean normal, so no crease is
+//! traced twice; a point counts as traced only on a crease facing the same way, so two creases
+//! closer than a step (the front and back of a disc entering a ring) stay two lines. Chains
+//! close into loops or end where the crease ends (a triple junction or a crease that fades
+//! out); a walk that circles without closing at its start (caught by Brent's checkpoints) ends
+//! as lost instead of running to the point cap. Not guaranteed: creases thinner than the
+//! fallback grid that no two particles straddle are still missed.
 
 use crate::camera::Camera;
 use crate::particles::CellMap;
@@ -57,6 +64,11 @@ pub struct FeatureConfig {
     pub side_frac: f64,
     /// Point cap per chain.
     pub max_points: usize,
+    /// Also start feature lines from neighbouring rays of the silhouette fallback scan that
+    /// hit different smooth pieces ([`crate::silhouette::fallback_scan_with`]): visible
+    /// creases too small for particles to straddle (the train's distant wheels) are then
+    /// found. Needs the fallback scan (`fallback_px > 0`).
+    pub image_seeds: bool,
 }
 
 impl Default for FeatureConfig {
@@ -69,6 +81,7 @@ impl Default for FeatureConfig {
             max_step_frac: 0.01,
             side_frac: 2e-4,
             max_points: 200_000,
+            image_seeds: true,
         }
     }
 }
@@ -90,6 +103,10 @@ pub struct FeatureStats {
     pub capped: usize,
     /// Chains carried over from an earlier frame (not traced again).
     pub known: usize,
+    /// Straddling pairs of neighbouring fallback-scan rays ([`FeatureConfig::image_seeds`]).
+    pub image_pairs: usize,
+    /// Chains started from those pairs (visible creases the particles missed).
+    pub image_chains: usize,
 }
 
 /// A point's smooth-piece identity for the straddling test ([`Straddle::key`]).
@@ -231,7 +248,9 @@ struct Tracker<'a> {
     diag: f64,
     delta: f64,
     nominal: f64,
-    grid: CellMap<(i64, i64, i64), Vec<DVec3>>,
+    /// Traced points with the crease's mean normal there ([`Tracker::bisector`]; zero when
+    /// unknown, for lines carried over from earlier frames).
+    grid: CellMap<(i64, i64, i64), Vec<(DVec3, DVec3)>>,
 }
 
 impl Tracker<'_> {
@@ -242,14 +261,18 @@ impl Tracker<'_> {
         let q = (x / (2.0 * self.nominal)).floor();
         (q.x as i64, q.y as i64, q.z as i64)
     }
-    fn near(&self, x: DVec3, r: f64) -> bool {
+    /// Whether a traced point lies within `r` of `x` on a crease facing the same way (mean
+    /// normals `nrm` less than 90° apart; a zero normal matches any). The facing test keeps two
+    /// creases closer than a step apart — the front and back of a distant wheel's disc entering
+    /// its ring, 1.5 px apart — from passing for one line.
+    fn near(&self, x: DVec3, r: f64, nrm: DVec3) -> bool {
         let (kx, ky, kz) = self.key(x);
         let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
         for dx in -reach..=reach {
             for dy in -reach..=reach {
                 for dz in -reach..=reach {
                     if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
-                        if v.iter().any(|p| (*p - x).length() < r) {
+                        if v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)) {
                             return true;
                         }
                     }
@@ -258,23 +281,49 @@ impl Tracker<'_> {
         }
         false
     }
-    fn insert_all(&mut self, pts: &[DVec3]) {
-        for &p in pts {
+    fn insert_all(&mut self, pts: &[DVec3], norms: Option<&[DVec3]>) {
+        for (i, &p) in pts.iter().enumerate() {
             let k = self.key(p);
-            self.grid.entry(k).or_default().push(p);
+            let n = norms.map_or(DVec3::ZERO, |n| n[i]);
+            self.grid.entry(k).or_default().push((p, n));
         }
     }
 
+    /// The crease's mean normal at a straddling pair: the sum of the two sides' unit normals.
+    fn bisector(&self, a: DVec3, b: DVec3) -> DVec3 {
+        let n = |x: DVec3| self.s.local(x).normal().unwrap_or(DVec3::ZERO);
+        (n(a) + n(b)).normalize_or_zero()
+    }
+
     /// Re-place a side point: `δ` from `xf` along its own surface, perpendicular to `d`,
-    /// on the side of `old`.
-    fn side_point(&self, xf: DVec3, d: DVec3, old: DVec3, dist: f64) -> DVec3 {
+    /// on the side of `old`, on the piece `on_piece` accepts.
+    ///
+    /// The side is first taken from where `old` lies relative to `xf`. That guess is noise when
+    /// the crease point lies almost on `old` (the tangent-plane crease point need not be midway
+    /// between the pair: on the train's boiler it was 1e-4 from one side point and δ from the
+    /// other), and the point then lands under the other piece, inside the solid, and the walk
+    /// lost the crease. So when the guessed side is not on the right piece the other side is
+    /// tried.
+    fn side_point(&self, xf: DVec3, d: DVec3, old: DVec3, dist: f64, on_piece: impl Fn(DVec3) -> bool) -> DVec3 {
         let n = self.s.local(old).normal().unwrap_or(DVec3::Z);
         let mut u = n.cross(d).normalize_or_zero();
         if u.dot(old - xf) < 0.0 {
             u = -u;
         }
-        let p = xf + u * dist;
-        project_along(self.s, p, n, 2.0 * dist).unwrap_or(p)
+        let place = |u: DVec3| {
+            let p = xf + u * dist;
+            project_along(self.s, p, n, 2.0 * dist).unwrap_or(p)
+        };
+        let p = place(u);
+        if on_piece(p) {
+            return p;
+        }
+        let q = place(-u);
+        if on_piece(q) {
+            q
+        } else {
+            p
+        }
     }
 
     /// Walk along the crease from the tightened pair in direction sign `dir`.
@@ -286,17 +335,19 @@ impl Tracker<'_> {
         dir: f64,
         start: DVec3,
         stats: &mut FeatureStats,
-    ) -> (Vec<DVec3>, End) {
+    ) -> (Vec<DVec3>, Vec<DVec3>, End) {
         let mut pts = vec![];
+        let mut norms = vec![];
         let mut xf = xf0;
         let mut prev_d: Option<DVec3> = None;
         let mut travelled = 0.0;
         let bounds = self.s.bounds().expand(0.01 * self.diag);
+        let (mut check, mut next_check) = ((xf0, 0usize), 1usize);
         for _ in 0..self.cfg.max_points {
             let (ga, gb) = (self.s.local(a).grad, self.s.local(b).grad);
             let mut d = ga.cross(gb).normalize_or_zero();
             if d == DVec3::ZERO {
-                return (pts, End::Stuck);
+                return (pts, norms, End::Stuck);
             }
             d *= match prev_d {
                 Some(p) if d.dot(p) < 0.0 => -1.0,
@@ -310,8 +361,8 @@ impl Tracker<'_> {
                 // predictor's error), checked, then tightened to δ for an accurate crease point.
                 let target = xf + d * s;
                 let wide = (0.5 * s).max(2.0 * self.delta);
-                let a2 = self.side_point(target, d, a, wide);
-                let b2 = self.side_point(target, d, b, wide);
+                let a2 = self.side_point(target, d, a, wide, |p| self.st.on_side_of(p, a, b));
+                let b2 = self.side_point(target, d, b, wide, |p| !self.st.on_side_of(p, a, b));
                 if self.st.straddles(a2, b2) && self.st.on_side_of(a2, a, b) && !self.st.on_side_of(b2, a, b) {
                     let (a3, b3) = self.st.tighten(a2, b2, 2.0 * self.delta, 24);
                     if let Some(x2) = self.st.crease_point(a3, b3) {
@@ -326,30 +377,54 @@ impl Tracker<'_> {
             }
             let Some((a2, b2, x2)) = next else {
                 stats.lost += 1;
-                return (pts, End::Stuck);
+                return (pts, norms, End::Stuck);
             };
             if !bounds.contains(x2) {
-                return (pts, End::Bounds);
+                return (pts, norms, End::Bounds);
             }
             let step = (x2 - xf).length();
+            // A walk that comes back onto an earlier point of its own without closing at its
+            // start is circling: on the train's wheels a walk hopped between the two creases
+            // where a disc enters a ring and ran to the point cap (200K points, a minute). As
+            // in the silhouette walk, Brent's checkpoints at powers of two catch a revisit
+            // within about one lap at O(1) cost per step.
+            if pts.len() > check.1 + 2 && (x2 - check.0).length() < 0.5 * step {
+                stats.lost += 1;
+                return (pts, norms, End::Stuck);
+            }
+            if pts.len() == next_check {
+                check = (x2, pts.len());
+                next_check *= 2;
+            }
             travelled += step;
             let to_start = start - x2;
             if travelled > 4.0 * step && to_start.length() < 1.5 * step && to_start.dot(x2 - xf) > 0.0 {
-                return (pts, End::Loop);
+                // Keep the last point unless it nearly is the start: dropping it left a closing
+                // chord of up to 2.5 steps, which on a wheel crease 10 steps round cut 40°
+                // inside the circle.
+                if to_start.length() > 0.5 * step {
+                    pts.push(x2);
+                    norms.push(self.bisector(a2, b2));
+                }
+                return (pts, norms, End::Loop);
             }
-            if self.near(x2, 0.75 * step) {
-                return (pts, End::Joined);
+            let nrm = self.bisector(a2, b2);
+            if self.near(x2, 0.75 * step, nrm) {
+                return (pts, norms, End::Joined);
             }
             prev_d = Some(d);
             pts.push(x2);
+            norms.push(nrm);
             (a, b, xf) = (a2, b2, x2);
         }
         stats.capped += 1;
-        (pts, End::Cap)
+        (pts, norms, End::Cap)
     }
 
     fn trace_pair(&mut self, p: DVec3, q: DVec3, seeding: Seeding, stats: &mut FeatureStats) -> Option<Chain> {
-        if self.near(0.5 * (p + q), 2.0 * self.step_at(p)) {
+        // Quick rejection before tightening, on creases facing the pair's way.
+        let pq = self.bisector(p, q);
+        if self.near(0.5 * (p + q), 2.0 * self.step_at(p), pq) {
             return None;
         }
         let (a, b) = self.st.tighten(p, q, 2.0 * self.delta, 60);
@@ -357,23 +432,29 @@ impl Tracker<'_> {
             return None;
         }
         let xf = self.st.crease_point(a, b)?;
-        if self.near(xf, 2.0 * self.step_at(xf)) {
+        let nf = self.bisector(a, b);
+        if self.near(xf, 2.0 * self.step_at(xf), nf) {
             return None;
         }
-        let (fwd, end_f) = self.walk(a, b, xf, 1.0, xf, stats);
+        let (fwd, nfwd, end_f) = self.walk(a, b, xf, 1.0, xf, stats);
         let mut chain = Chain { points: vec![xf], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
+        let mut norms = vec![nf];
         chain.points.extend(fwd);
+        norms.extend(nfwd);
         chain.ends[1] = end_f;
         if !chain.closed {
             let last = *chain.points.last().unwrap();
-            let (bwd, end_b) = self.walk(a, b, xf, -1.0, last, stats);
+            let (bwd, nbwd, end_b) = self.walk(a, b, xf, -1.0, last, stats);
             let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
             pts.append(&mut chain.points);
             chain.points = pts;
+            let mut ns: Vec<DVec3> = nbwd.into_iter().rev().collect();
+            ns.append(&mut norms);
+            norms = ns;
             chain.ends[0] = end_b;
             chain.closed = end_b == End::Loop;
         }
-        self.insert_all(&chain.points);
+        self.insert_all(&chain.points, Some(&norms));
         Some(chain)
     }
 }
@@ -403,6 +484,24 @@ pub fn trace_features_with(
     radius: f64,
     known: &[Chain],
 ) -> (Vec<Chain>, FeatureStats) {
+    trace_features_seeded(s, cam, cfg, particles, prev, radius, known, &[])
+}
+
+/// [`trace_features_with`] with further start pairs, traced after the particles' ones: the
+/// fallback scan's straddling neighbour rays ([`crate::silhouette::fallback_scan_with`]), two
+/// surface points on different pieces a few pixels apart. Each is tightened and traced like a
+/// particle pair, and skipped when a traced line already passes there.
+#[allow(clippy::too_many_arguments)]
+pub fn trace_features_seeded(
+    s: &Surface,
+    cam: &Camera,
+    cfg: &FeatureConfig,
+    particles: &[DVec3],
+    prev: Option<&[DVec3]>,
+    radius: f64,
+    known: &[Chain],
+    image_pairs: &[(DVec3, DVec3)],
+) -> (Vec<Chain>, FeatureStats) {
     let mut stats = FeatureStats::default();
     if !cfg.enabled || particles.is_empty() {
         return (vec![], stats);
@@ -415,7 +514,7 @@ pub fn trace_features_with(
     let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
     let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: CellMap::default() };
     for c in known {
-        tr.insert_all(&c.points);
+        tr.insert_all(&c.points, None);
     }
     // Before/after pairs (the paper's seeds).
     // Each particle's piece, once (a particle meets its ~10 neighbours below).
@@ -459,6 +558,13 @@ pub fn trace_features_with(
     for (p, q) in neighbour_pairs {
         if let Some(c) = tr.trace_pair(p, q, Seeding::Fallback, &mut stats) {
             stats.neighbour_chains += 1;
+            chains.push(c);
+        }
+    }
+    stats.image_pairs = image_pairs.len();
+    for &(p, q) in image_pairs {
+        if let Some(c) = tr.trace_pair(p, q, Seeding::Fallback, &mut stats) {
+            stats.image_chains += 1;
             chains.push(c);
         }
     }

@@ -226,7 +226,10 @@ impl Renderer {
 
         let t = Instant::now();
         let straddle = feature_lines::Straddle::new(&s, cfg.features.mode, cfg.features.angle_deg);
-        let (chains, sil) = silhouette::trace_silhouettes(&s, &straddle, cam, &cfg.silhouette, &march, &parts.pos);
+        // The fallback scan also collects start pairs of visible creases for the feature stage.
+        let want_pairs = cfg.features.enabled && cfg.features.image_seeds && s.has_creases();
+        let (chains, sil, crease_pairs) =
+            silhouette::trace_silhouettes_with(&s, &straddle, cam, &cfg.silhouette, &march, &parts.pos, want_pairs);
         st.seconds.silhouettes = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
@@ -238,8 +241,16 @@ impl Renderer {
             Some((c, at)) if (scale / at - 1.0).abs() <= 0.25 => (c, at),
             _ => (vec![], scale),
         };
-        let (features, fst) =
-            feature_lines::trace_features_with(&s, cam, &cfg.features, &parts.pos, prev, parts.radius, &known);
+        let (features, fst) = feature_lines::trace_features_seeded(
+            &s,
+            cam,
+            &cfg.features,
+            &parts.pos,
+            prev,
+            parts.radius,
+            &known,
+            &crease_pairs,
+        );
         self.features = Some((features.clone(), at));
         st.seconds.features = t.elapsed().as_secs_f64();
 

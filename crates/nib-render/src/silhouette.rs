@@ -10,6 +10,8 @@
 //!   coarse image grid and seeds wherever neighbouring rays go from hit to miss or jump in depth
 //!   (an occluding contour lies between them), unless a visible stretch of an already traced
 //!   chain passes within half a pixel of the pair ([`fallback_scan`] states the guarantee).
+//!   The same scan hands neighbouring hits on different smooth pieces to the feature stage as
+//!   crease start pairs ([`fallback_scan_with`]).
 //!   Rays are culled by cone marching with the field's Lipschitz bound (a beam quadtree over the
 //!   grid), which never turns a hit into a miss. Counts per seeding are reported.
 //! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
@@ -513,6 +515,10 @@ pub struct FallbackScan {
     pub covered: usize,
     /// Grid rays answered "miss" by the beam test without marching.
     pub culled_rays: usize,
+    /// Neighbouring hits on one sheet (no depth jump) that lie on different smooth pieces:
+    /// start pairs for feature lines at visible creases, in grid order (only from
+    /// [`fallback_scan_with`] given a straddle test).
+    pub crease_pairs: Vec<(DVec3, DVec3)>,
 }
 
 /// A traced chain whose image passes within this many pixels of the segment between two
@@ -782,6 +788,23 @@ fn mark_gen(
 /// their beam is clear. That changes no hit into a miss; hit points differ from a march from the
 /// eye only within the bisection tolerance.
 pub fn fallback_scan(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, traced: &[Chain]) -> FallbackScan {
+    fallback_scan_with(s, cam, march, px, traced, None)
+}
+
+/// [`fallback_scan`] that, given a straddle test, also collects the start pairs of visible
+/// creases ([`FallbackScan::crease_pairs`]): neighbouring hits with no depth jump between them
+/// that lie on different smooth pieces. Particles seed feature lines only where two of them
+/// straddle a crease, which the small creases of a distant model (the train's wheels, a few
+/// pixels across, where a disc enters a ring) rarely get; the scan's rays already land on every
+/// visible piece wider than the grid spacing. Costs one piece key per hit.
+pub fn fallback_scan_with(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    px: f64,
+    traced: &[Chain],
+    straddle: Option<&Straddle>,
+) -> FallbackScan {
     if !(px > 0.0) {
         return FallbackScan::default();
     }
@@ -841,6 +864,24 @@ pub fn fallback_scan(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, tr
         })
         .collect();
     let covered = seeds.iter().filter(|s| s.is_none()).count();
+    let crease_pairs: Vec<(DVec3, DVec3)> = match straddle {
+        Some(st) => {
+            let keys: Vec<Option<crate::feature_lines::PieceKey>> =
+                hits.par_iter().map(|h| h.as_ref().map(|h| st.key(h.x))).collect();
+            pairs
+                .par_iter()
+                .filter_map(|&(a, b)| match (&hits[a], &hits[b], keys[a], keys[b]) {
+                    (Some(ha), Some(hb), Some(ka), Some(kb))
+                        if st.keys_straddle(ka, kb) && !depth_jump_quick(s, cam, ha, hb) =>
+                    {
+                        Some((ha.x, hb.x))
+                    }
+                    _ => None,
+                })
+                .collect()
+        }
+        None => vec![],
+    };
     // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
     let culled_rays = if culled == 0 {
         0
@@ -852,7 +893,7 @@ pub fn fallback_scan(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, tr
             })
             .count()
     };
-    FallbackScan { seeds: seeds.into_iter().flatten().flatten().collect(), covered, culled_rays }
+    FallbackScan { seeds: seeds.into_iter().flatten().flatten().collect(), covered, culled_rays, crease_pairs }
 }
 
 /// A fallback ray's hit: ray parameter, point, `|∇φ|` and `n·V` there.
@@ -957,6 +998,21 @@ pub fn trace_silhouettes(
     march: &MarchConfig,
     particles: &[DVec3],
 ) -> (Vec<Chain>, SilhouetteStats) {
+    let (chains, stats, _) = trace_silhouettes_with(s, straddle, cam, cfg, march, particles, false);
+    (chains, stats)
+}
+
+/// [`trace_silhouettes`], also returning the fallback scan's start pairs of visible creases
+/// when `crease_pairs` is set ([`fallback_scan_with`]; empty otherwise).
+pub fn trace_silhouettes_with(
+    s: &Surface,
+    straddle: &Straddle,
+    cam: &Camera,
+    cfg: &SilhouetteConfig,
+    march: &MarchConfig,
+    particles: &[DVec3],
+    crease_pairs: bool,
+) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
     let mut stats = SilhouetteStats::default();
     let mut tr = Tracer::new(s, straddle, cam, cfg);
     // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
@@ -982,7 +1038,7 @@ pub fn trace_silhouettes(
     let seeds: Vec<(DVec3, f64)> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x))).collect();
     stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
     // Fallback seeds: only those not already covered start new chains.
-    let scan = fallback_scan(s, cam, march, cfg.fallback_px, &tr.chains);
+    let scan = fallback_scan_with(s, cam, march, cfg.fallback_px, &tr.chains, crease_pairs.then_some(straddle));
     let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
@@ -1002,5 +1058,5 @@ pub fn trace_silhouettes(
         }
     }
     tr.link(&mut stats);
-    (tr.chains, stats)
+    (tr.chains, stats, scan.crease_pairs)
 }
