@@ -451,6 +451,7 @@ const SCENE_KEYS: &[&str] = &[
     "feature_ink",
     "period",
     "features",
+    "feature_image_seeds",
     "straddle",
     "hidden",
     "surfel_scale",
@@ -610,6 +611,9 @@ fn scene(m: &Map) -> R<SceneSpec> {
             "period" => cfg.style.period_px = positive(v, &what)?,
             "features" => {
                 cfg.features.enabled = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
+            }
+            "feature_image_seeds" => {
+                cfg.features.image_seeds = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
             }
             "straddle" => {
                 cfg.features.mode = match string(v, &what)?.as_str() {
@@ -1135,6 +1139,18 @@ mod tests {
         assert_eq!(s.nodes, 3);
         assert_eq!(s.seed, 5);
         assert_eq!(s.camera.width, 64);
+    }
+
+    #[test]
+    fn feature_options_reach_the_renderer_config() {
+        let src = |extra: &str| format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}{extra} }})");
+        let cfg = |s: Scene| s.config.features;
+        assert!(cfg(load(&src("")).unwrap()).image_seeds);
+        let off = cfg(load(&src(", feature_image_seeds: false, straddle: \"angle\"")).unwrap());
+        assert!(!off.image_seeds);
+        assert_eq!(off.mode, StraddleMode::BlackBox);
+        let e = load(&src(", feature_image_seeds: 3")).unwrap_err();
+        assert!(e.message.contains("feature_image_seeds: expected true or false"), "{e}");
     }
 
     #[test]
