@@ -4,8 +4,25 @@
 //! ([F05] Table 1's stalagmite): compactly supported children whose box does not contain the
 //! point contribute exactly 0 and are skipped. Built once, by median split on the longest axis
 //! of the box centres; queried by point or, for a batch chunk, by the chunk's box.
+//!
+//! Point queries of large sets go through a uniform grid laid over the same boxes instead of
+//! descending the tree: the point's cell is found in O(1) and only the boxes listed there are
+//! tested. Each cell lists the *leaf positions* (place in the tree's DFS leaf order) of the
+//! boxes overlapping it, ascending, so a grid query visits exactly the boxes the tree descent
+//! visits, in exactly the same order, and floating-point sums over the visits are bit-identical.
+//! A chunk of points is answered by merging its points' cell lists (ascending, without
+//! repeats): the boxes holding at least one of the points, again in tree order. The grid is
+//! built only when a cell size keeps it within fixed memory caps (entries and cells per box)
+//! and every box is bounded; otherwise, and for box queries, the tree answers. The grid is a
+//! hand-written structure (a few dozen lines) because its guarantee, same set and same order as
+//! the tree, is specific to this use; `grid_visits_equal_tree_visits` tests it.
+//!
+//! For a model node ([`Node::op`]) the BVH also keeps copies of the primitive children in leaf
+//! order, so evaluating what a query finds reads memory in visiting order. Like the node's
+//! boxes they are made once, when the node is built.
 
 use crate::field::Aabb;
+use crate::model::{BlobPrim, Node};
 use glam::DVec3;
 
 /// Leaves hold at most this many children.
@@ -27,6 +44,15 @@ pub struct Bvh {
     nodes: Vec<BvhNode>,
     order: Vec<u32>,
     boxes: Vec<Aabb>,
+    /// Boxed so that a node holding a BVH stays small (model trees keep many in arrays).
+    grid: Option<Box<Grid>>,
+    /// For a BVH over a model node's children: copies of the primitive children by leaf
+    /// position (`None` for others), so that evaluating the children a query finds reads memory
+    /// in the order the grid and the tree visit it instead of chasing the child array.
+    blobs: Vec<Option<BlobPrim>>,
+    /// By child index: a primitive child's gradient bound where its support meets a box
+    /// (`BlobPrim::lipschitz_const`), NaN for other children; empty when not attached.
+    blob_lips: Vec<f64>,
 }
 
 impl Bvh {
@@ -39,23 +65,155 @@ impl Bvh {
             build_rec(boxes, &mut order, 0, n, &mut nodes);
         }
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
-        let boxes = order.iter().map(|&i| boxes[i as usize]).collect();
-        Bvh { nodes, order, boxes }
+        let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
+        let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
+        Bvh { nodes, order, boxes, grid, blobs: vec![], blob_lips: vec![] }
+    }
+
+    /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
+    /// children whose boxes this BVH was built over).
+    pub(crate) fn attach_blobs(&mut self, kids: &[Node]) {
+        self.blobs = self
+            .order
+            .iter()
+            .map(|&i| match &kids[i as usize] {
+                Node::Blob(b) => Some(b.clone()),
+                _ => None,
+            })
+            .collect();
+        self.blob_lips = kids
+            .iter()
+            .map(|k| match k {
+                Node::Blob(b) => b.lipschitz_const(),
+                _ => f64::NAN,
+            })
+            .collect();
+    }
+
+    /// The gradient bound of primitive child `i` for a box its support meets, if attached.
+    #[inline]
+    pub(crate) fn blob_lipschitz(&self, i: usize) -> Option<f64> {
+        self.blob_lips.get(i).copied().filter(|l| !l.is_nan())
+    }
+
+    /// The primitive child at leaf position `k`, if it is one and was attached.
+    #[inline]
+    pub(crate) fn blob_at(&self, k: usize) -> Option<&BlobPrim> {
+        self.blobs.get(k).and_then(Option::as_ref)
     }
 
     /// Calls `visit(i)` for every box that contains `p`, in a fixed order.
     #[inline]
     pub fn query_point(&self, p: DVec3, mut visit: impl FnMut(usize)) {
-        self.query(|b| b.contains(p), &mut visit);
+        self.query_point_at(p, |_, i| visit(i));
+    }
+
+    /// Calls `visit(k, i)` for every box `i` that contains `p`, in the order of
+    /// [`Bvh::query_point`], with `k` its leaf position.
+    #[inline]
+    pub(crate) fn query_point_at(&self, p: DVec3, mut visit: impl FnMut(usize, usize)) {
+        match &self.grid {
+            Some(g) => {
+                for &k in g.cell(p) {
+                    let k = k as usize;
+                    if self.boxes[k].contains(p) {
+                        visit(k, self.order[k] as usize);
+                    }
+                }
+            }
+            None => self.query(|b| b.contains(p), &mut visit),
+        }
+    }
+
+    /// Calls `visit(k, i)` for every box `i` that contains at least one of `pts`, in the order
+    /// of [`Bvh::query_box`] (ascending leaf position `k`): through the grid, the sorted lists
+    /// of the points' cells merged without repeats; else the tree over the points' box.
+    pub(crate) fn query_points_at(&self, pts: &[DVec3], mut visit: impl FnMut(usize, usize)) {
+        let any = |b: &Aabb| pts.iter().any(|&p| b.contains(p));
+        let Some(g) = &self.grid else {
+            let q = Aabb::of_points(pts.iter().copied());
+            self.query(|b| b.overlaps(&q), &mut |k, i| {
+                if any(&self.boxes[k]) {
+                    visit(k, i)
+                }
+            });
+            return;
+        };
+        // The distinct cells of the points (a chunk of nearby points mostly shares one).
+        let mut cells = [0usize; MERGE_MAX];
+        let mut nc = 0;
+        for &p in pts {
+            let c = g.cell_index(p);
+            if !cells[..nc].contains(&c) {
+                if nc == MERGE_MAX {
+                    // More distinct cells than the merge holds: the tree does it.
+                    let q = Aabb::of_points(pts.iter().copied());
+                    self.query(|b| b.overlaps(&q), &mut |k, i| {
+                        if any(&self.boxes[k]) {
+                            visit(k, i)
+                        }
+                    });
+                    return;
+                }
+                cells[nc] = c;
+                nc += 1;
+            }
+        }
+        // A box holding one of the points meets their box: the cheap test first.
+        let q = Aabb::of_points(pts.iter().copied());
+        let mut test = |k: usize| {
+            let b = &self.boxes[k];
+            if b.overlaps(&q) && any(b) {
+                visit(k, self.order[k] as usize);
+            }
+        };
+        if nc == 1 {
+            g.list(cells[0]).iter().for_each(|&k| test(k as usize));
+            return;
+        }
+        // k-way merge of ascending lists; a box listed in several cells is visited once.
+        let mut lists: [&[u32]; MERGE_MAX] = [&[]; MERGE_MAX];
+        for (l, &c) in lists.iter_mut().zip(&cells[..nc]) {
+            *l = g.list(c);
+        }
+        let lists = &mut lists[..nc];
+        loop {
+            let mut best = u32::MAX;
+            for l in lists.iter() {
+                if let Some(&h) = l.first() {
+                    best = best.min(h);
+                }
+            }
+            if best == u32::MAX {
+                break;
+            }
+            for l in lists.iter_mut() {
+                if l.first() == Some(&best) {
+                    *l = &l[1..];
+                }
+            }
+            test(best as usize);
+        }
+    }
+
+    /// [`Bvh::query_point`] by descending the tree, never through the grid (the reference the
+    /// grid is tested against).
+    pub fn query_point_tree(&self, p: DVec3, mut visit: impl FnMut(usize)) {
+        self.query(|b| b.contains(p), &mut |_, i| visit(i));
+    }
+
+    /// True when point queries go through a grid.
+    pub fn has_grid(&self) -> bool {
+        self.grid.is_some()
     }
 
     /// Calls `visit(i)` for every box that overlaps `q`, in a fixed order.
     #[inline]
     pub fn query_box(&self, q: &Aabb, mut visit: impl FnMut(usize)) {
-        self.query(|b| b.overlaps(q), &mut visit);
+        self.query(|b| b.overlaps(q), &mut |_, i| visit(i));
     }
 
-    fn query(&self, hit: impl Fn(&Aabb) -> bool, visit: &mut impl FnMut(usize)) {
+    fn query(&self, hit: impl Fn(&Aabb) -> bool, visit: &mut impl FnMut(usize, usize)) {
         if self.nodes.is_empty() {
             return;
         }
@@ -70,9 +228,9 @@ impl Bvh {
             }
             if node.count > 0 {
                 let leaf = node.start as usize..(node.start + node.count) as usize;
-                for (&i, b) in self.order[leaf.clone()].iter().zip(&self.boxes[leaf]) {
+                for (k, (&i, b)) in leaf.clone().zip(self.order[leaf.clone()].iter().zip(&self.boxes[leaf])) {
                     if hit(b) {
-                        visit(i as usize);
+                        visit(k, i as usize);
                     }
                 }
             } else if sp + 2 <= stack.len() {
@@ -81,6 +239,143 @@ impl Bvh {
                 sp += 2;
             }
         }
+    }
+}
+
+/// Sets of at least this many boxes get a grid for point queries.
+const GRID_MIN_BOXES: usize = 16;
+/// A grid may hold at most this many cell entries per box (memory cap).
+const GRID_MAX_ENTRIES_PER_BOX: usize = 128;
+/// A grid may have at most this many cells per box, plus [`GRID_EXTRA_CELLS`].
+const GRID_MAX_CELLS_PER_BOX: usize = 64;
+/// Cells a grid may always have, however few its boxes.
+const GRID_EXTRA_CELLS: usize = 4096;
+
+/// The most distinct cells [`Bvh::query_points_at`] merges.
+const MERGE_MAX: usize = 8;
+
+/// A uniform grid of cubic cells over the union of the boxes; cell `c` lists, ascending, the
+/// leaf positions of the boxes that overlap it.
+#[derive(Clone, Debug)]
+struct Grid {
+    min: DVec3,
+    /// Cells per unit length (the same on every axis).
+    inv: f64,
+    dims: [usize; 3],
+    /// Cell `c`'s entries are `items[start[c]..start[c + 1]]`.
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Grid {
+    /// A grid over `boxes` (leaf order), or `None` when no cell size keeps it within the caps
+    /// or a box is unbounded.
+    fn build(boxes: &[Aabb]) -> Option<Grid> {
+        let all = boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(b));
+        if !all.is_finite() || all.is_empty() || boxes.iter().any(|b| !b.is_finite()) {
+            return None;
+        }
+        let mut ext: Vec<f64> = boxes.iter().map(|b| b.size().max_element()).collect();
+        let mid = ext.len() / 2;
+        let median = *ext.select_nth_unstable_by(mid, f64::total_cmp).1;
+        let size = all.size();
+        let max_entries = GRID_MAX_ENTRIES_PER_BOX * boxes.len();
+        let max_cells = GRID_MAX_CELLS_PER_BOX * boxes.len() + GRID_EXTRA_CELLS;
+        // Finest first: a cell a quarter of a typical box tests few boxes that miss the point;
+        // coarser cells when the fine grid would break a cap.
+        for div in [4.0, 3.0, 2.0, 1.5, 1.0, 0.5, 0.25] {
+            let cell = median / div;
+            if !(cell > 0.0) || !cell.is_finite() {
+                continue;
+            }
+            let inv = 1.0 / cell;
+            let dims = [0, 1, 2].map(|a| ((size[a] * inv).floor() as usize).saturating_add(1));
+            let cells = dims.iter().try_fold(1usize, |a, &d| a.checked_mul(d));
+            let Some(cells) = cells.filter(|&c| c <= max_cells) else {
+                continue;
+            };
+            let g = Grid { min: all.min, inv, dims, start: vec![], items: vec![] };
+            let entries: usize = boxes
+                .iter()
+                .map(|b| {
+                    let (lo, hi) = (g.coords(b.min), g.coords(b.max));
+                    (0..3).map(|a| hi[a] - lo[a] + 1).product::<usize>()
+                })
+                .sum();
+            if entries <= max_entries && entries < u32::MAX as usize {
+                return Some(g.fill(boxes, cells));
+            }
+        }
+        None
+    }
+
+    /// The cell coordinates of `p`, clamped into the grid. Monotone in every coordinate (a
+    /// subtraction, a multiplication by a positive constant, a truncation and a clamp, each
+    /// monotone under rounding), so a box's cell range contains the cell of every point of it.
+    #[inline]
+    fn coords(&self, p: DVec3) -> [usize; 3] {
+        let f = (p - self.min) * self.inv;
+        // `as usize` saturates: negatives and NaN give 0, which the clamp keeps in range.
+        [
+            (f.x as usize).min(self.dims[0] - 1),
+            (f.y as usize).min(self.dims[1] - 1),
+            (f.z as usize).min(self.dims[2] - 1),
+        ]
+    }
+
+    #[inline]
+    fn index(&self, c: [usize; 3]) -> usize {
+        (c[2] * self.dims[1] + c[1]) * self.dims[0] + c[0]
+    }
+
+    /// Counting sort of (cell, leaf position) pairs; positions go in ascending, so every cell's
+    /// list comes out ascending.
+    fn fill(mut self, boxes: &[Aabb], cells: usize) -> Grid {
+        let mut count = vec![0u32; cells + 1];
+        let each = |g: &Grid, b: &Aabb, f: &mut dyn FnMut(usize)| {
+            let (lo, hi) = (g.coords(b.min), g.coords(b.max));
+            for z in lo[2]..=hi[2] {
+                for y in lo[1]..=hi[1] {
+                    for x in lo[0]..=hi[0] {
+                        f(g.index([x, y, z]));
+                    }
+                }
+            }
+        };
+        for b in boxes {
+            each(&self, b, &mut |c| count[c + 1] += 1);
+        }
+        for c in 0..cells {
+            count[c + 1] += count[c];
+        }
+        let mut next = count.clone();
+        let mut items = vec![0u32; count[cells] as usize];
+        for (k, b) in boxes.iter().enumerate() {
+            each(&self, b, &mut |c| {
+                items[next[c] as usize] = k as u32;
+                next[c] += 1;
+            });
+        }
+        self.start = count;
+        self.items = items;
+        self
+    }
+
+    /// The leaf positions listed in `p`'s cell (a superset of the boxes containing `p`).
+    #[inline]
+    fn cell(&self, p: DVec3) -> &[u32] {
+        self.list(self.cell_index(p))
+    }
+
+    #[inline]
+    fn cell_index(&self, p: DVec3) -> usize {
+        self.index(self.coords(p))
+    }
+
+    /// Cell `c`'s ascending leaf positions.
+    #[inline]
+    fn list(&self, c: usize) -> &[u32] {
+        &self.items[self.start[c] as usize..self.start[c + 1] as usize]
     }
 }
 
@@ -119,6 +414,87 @@ fn build_rec(boxes: &[Aabb], order: &mut [u32], start: usize, end: usize, nodes:
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    /// Boxes of mixed sizes (some flat, some tiny) from a seed, and query points: random ones
+    /// plus every box's corners and centre, so that points on cell and box boundaries are hit.
+    fn scene(seed: u64, n: usize, spread: f64) -> (Vec<Aabb>, Vec<DVec3>) {
+        let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = move || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let boxes: Vec<Aabb> = (0..n)
+            .map(|i| {
+                let c = DVec3::new(next(), next(), next()) * spread - DVec3::splat(0.3 * spread);
+                let mut h = DVec3::new(next(), next(), next()) * (0.02 + next()) * 0.5;
+                if i % 7 == 0 {
+                    h.y = 0.0;
+                }
+                Aabb::around(c, h)
+            })
+            .collect();
+        let mut pts: Vec<DVec3> = (0..300).map(|_| DVec3::new(next(), next(), next()) * 1.2 * spread).collect();
+        for b in &boxes {
+            pts.extend(b.corners());
+            pts.push(b.center());
+        }
+        (boxes, pts)
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(48))]
+
+        /// The grid returns exactly the tree's visits, in the tree's order, point by point, and
+        /// so does the merged chunk query against the tree's box query filtered to the chunk.
+        #[test]
+        fn grid_visits_equal_tree_visits(seed in any::<u64>(), n in 16usize..400, spread in 0.5f64..20.0) {
+            let (boxes, pts) = scene(seed, n, spread);
+            let bvh = Bvh::build(&boxes);
+            prop_assert!(bvh.has_grid());
+            for &p in &pts {
+                let (mut got, mut want) = (vec![], vec![]);
+                bvh.query_point_at(p, |k, i| got.push((k, i)));
+                bvh.query(|b| b.contains(p), &mut |k, i| want.push((k, i)));
+                prop_assert_eq!(&got, &want, "point {:?}", p);
+                let brute: Vec<usize> = {
+                    let mut v: Vec<usize> = (0..boxes.len()).filter(|&i| boxes[i].contains(p)).collect();
+                    v.sort_unstable();
+                    v
+                };
+                let mut ids: Vec<usize> = got.iter().map(|e| e.1).collect();
+                ids.sort_unstable();
+                prop_assert_eq!(ids, brute);
+            }
+            // Chunks: consecutive points (near each other: a box's corners) and scattered ones.
+            for chunk in pts.chunks(8).chain(pts.iter().step_by(37).copied().collect::<Vec<_>>().chunks(8)) {
+                let (mut got, mut want) = (vec![], vec![]);
+                bvh.query_points_at(chunk, |k, i| got.push((k, i)));
+                let q = Aabb::of_points(chunk.iter().copied());
+                bvh.query(|b| b.overlaps(&q), &mut |k, i| {
+                    if chunk.iter().any(|&p| boxes[i].contains(p)) {
+                        want.push((k, i));
+                    }
+                });
+                prop_assert_eq!(got, want);
+            }
+        }
+    }
+
+    #[test]
+    fn grid_respects_its_caps_and_skips_unbounded_boxes() {
+        let (boxes, _) = scene(3, 2000, 10.0);
+        let g = Grid::build(&boxes).expect("a grid for bounded boxes");
+        assert!(g.items.len() <= GRID_MAX_ENTRIES_PER_BOX * boxes.len());
+        assert!(g.start.len() - 1 <= GRID_MAX_CELLS_PER_BOX * boxes.len() + GRID_EXTRA_CELLS);
+        let mut with_plane = boxes.clone();
+        with_plane.push(Aabb::new(DVec3::splat(f64::NEG_INFINITY), DVec3::new(f64::INFINITY, 0.0, f64::INFINITY)));
+        assert!(Grid::build(&with_plane).is_none());
+        // Small sets keep the tree.
+        assert!(!Bvh::build(&boxes[..GRID_MIN_BOXES - 1]).has_grid());
+    }
 
     #[test]
     fn query_finds_exactly_the_containing_boxes() {

@@ -227,7 +227,11 @@ impl Node {
     pub fn op(op: Op, kids: Vec<Node>, family: Family) -> Node {
         let boxes: Vec<Aabb> = kids.iter().map(|k| k.bounds()).collect();
         let cullable = family == Family::Blob && matches!(op, Op::Blend | Op::Union | Op::Ricci(_));
-        let bvh = (cullable && kids.len() >= BVH_MIN_KIDS).then(|| Bvh::build(&boxes));
+        let bvh = (cullable && kids.len() >= BVH_MIN_KIDS).then(|| {
+            let mut b = Bvh::build(&boxes);
+            b.attach_blobs(&kids);
+            b
+        });
         Node::Op { op, kids, boxes, bvh }
     }
 
@@ -303,7 +307,14 @@ impl Node {
                 match bvh {
                     Some(bvh) => {
                         let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
-                        bvh.query_point(pv, |i| acc.push(kids[i].eval(family, iso, p)));
+                        // A primitive child's copy by leaf position is the same computation as
+                        // `kids[i].eval`, read from memory laid out in visiting order.
+                        bvh.query_point_at(pv, |k, i| {
+                            acc.push(match bvh.blob_at(k) {
+                                Some(b) => b.eval(&p),
+                                None => kids[i].eval(family, iso, p),
+                            })
+                        });
                     }
                     None => {
                         for (k, b) in kids.iter().zip(boxes) {
@@ -333,19 +344,20 @@ impl Node {
                     *o = self.eval(family, iso, *p);
                 }
             }
-            Node::Op { op, kids, boxes, bvh } => {
+            Node::Op { op, kids, bvh, .. } => {
                 let n = pts.len();
                 let mut accs: [Acc<T>; LANES] = std::array::from_fn(|_| Acc::new(*op, family, iso));
                 let mut tmp = [T::cst(0.0); LANES];
                 match bvh {
                     Some(bvh) => {
-                        let q = Aabb::of_points(pts.iter().map(pval));
-                        bvh.query_box(&q, |i| {
-                            let b = &boxes[i];
-                            if !pts.iter().any(|p| b.contains(pval(p))) {
-                                return;
+                        // The children whose box holds at least one of the points, in tree order.
+                        let mut pv = [DVec3::ZERO; LANES];
+                        pv.iter_mut().zip(pts).for_each(|(v, p)| *v = pval(p));
+                        bvh.query_points_at(&pv[..n], |k, i| {
+                            match bvh.blob_at(k) {
+                                Some(b) => tmp.iter_mut().zip(pts).for_each(|(t, p)| *t = b.eval(p)),
+                                None => kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]),
                             }
-                            kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]);
                             for l in 0..n {
                                 accs[l].push(tmp[l]);
                             }
@@ -401,6 +413,7 @@ impl<T: Num> Acc<T> {
     fn new(op: Op, family: Family, iso: f64) -> Self {
         Acc { op, family, iso, acc: None, count: 0 }
     }
+    #[inline]
     fn push(&mut self, v: T) {
         let blob = self.family == Family::Blob;
         let first = self.count == 0;
@@ -461,6 +474,7 @@ fn smin<T: Num>(a: T, b: T, k: f64) -> T {
 }
 
 impl BlobPrim {
+    #[inline]
     fn d2<T: Num>(&self, p: &P3<T>) -> T {
         match &self.skeleton {
             Skeleton::Point(c) => len2(&sub_c(p, *c)),
@@ -499,6 +513,7 @@ impl BlobPrim {
         }
     }
 
+    #[inline]
     fn eval<T: Num>(&self, p: &P3<T>) -> T {
         let r2 = self.radius * self.radius;
         let d2 = self.d2(p);
@@ -517,6 +532,21 @@ impl BlobPrim {
             }
         };
         f * self.strength
+    }
+
+    /// The bound of the gradient norm anywhere (what [`Node::lipschitz`] returns for a box that
+    /// meets the support).
+    pub(crate) fn lipschitz_const(&self) -> f64 {
+        // max |d/dd falloff(d²/R²)|·R: Wyvill 6/√5·(4/5)² ≈ 1.7175; soft ≈ 1.585.
+        let c = match self.falloff {
+            Falloff::Wyvill => 1.7176,
+            Falloff::Soft => 1.59,
+        };
+        let r = match &self.skeleton {
+            Skeleton::Ellipsoid { scale, .. } => self.radius * scale.abs().min_element(),
+            _ => self.radius,
+        };
+        self.strength.abs() * c / r
     }
 
     /// Box of the support (where the field is non-zero).
@@ -679,16 +709,7 @@ impl Node {
                 if !p.bounds().overlaps(b) {
                     return 0.0;
                 }
-                // max |d/dd falloff(d²/R²)|·R: Wyvill 6/√5·(4/5)² ≈ 1.7175; soft ≈ 1.585.
-                let c = match p.falloff {
-                    Falloff::Wyvill => 1.7176,
-                    Falloff::Soft => 1.59,
-                };
-                let r = match &p.skeleton {
-                    Skeleton::Ellipsoid { scale, .. } => p.radius * scale.abs().min_element(),
-                    _ => p.radius,
-                };
-                p.strength.abs() * c / r
+                p.lipschitz_const()
             }
             // Every SDF primitive here is an exact or bounded distance: 1-Lipschitz.
             Node::Sdf(_) => 1.0,
@@ -697,18 +718,24 @@ impl Node {
                 // Only the children whose support meets the box count (BlobTree fields vanish
                 // outside their supports): found by the BVH when there is one (a blend of 13K
                 // primitives costs a handful, not a scan), summed in child order either way.
-                let near: Option<Vec<usize>> = match bvh {
+                // A primitive child the BVH finds meets the box (its leaf box is its bounds), so
+                // its bound is its constant, kept by child index in the BVH: the same number
+                // `kids[i].lipschitz` computes, without recomputing the bounds.
+                let near: Option<(&Bvh, Vec<u32>)> = match bvh {
                     Some(bvh) if blob && b.is_finite() => {
                         let mut v = vec![];
-                        bvh.query_box(b, |i| v.push(i));
+                        bvh.query_box(b, |i| v.push(i as u32));
                         v.sort_unstable();
-                        Some(v)
+                        Some((bvh, v))
                     }
                     _ => None,
                 };
                 let all = || kids.iter().zip(boxes).filter(|(_, kb)| !blob || kb.overlaps(b)).map(|(k, _)| k);
                 let ls: Box<dyn Iterator<Item = f64>> = match &near {
-                    Some(v) => Box::new(v.iter().map(|&i| kids[i].lipschitz(family, b))),
+                    Some((bvh, v)) => Box::new(v.iter().map(|&i| {
+                        let i = i as usize;
+                        bvh.blob_lipschitz(i).unwrap_or_else(|| kids[i].lipschitz(family, b))
+                    })),
                     None => Box::new(all().map(|k| k.lipschitz(family, b))),
                 };
                 match op {
