@@ -963,8 +963,10 @@ impl InkDepthGrid {
     /// From the deepest ink centred in each tile, `own`.
     fn new(tiles: InkTiles, own: Vec<f32>, reach: &Reach) -> InkDepthGrid {
         let InkTiles { gw, gh } = tiles;
-        // Dilate by the tiles a mask centre can be from an ink centre and still overlap it.
-        let k = ((reach.ink + reach.back) / INK_TILE as f32).ceil() as usize + 1;
+        // Dilate by the tiles a mask centre can be from an ink centre and still overlap it:
+        // centres less than `D` apart lie in tiles at most ⌈D / T⌉ apart (and clamping to the
+        // border only brings them closer).
+        let k = ((reach.ink + reach.back) / INK_TILE as f32).ceil().max(1.0) as usize;
         let mut rows = vec![f32::NEG_INFINITY; gw * gh];
         for y in 0..gh {
             for x in 0..gw {

@@ -126,8 +126,15 @@ struct Stencil {
     /// Pixels from the centre pixel to the stencil's edge.
     h: i32,
     side: usize,
+    /// Row stride of `data`: `side` rounded up to 4 or 8, zero-padded, so that an unclipped row
+    /// is one fixed-width (vectorisable) slice; zero coverage changes no pixel.
+    pw: usize,
     data: Vec<f32>,
 }
+
+/// Band buffers that stencils write carry this many extra pixels at their end, where a padded
+/// row of the last image row may reach (with zero coverage).
+const SLACK: usize = 8;
 
 impl Stencil {
     const SUB: usize = 8;
@@ -142,21 +149,26 @@ impl Stencil {
         // Pixel centres sit at `di + ½ − fx`, `fx ∈ [0, 1)`: offsets up to ⌈e + ½⌉ − 1 can be hit.
         let h = (ceil_i(e + 0.5) - 1).max(0);
         let side = (2 * h + 1) as usize;
-        let mut data = vec![0f32; Self::SUB * Self::SUB * side * side];
+        let pw = match side {
+            0..=4 => 4,
+            5..=8 => 8,
+            _ => side,
+        };
+        let mut data = vec![0f32; Self::SUB * Self::SUB * side * pw];
         for sy in 0..Self::SUB {
             for sx in 0..Self::SUB {
                 let (fx, fy) = ((sx as f32 + 0.5) / Self::SUB as f32, (sy as f32 + 0.5) / Self::SUB as f32);
-                let base = (sy * Self::SUB + sx) * side * side;
+                let base = (sy * Self::SUB + sx) * side * pw;
                 for j in 0..side {
                     for i in 0..side {
                         let dx = (i as i32 - h) as f32 + 0.5 - fx;
                         let dy = (j as i32 - h) as f32 + 0.5 - fy;
-                        data[base + j * side + i] = f((dx * dx + dy * dy).sqrt());
+                        data[base + j * pw + i] = f((dx * dx + dy * dy).sqrt());
                     }
                 }
             }
         }
-        Stencil { h, side, data }
+        Stencil { h, side, pw, data }
     }
     /// Call `op(first pixel index in band, values)` for each row of the stencil at `c`, clipped
     /// to the band (values may be 0 at the corners). Whole rows, so that the callers' loops zip
@@ -174,16 +186,16 @@ impl Stencil {
         }
         let sx = (((c[0] - ix as f32) * Self::SUB as f32) as usize).min(Self::SUB - 1);
         let sy = (((c[1] - iy as f32) * Self::SUB as f32) as usize).min(Self::SUB - 1);
-        let st = &self.data[(sy * Self::SUB + sx) * self.side * self.side..][..self.side * self.side];
+        let st = &self.data[(sy * Self::SUB + sx) * self.side * self.pw..][..self.side * self.pw];
         let row0 = (iy - self.h - band.y0) * band.w + (ix - self.h);
-        // Unclipped rows of the common small stencils get a compile-time length (unrolled, one
-        // bounds check per row in the callers).
-        match (self.side, i0 == 0 && i1 == self.side as i32) {
-            (3, true) => Self::rows_fixed::<3>(st, row0, band.w, j0, j1, op),
-            (5, true) => Self::rows_fixed::<5>(st, row0, band.w, j0, j1, op),
+        // Unclipped rows go whole, padded to a compile-time width (vectorised; the callers'
+        // buffers have `SLACK` pixels after the band for the last row's padding).
+        match (self.pw, i0 == 0 && i1 == self.side as i32) {
+            (4, true) => Self::rows_fixed::<4>(st, row0, band.w, j0, j1, op),
+            (8, true) => Self::rows_fixed::<8>(st, row0, band.w, j0, j1, op),
             _ => {
                 for j in j0..j1 {
-                    let srow = &st[j as usize * self.side..][..self.side];
+                    let srow = &st[j as usize * self.pw..][..self.side];
                     op((row0 + j * band.w + i0) as usize, &srow[i0 as usize..i1 as usize]);
                 }
             }
@@ -294,11 +306,13 @@ impl BandBufs {
             v.clear();
             v.resize(n, x);
         }
-        fill(&mut self.ink, n, 0.0);
-        // The z-buffer is overwritten whole by the min filter: only its length matters.
+        fill(&mut self.ink, n + SLACK, 0.0);
+        // The z-buffer is overwritten by the min filter, all but the slack.
         self.zb.resize(n, f32::INFINITY);
-        fill(&mut self.ink_depth, n, f32::INFINITY);
-        fill(&mut self.trans, if trans { n } else { 0 }, 1.0);
+        self.zb.truncate(n);
+        self.zb.resize(n + SLACK, f32::INFINITY);
+        fill(&mut self.ink_depth, n + SLACK, f32::INFINITY);
+        fill(&mut self.trans, if trans { n + SLACK } else { 0 }, 1.0);
     }
 }
 
@@ -372,7 +386,7 @@ pub fn coverage(img: &PointImage) -> Vec<f32> {
             let nrows = rows.len() / w;
             bufs.reset(nrows * w, false);
             compose(img, &st, b, nrows, w, bufs, false);
-            rows.copy_from_slice(&bufs.ink);
+            rows.copy_from_slice(&bufs.ink[..rows.len()]);
         })
     });
     ink
