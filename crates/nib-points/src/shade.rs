@@ -45,6 +45,27 @@ use glam::{DVec3, Vec3};
 use nib_render::camera::{Camera, Projection};
 use rayon::prelude::*;
 
+/// `x.max(m)` for a non-NaN `m`, as one `maxss` (std's `max` pays for NaN handling in `m` too):
+/// the same value, NaN `x` included (both give `m`), up to the sign of a zero result.
+#[inline(always)]
+pub(crate) fn fmax(x: f32, m: f32) -> f32 {
+    if x > m {
+        x
+    } else {
+        m
+    }
+}
+
+/// `x.min(m)` for a non-NaN `m`, as one `minss` (see [`fmax`]).
+#[inline(always)]
+pub(crate) fn fmin(x: f32, m: f32) -> f32 {
+    if x < m {
+        x
+    } else {
+        m
+    }
+}
+
 /// Classification of a point for one view.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 #[repr(u8)]
@@ -393,8 +414,8 @@ impl Reach {
             return None;
         }
         // Through `i32` (one instruction; the values are small and non-negative here).
-        let b0 = (lo.max(0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
-        let b1 = (hi.min(self.h - 1.0).max(0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
+        let b0 = (fmax(lo, 0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
+        let b1 = (fmax(fmin(hi, self.h - 1.0), 0.0) as i32 as usize / BAND_ROWS).min(self.nb - 1);
         Some((b0 as u16, b1 as u16))
     }
 }
@@ -525,7 +546,7 @@ impl View {
             dp[j] = depth;
             nl[j] = nx[j] * l.x + ny[j] * l.y + nz[j] * l.z;
             if self.persp {
-                let k = self.inv_s / depth.max(1e-12);
+                let k = self.inv_s / fmax(depth, 1e-12);
                 sx[j] = self.hw + pr * k;
                 sy[j] = self.hh - pu * k;
             } else {
@@ -539,7 +560,7 @@ impl View {
     #[inline(always)]
     fn nu(&self, d: [f32; 3], n: [f32; 3]) -> f32 {
         if self.persp {
-            let len = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt().max(1e-30);
+            let len = fmax((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt(), 1e-30);
             (n[0] * d[0] + n[1] * d[1] + n[2] * d[2]) / len
         } else {
             n[0] * self.f.x + n[1] * self.f.y + n[2] * self.f.z
@@ -861,7 +882,7 @@ fn shade_impl(
                     if push_banded(bands, &reach, sp) && sp.ink > 0 {
                         // Ink centred off the image may still reach into it: clamp to the border tile.
                         let k = tiles.clamped(px);
-                        deep[k] = deep[k].max(d);
+                        deep[k] = fmax(d, deep[k]);
                     }
                 }
             });
@@ -954,7 +975,7 @@ impl InkTiles {
     #[inline]
     fn clamped(&self, c: [f32; 2]) -> usize {
         // Truncation is the floor once clamped at 0 (and `floorf` is a libm call here).
-        let t = |v: f32, n: usize| ((v * (1.0 / INK_TILE as f32)).max(0.0) as i32 as usize).min(n - 1);
+        let t = |v: f32, n: usize| (fmax(v * (1.0 / INK_TILE as f32), 0.0) as i32 as usize).min(n - 1);
         t(c[1], self.gh) * self.gw + t(c[0], self.gw)
     }
 }
