@@ -354,7 +354,7 @@ pub fn splat_into(img: &PointImage, out: &mut GrayImage) {
     let (w, h) = (img.width as usize, img.height as usize);
     out.width = img.width;
     out.height = img.height;
-    out.data.clear();
+    // Every band writes all of its pixels: a reused buffer needs no clearing.
     out.data.resize(w * h, 255);
     if w == 0 || h == 0 {
         return;
