@@ -252,6 +252,14 @@ impl Renderer {
             &crease_pairs,
         );
         self.features = Some((features.clone(), at));
+        // Silhouettes that end on the feature lines just traced and that no seed found (a
+        // distant wheel's disc rim, hiding the crease where the disc enters the ring).
+        let mut sil = sil;
+        let chains = if cfg.features.enabled && cfg.silhouette.junctions {
+            silhouette::trace_junction_silhouettes(&s, &straddle, cam, &cfg.silhouette, chains, &features, &mut sil)
+        } else {
+            chains
+        };
         st.seconds.features = t.elapsed().as_secs_f64();
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.

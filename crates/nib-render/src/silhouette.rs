@@ -11,7 +11,11 @@
 //!   (an occluding contour lies between them), unless a visible stretch of an already traced
 //!   chain passes within half a pixel of the pair ([`fallback_scan`] states the guarantee).
 //!   The same scan hands neighbouring hits on different smooth pieces to the feature stage as
-//!   crease start pairs ([`fallback_scan_with`]).
+//!   crease start pairs ([`fallback_scan_with`]). Once the feature lines are traced, the points
+//!   where a piece's `n·V` changes sign along a crease seed the silhouettes that end there
+//!   ([`trace_junction_silhouettes`]): a distant wheel's disc rim, a few pixels long between
+//!   two creases, that neither particles nor the coarse scan find. Not guaranteed: a silhouette
+//!   that ends on no traced crease and is smaller than the scan grid is still missed.
 //!   Rays are culled by cone marching with the field's Lipschitz bound (a beam quadtree over the
 //!   grid), which never turns a hit into a miss. Counts per seeding are reported.
 //! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
@@ -54,6 +58,9 @@ pub struct SilhouetteConfig {
     pub fallback_px: f64,
     /// Retries with a smaller step for chains whose corrector failed.
     pub retries: usize,
+    /// Also trace silhouettes from the points where one ends on a feature line
+    /// ([`trace_junction_silhouettes`]; needs feature lines).
+    pub junctions: bool,
 }
 
 impl Default for SilhouetteConfig {
@@ -67,6 +74,7 @@ impl Default for SilhouetteConfig {
             link_px: 3.0,
             fallback_px: 4.0,
             retries: 2,
+            junctions: true,
         }
     }
 }
@@ -133,6 +141,11 @@ pub struct SilhouetteStats {
     pub capped: usize,
     /// Seeds whose corrector did not converge.
     pub seed_failures: usize,
+    /// Points where a silhouette of one smooth piece ends on a feature line
+    /// ([`trace_junction_silhouettes`]).
+    pub junction_seeds: usize,
+    /// Chains traced from those points (silhouettes the particles and the scan missed).
+    pub junction_chains: usize,
 }
 
 /// Context for tracing in one view.
@@ -365,7 +378,19 @@ impl<'a> Tracer<'a> {
     /// Trace a whole chain from a seed already on the silhouette; `None` if it is already
     /// covered by a traced chain.
     fn trace_from(&mut self, seed: DVec3, seeding: Seeding, stats: &mut SilhouetteStats) -> Option<usize> {
-        if self.near_other(seed, 2.0 * self.step_at(seed), None).is_some() {
+        self.trace_from_within(seed, 2.0, seeding, stats)
+    }
+
+    /// [`Tracer::trace_from`], the seed counting as covered by a traced point within `reach`
+    /// steps.
+    fn trace_from_within(
+        &mut self,
+        seed: DVec3,
+        reach: f64,
+        seeding: Seeding,
+        stats: &mut SilhouetteStats,
+    ) -> Option<usize> {
+        if self.near_other(seed, reach * self.step_at(seed), None).is_some() {
             return None;
         }
         let id = self.chains.len() as u32;
@@ -438,21 +463,39 @@ impl<'a> Tracer<'a> {
 
     /// Link open chain ends closer than `link_px` (greedy, closest pairs first).
     fn link(&mut self, stats: &mut SilhouetteStats) {
+        self.link_from(0, stats)
+    }
+
+    /// [`Tracer::link`] over the pairs with at least one chain from `first` on (chains added
+    /// after the others were linked).
+    fn link_from(&mut self, first: usize, stats: &mut SilhouetteStats) {
         loop {
             let open: Vec<usize> = (0..self.chains.len())
                 .filter(|&i| !self.chains[i].closed && !self.chains[i].points.is_empty())
                 .collect();
+            // Each end's point and link distance once per round (not once per pair).
+            let ends: Vec<[(DVec3, f64); 2]> = open
+                .iter()
+                .map(|&a| {
+                    [0, 1].map(|e| {
+                        let p = end_point(&self.chains[a], e);
+                        (p, self.cfg.link_px * self.cam.world_per_px(p))
+                    })
+                })
+                .collect();
             let mut best: Option<(f64, usize, usize, usize, usize)> = None;
             for (ai, &a) in open.iter().enumerate() {
-                for &b in &open[ai..] {
+                for (bi, &b) in open.iter().enumerate().skip(ai) {
+                    if a < first && b < first {
+                        continue;
+                    }
                     for ea in 0..2 {
                         for eb in 0..2 {
                             if a == b && ea >= eb {
                                 continue;
                             }
-                            let pa = end_point(&self.chains[a], ea);
-                            let pb = end_point(&self.chains[b], eb);
-                            let lim = self.cfg.link_px * self.cam.world_per_px(pa);
+                            let (pa, lim) = ends[ai][ea];
+                            let pb = ends[bi][eb].0;
                             let d = (pa - pb).length();
                             if a == b && self.chains[a].points.len() < 4 {
                                 continue;
@@ -1059,4 +1102,180 @@ pub fn trace_silhouettes_with(
     }
     tr.link(&mut stats);
     (tr.chains, stats, scan.crease_pairs)
+}
+
+/// A crease point's two side points, one on each piece, with whether each faces the eye.
+type Sides = [(DVec3, bool); 2];
+
+/// The points where a silhouette of one smooth piece ends on a feature line: along each chain
+/// of `features`, a side point is placed on each piece, `side` steps (pixels × `step_px`) off
+/// the crease, and wherever a side's `n·V` changes sign between neighbouring chain points the
+/// silhouette of that piece crosses into the crease there. Each such crossing gives the side
+/// points' midpoint, on the piece, to be corrected onto the silhouette. In chain order
+/// (deterministic); parallel over chains.
+///
+/// Why: where the silhouette of a small piece runs between two creases — the rim of a distant
+/// wheel's disc, which hides the junction where the disc enters the ring — it is a few pixels
+/// long and no particle or fallback ray lands near it, but the crease it ends on is traced.
+pub fn junction_seeds(s: &Surface, straddle: &Straddle, cam: &Camera, features: &[Chain], side: f64) -> Vec<DVec3> {
+    let per_chain: Vec<Vec<DVec3>> = features
+        .par_iter()
+        .map(|c| {
+            let n = c.points.len();
+            if n < 2 {
+                return vec![];
+            }
+            // Side points (left, right of the chain's direction) with the sign of n·w there.
+            let side_at = |i: usize| -> Option<Sides> {
+                let x = c.points[i];
+                let (ip, inx) = match (c.closed, i) {
+                    (true, _) => ((i + n - 1) % n, (i + 1) % n),
+                    (false, 0) => (0, 1),
+                    (false, _) if i == n - 1 => (n - 2, n - 1),
+                    _ => (i - 1, i + 1),
+                };
+                let d = (c.points[inx] - c.points[ip]).normalize_or_zero();
+                let nrm = s.local(x).normal()?;
+                let u = nrm.cross(d).normalize_or_zero();
+                if u == DVec3::ZERO {
+                    return None;
+                }
+                let r = side * cam.world_per_px(x);
+                // Along the normal of the piece `u` was taken on: a point off the other piece
+                // meets that piece within `r / tan(dihedral)` (3.5 r on a wheel's 74° valley).
+                let place = |sg: f64| surface_near(s, x + u * (sg * r), nrm, 8.0 * r);
+                let (a, b) = (place(1.0)?, place(-1.0)?);
+                if !straddle.straddles(a, b) {
+                    return None;
+                }
+                let facing = |p: DVec3| s.local(p).grad.dot(cam.view_vec(p)) < 0.0;
+                Some([(a, facing(a)), (b, facing(b))])
+            };
+            // On long chains sides every other point, and both between two whose signs differ
+            // (a silhouette crossing in and out within two steps is missed): halves the cost, as
+            // crossings are rare. Short chains — a distant wheel's crease, a dozen points, with
+            // crossings two points apart — get every point.
+            let mut sides: Vec<Option<Option<Sides>>> = vec![None; n];
+            let stride = if n > 48 { 2 } else { 1 };
+            let mut coarse: Vec<usize> = (0..n).step_by(stride).collect();
+            if !c.closed && coarse.last() != Some(&(n - 1)) {
+                coarse.push(n - 1);
+            }
+            for &i in &coarse {
+                sides[i] = Some(side_at(i));
+            }
+            let segs = if c.closed { n } else { n - 1 };
+            for w in 0..coarse.len() {
+                let (i, j) = (coarse[w], coarse.get(w + 1).copied().unwrap_or(n));
+                if j == n && !c.closed {
+                    break;
+                }
+                let (p, q) = (sides[i].flatten(), sides[j % n].flatten());
+                let same = matches!((p, q), (Some(p), Some(q)) if p[0].1 == q[0].1 && p[1].1 == q[1].1);
+                if !same {
+                    for (m, sd) in sides.iter_mut().enumerate().take(j).skip(i + 1) {
+                        *sd = Some(side_at(m));
+                    }
+                }
+            }
+            let mut out = vec![];
+            for i in 0..segs {
+                let (Some(Some(p)), Some(Some(q))) = (sides[i], sides[(i + 1) % n]) else { continue };
+                for k in 0..2 {
+                    if p[k].1 != q[k].1 && !straddle.straddles(p[k].0, q[k].0) {
+                        out.push(0.5 * (p[k].0 + q[k].0));
+                    }
+                }
+            }
+            out
+        })
+        .collect();
+    per_chain.into_iter().flatten().collect()
+}
+
+/// The surface point on `p + t·dir`, `|t| ≤ range`, nearest to `p`: like
+/// [`crate::feature_lines::project_along`] but with 8 samples a side and 10 bisections (to a
+/// thousandth of `range`), since a side point only has to be on the right piece, a fraction of a
+/// pixel off the crease (this runs at every feature-line point of every view).
+fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
+    let f0 = s.phi(p);
+    if f0 == 0.0 {
+        return Some(p);
+    }
+    let mut prev = (0.0, f0, f0);
+    for k in 1..=8 {
+        let t = range * k as f64 / 8.0;
+        let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
+        for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.0, prev.2, -t, fm)] {
+            if (f0 < 0.0) != (f1 < 0.0) {
+                return Some(p + dir * crate::raycast::bisect(s, p, dir, t0, t1, 10));
+            }
+        }
+        prev = (t, fp, fm);
+    }
+    None
+}
+
+/// Trace the silhouettes that end on feature lines ([`junction_seeds`]) and add them to
+/// `chains`, the silhouettes already traced in this view. A seed counts as covered only by a
+/// traced point within half a step (a pixel): the usual two steps would let a distant wheel's
+/// outer contour, two pixels away in the image, cover the rim silhouette inside it. New chains
+/// are retried and linked like the others ([`SilhouetteConfig::retries`], `link_px`). Returns
+/// the chains with the counts added to `stats`.
+pub fn trace_junction_silhouettes(
+    s: &Surface,
+    straddle: &Straddle,
+    cam: &Camera,
+    cfg: &SilhouetteConfig,
+    chains: Vec<Chain>,
+    features: &[Chain],
+    stats: &mut SilhouetteStats,
+) -> Vec<Chain> {
+    // A fifth of a step off the crease: far enough for the straddle test, near enough that the
+    // side points see the same sign of n·V as the crease itself.
+    let seeds = junction_seeds(s, straddle, cam, features, 0.2 * cfg.step_px);
+    stats.junction_seeds = seeds.len();
+    if seeds.is_empty() {
+        return chains;
+    }
+    let mut tr = Tracer::new(s, straddle, cam, cfg);
+    let old = chains.len();
+    tr.chains = chains;
+    for id in 0..old {
+        for i in 0..tr.chains[id].points.len() {
+            tr.insert(id as u32, i as u32);
+        }
+    }
+    let corrected: Vec<Option<DVec3>> = seeds
+        .par_iter()
+        .map(|&x| {
+            // The corrector must stay on the seed's piece: one that slides across the crease
+            // lands on the other piece's silhouette, or nowhere near this junction.
+            tr.correct(x, tr.step_at(x)).filter(|&y| !straddle.straddles(y, x))
+        })
+        .collect();
+    for c in corrected {
+        match c {
+            Some(x) => {
+                stats.junction_chains += tr.trace_from_within(x, 0.5, Seeding::Fallback, stats).is_some() as usize
+            }
+            None => stats.seed_failures += 1,
+        }
+    }
+    for _ in 0..cfg.retries {
+        let stuck: Vec<(usize, usize)> = (old..tr.chains.len())
+            .flat_map(|i| (0..2).map(move |e| (i, e)))
+            .filter(|&(i, e)| !tr.chains[i].closed && tr.chains[i].ends[e] == End::Stuck)
+            .collect();
+        if stuck.is_empty() {
+            break;
+        }
+        for (i, e) in stuck {
+            tr.retry_end(i, e, stats);
+        }
+    }
+    if tr.chains.len() > old {
+        tr.link_from(old, stats);
+    }
+    tr.chains
 }
