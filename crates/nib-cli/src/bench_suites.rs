@@ -185,14 +185,19 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
     // An interactive re-render keeps its buffers between views.
     let mut out = nib_points::GrayImage::default();
     let (mut bufs, mut img) = (nib_points::shade::ShadeBuffers::default(), nib_points::PointImage::default());
+    // Steady state: the first views of the orbit size the reused buffers and are not timed.
+    let (warm, timed) = (3, 15);
     let mut times = vec![];
-    for f in 0..9 {
-        let cam = cam0.orbit((5.0 * f as f64).to_radians());
+    for f in 0..warm + timed {
+        let cam = cam0.orbit((3.0 * f as f64).to_radians());
         let t = Instant::now();
         set.shade_into(&cam, &big.shade, &mut bufs, &mut img);
         nib_points::splat::splat_into(&img, &mut out);
-        times.push(t.elapsed().as_secs_f64());
+        if f >= warm {
+            times.push(t.elapsed().as_secs_f64());
+        }
     }
+    let (lo, hi) = times.iter().fold((f64::INFINITY, 0f64), |(a, b), &t| (a.min(t), b.max(t)));
     let m = median(times);
     rows.push(Row {
         row: format!("per-view re-render, {}K points, 1024² image", set.points.len() / 1000),
@@ -200,7 +205,11 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         target: "≥ 30 fps".into(),
         measured: format!("{:.0} fps", 1.0 / m.max(1e-9)),
         seconds: m,
-        detail: "classification + tone + attenuation + splat; PNG encoding excluded".into(),
+        detail: format!(
+            "classification + tone + attenuation + splat; PNG encoding excluded; median of {timed} views ({:.0}–{:.0} fps)",
+            1.0 / hi.max(1e-9),
+            1.0 / lo.max(1e-9)
+        ),
     });
     Ok(rows)
 }
