@@ -401,7 +401,7 @@ fn compose(img: &PointImage, st: &Stencils, b: usize, nrows: usize, w: usize, bu
         // SAFETY: the CPU has the features `compose_avx2` is compiled for.
         return unsafe { compose_avx2(img, st, b, nrows, w, bufs, to_trans) };
     }
-    compose_with::<Baseline>(img, st, b, nrows, w, bufs, to_trans)
+    compose_with::<Baseline, true>(img, st, b, nrows, w, bufs, to_trans)
 }
 
 /// [`compose`] compiled for AVX2 (wider filters, one-instruction rounding): the same pixels,
@@ -417,11 +417,12 @@ unsafe fn compose_avx2(
     bufs: &mut BandBufs,
     to_trans: bool,
 ) {
-    compose_with::<Sse41>(img, st, b, nrows, w, bufs, to_trans)
+    compose_with::<Sse41, true>(img, st, b, nrows, w, bufs, to_trans)
 }
 
 #[inline(always)]
-fn compose_with<I: Isa>(
+/// With `REJECT` = false every mask is applied (the reference the rejection test compares to).
+fn compose_with<I: Isa, const REJECT: bool>(
     img: &PointImage,
     st: &Stencils,
     b: usize,
@@ -527,7 +528,8 @@ fn compose_with<I: Isa>(
             // The stencil covers the square of half-side `hm` around the pixel of its centre.
             let (x, y) = (I::floor(p.px[0]) + hm as i32, I::floor(p.px[1]) - band.y0 + hm as i32);
             let (dw, dh) = (w + 2 * hm, nrows + 2 * hm);
-            if x < 0 || y < 0 || x as usize >= dw || y as usize >= dh || !(deep[y as usize * dw + x as usize] > d) {
+            let outside = x < 0 || y < 0 || x as usize >= dw || y as usize >= dh;
+            if REJECT && (outside || !(deep[y as usize * dw + x as usize] > d)) {
                 continue;
             }
             st.apply_rows::<I>(&band, p.px, |k0, vals| {
@@ -776,7 +778,7 @@ mod tests {
     }
 
     #[test]
-    fn every_instruction_set_composes_the_same_bits() {
+    fn every_instruction_set_and_the_mask_rejection_compose_the_same_bits() {
         for seed in 0..4 {
             let img = random_view(seed);
             let (w, h) = (img.width as usize, img.height as usize);
@@ -788,9 +790,14 @@ mod tests {
                     bufs.reset(nrows * w, to_trans);
                 }
                 compose(&img, &st, b, nrows, w, &mut fast, false);
-                compose_with::<Baseline>(&img, &st, b, nrows, w, &mut base, false);
+                compose_with::<Baseline, true>(&img, &st, b, nrows, w, &mut base, false);
                 let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
                 assert_eq!(bits(&fast.ink), bits(&base.ink), "seed {seed}, band {b}");
+                // Rejecting masks by the ink-depth bound changes no pixel.
+                let mut all = BandBufs::default();
+                all.reset(nrows * w, false);
+                compose_with::<Baseline, false>(&img, &st, b, nrows, w, &mut all, false);
+                assert_eq!(bits(&all.ink), bits(&base.ink), "mask rejection, seed {seed}, band {b}");
                 assert!(fast.ink.iter().any(|&v| v > 0.0));
             }
         }
