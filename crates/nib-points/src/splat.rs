@@ -420,8 +420,8 @@ unsafe fn compose_avx2(
     compose_with::<Sse41, true>(img, st, b, nrows, w, bufs, to_trans)
 }
 
-#[inline(always)]
 /// With `REJECT` = false every mask is applied (the reference the rejection test compares to).
+#[inline(always)]
 fn compose_with<I: Isa, const REJECT: bool>(
     img: &PointImage,
     st: &Stencils,

@@ -428,6 +428,22 @@ impl<'a> Tracer<'a> {
     }
 
     /// Extend chain `id` at one end (0 = start, 1 = end) with smaller steps.
+    /// Up to `rounds` rounds of [`Tracer::retry_end`] on every stuck, open end of the chains
+    /// from `from` on (a retry may leave new stuck ends).
+    fn retry_stuck(&mut self, from: usize, rounds: usize, stats: &mut SilhouetteStats) {
+        for _ in 0..rounds {
+            let stuck: Vec<(usize, usize)> = (from..self.chains.len())
+                .flat_map(|i| (0..2).map(move |e| (i, e)))
+                .filter(|&(i, e)| !self.chains[i].closed && self.chains[i].ends[e] == End::Stuck)
+                .collect();
+            if stuck.is_empty() {
+                break;
+            }
+            for (i, e) in stuck {
+                self.retry_end(i, e, stats);
+            }
+        }
+    }
     fn retry_end(&mut self, id: usize, end: usize, stats: &mut SilhouetteStats) {
         let c = &self.chains[id];
         if c.closed || c.points.len() < 2 {
@@ -1088,18 +1104,7 @@ pub fn trace_silhouettes_with(
     stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<(DVec3, f64)> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
-    for _ in 0..cfg.retries {
-        let stuck: Vec<(usize, usize)> = (0..tr.chains.len())
-            .flat_map(|i| (0..2).map(move |e| (i, e)))
-            .filter(|&(i, e)| !tr.chains[i].closed && tr.chains[i].ends[e] == End::Stuck)
-            .collect();
-        if stuck.is_empty() {
-            break;
-        }
-        for (i, e) in stuck {
-            tr.retry_end(i, e, &mut stats);
-        }
-    }
+    tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.link(&mut stats);
     (tr.chains, stats, scan.crease_pairs)
 }
@@ -1262,18 +1267,7 @@ pub fn trace_junction_silhouettes(
             None => stats.seed_failures += 1,
         }
     }
-    for _ in 0..cfg.retries {
-        let stuck: Vec<(usize, usize)> = (old..tr.chains.len())
-            .flat_map(|i| (0..2).map(move |e| (i, e)))
-            .filter(|&(i, e)| !tr.chains[i].closed && tr.chains[i].ends[e] == End::Stuck)
-            .collect();
-        if stuck.is_empty() {
-            break;
-        }
-        for (i, e) in stuck {
-            tr.retry_end(i, e, stats);
-        }
-    }
+    tr.retry_stuck(old, cfg.retries, stats);
     if tr.chains.len() > old {
         tr.link_from(old, stats);
     }
