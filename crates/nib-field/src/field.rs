@@ -175,6 +175,28 @@ pub trait Field: Send + Sync {
             out[i] = self.jet(DVec3::new(xs[i], ys[i], zs[i]));
         }
     }
+
+    /// `f(p)` and its exact gradient: the first-order part of [`Field::jet`], with the same
+    /// bits (`jet(p).v`, `jet(p).grad()`). Override where it can be had without the Hessian.
+    fn grad(&self, p: DVec3) -> (f64, DVec3) {
+        let j = self.jet(p);
+        (j.v, j.grad())
+    }
+    /// Values and gradients at points given as structure-of-arrays, `vals.len() == grads.len()
+    /// == xs.len()`: the first-order part of [`Field::jets`], with its bits. The default goes
+    /// through `jets` in chunks of [`LANES`], so a field's batch path is kept.
+    fn grads(&self, xs: &[f64], ys: &[f64], zs: &[f64], vals: &mut [f64], grads: &mut [DVec3]) {
+        debug_assert!(vals.len() == grads.len() && vals.len() <= xs.len());
+        let mut tmp = [Jet::default(); LANES];
+        for (c, (v, g)) in vals.chunks_mut(LANES).zip(grads.chunks_mut(LANES)).enumerate() {
+            let (o, n) = (c * LANES, v.len());
+            self.jets(&xs[o..o + n], &ys[o..o + n], &zs[o..o + n], &mut tmp[..n]);
+            for l in 0..n {
+                v[l] = tmp[l].v;
+                g[l] = tmp[l].grad();
+            }
+        }
+    }
 }
 
 /// Smart pointers to fields are fields (forwarding every method, batch paths included).
@@ -213,6 +235,12 @@ macro_rules! forward_field {
             }
             fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
                 (**self).jets(xs, ys, zs, out)
+            }
+            fn grad(&self, p: DVec3) -> (f64, DVec3) {
+                (**self).grad(p)
+            }
+            fn grads(&self, xs: &[f64], ys: &[f64], zs: &[f64], vals: &mut [f64], grads: &mut [DVec3]) {
+                (**self).grads(xs, ys, zs, vals, grads)
             }
         }
     )*};
@@ -278,6 +306,22 @@ impl<'a> Surface<'a> {
         let j = self.field.jet(p);
         Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }
     }
+    /// `φ` and `∇φ` at `p` without the Hessian: the same bits as `local(p).phi` and
+    /// `local(p).grad`, through [`Field::grad`].
+    #[inline]
+    pub fn grad_local(&self, p: DVec3) -> (f64, DVec3) {
+        let (v, g) = self.field.grad(p);
+        (self.sign * (v - self.iso), self.sign * g)
+    }
+    /// `φ` and `∇φ` at many points (structure-of-arrays), through the field's batch path
+    /// [`Field::grads`]; `phis.len() == grads.len() == xs.len()`.
+    pub fn grad_locals(&self, xs: &[f64], ys: &[f64], zs: &[f64], phis: &mut [f64], grads: &mut [DVec3]) {
+        self.field.grads(xs, ys, zs, phis, grads);
+        for (v, g) in phis.iter_mut().zip(grads.iter_mut()) {
+            *v = self.sign * (*v - self.iso);
+            *g = self.sign * *g;
+        }
+    }
     /// `φ` at many points (structure-of-arrays), through the field's batch path.
     pub fn phis(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         self.field.values(xs, ys, zs, out);
@@ -308,25 +352,47 @@ impl<'a> Surface<'a> {
 
     /// Newton projection onto `φ = 0`: `x ← x − φ ∇φ / |∇φ|²`, at most `max_iter` steps, each
     /// step capped at `max_step`. Returns the point and whether `|φ|/|∇φ| < tol` was reached.
-    pub fn project(&self, mut x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, bool) {
+    pub fn project(&self, x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, bool) {
+        let (x, done) = self.newton(x, tol, max_iter, max_step);
+        if let Some(ok) = done {
+            return (x, ok);
+        }
+        let (phi, grad) = self.grad_local(x);
+        let ok = phi.abs() / grad.length().max(1e-300) < tol;
+        (x, ok)
+    }
+
+    /// The Newton steps of [`Surface::project`] without its final check: the point, and
+    /// `Some(true)` if a step fell below `tol`, `Some(false)` if the gradient vanished, `None`
+    /// if the steps ran out (where `project` tests `|φ|/|∇φ|` once more). Particle relaxation
+    /// keeps the point either way and saves that gradient per particle per frame.
+    pub fn newton(&self, mut x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, Option<bool>) {
         for _ in 0..max_iter {
-            let l = self.local(x);
-            let g2 = l.grad.length_squared();
+            // First order only: the step needs no Hessian (same bits as `local`).
+            let (phi, grad) = self.grad_local(x);
+            let g2 = grad.length_squared();
             if !(g2 > 1e-300) || !g2.is_finite() {
-                return (x, false);
+                return (x, Some(false));
             }
-            let mut d = -l.phi / g2 * l.grad;
+            let mut d = -phi / g2 * grad;
             let dl = d.length();
             if dl > max_step {
                 d *= max_step / dl;
             }
             x += d;
             if dl < tol {
-                return (x, true);
+                return (x, Some(true));
             }
         }
-        let l = self.local(x);
-        let ok = l.phi.abs() / l.grad.length().max(1e-300) < tol;
-        (x, ok)
+        (x, None)
+    }
+
+    /// The outward unit normal at `p`, or `None` where the gradient vanishes: the same bits as
+    /// `local(p).normal()`, through [`Field::grad`] (no Hessian).
+    #[inline]
+    pub fn normal(&self, p: DVec3) -> Option<DVec3> {
+        let g = self.grad_local(p).1;
+        let l = g.length();
+        (l > 1e-300 && l.is_finite()).then(|| g / l)
     }
 }

@@ -1,10 +1,15 @@
-//! Forward-mode second-order jets: exact value, gradient and Hessian.
+//! Forward-mode jets: exact value, gradient and Hessian ([`Jet`]), or value and gradient alone
+//! ([`Jet1`], bit-identical to the first-order part of [`Jet`]).
 //!
 //! Every model node is written once, generically over [`Num`]. Evaluated with `f64` it gives the
 //! value alone (the ray-marching hot path); evaluated with [`Jet`] it carries the gradient and the
 //! Hessian with respect to the three input coordinates through every operation by the chain
 //! rule, so derivatives are exact to rounding — no finite differences anywhere in the core.
 //! Warps and transforms need no derivative code of their own: they map jets to jets.
+//!
+//! The arithmetic is `#[inline(always)]`: left to itself the compiler kept `len2` and the jet
+//! products as calls taking 80-byte jets through memory in the primitives' inner loop (perf on
+//! the stalagmite); inlining changes no floating-point operation, so no bits.
 
 // Index loops over the fixed 3- and 6-element arrays read more clearly than zipped iterators.
 #![allow(clippy::needless_range_loop)]
@@ -123,19 +128,19 @@ pub trait Num:
 }
 
 impl Num for f64 {
-    #[inline]
+    #[inline(always)]
     fn cst(c: f64) -> Self {
         c
     }
-    #[inline]
+    #[inline(always)]
     fn val(self) -> f64 {
         self
     }
-    #[inline]
+    #[inline(always)]
     fn chain(self, f: f64, _df: f64, _ddf: f64) -> Self {
         f
     }
-    #[inline]
+    #[inline(always)]
     fn sqrt(self) -> Self {
         if self <= 0.0 {
             0.0
@@ -143,19 +148,19 @@ impl Num for f64 {
             f64::sqrt(self)
         }
     }
-    #[inline]
+    #[inline(always)]
     fn sin(self) -> Self {
         f64::sin(self)
     }
-    #[inline]
+    #[inline(always)]
     fn cos(self) -> Self {
         f64::cos(self)
     }
-    #[inline]
+    #[inline(always)]
     fn exp(self) -> Self {
         f64::exp(self)
     }
-    #[inline]
+    #[inline(always)]
     fn powf(self, k: f64) -> Self {
         if self <= 0.0 {
             0.0
@@ -163,7 +168,7 @@ impl Num for f64 {
             f64::powf(self, k)
         }
     }
-    #[inline]
+    #[inline(always)]
     fn atan2(self, x: Self) -> Self {
         f64::atan2(self, x)
     }
@@ -210,7 +215,7 @@ impl Jet {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn outer_sym(a: &[f64; 3], b: &[f64; 3]) -> [f64; 6] {
     // a bᵀ + b aᵀ, the symmetric part that a product rule produces.
     [
@@ -225,7 +230,7 @@ fn outer_sym(a: &[f64; 3], b: &[f64; 3]) -> [f64; 6] {
 
 impl Add for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn add(self, o: Jet) -> Jet {
         let mut r = self;
         r.v += o.v;
@@ -240,21 +245,21 @@ impl Add for Jet {
 }
 impl Sub for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn sub(self, o: Jet) -> Jet {
         self + (-o)
     }
 }
 impl Neg for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn neg(self) -> Jet {
         self * -1.0
     }
 }
 impl Mul for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn mul(self, o: Jet) -> Jet {
         let os = outer_sym(&self.g, &o.g);
         let mut r = Jet { v: self.v * o.v, g: [0.0; 3], h: [0.0; 6] };
@@ -269,7 +274,7 @@ impl Mul for Jet {
 }
 impl Div for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn div(self, o: Jet) -> Jet {
         let inv = 1.0 / o.v;
         self * o.chain(inv, -inv * inv, 2.0 * inv * inv * inv)
@@ -277,7 +282,7 @@ impl Div for Jet {
 }
 impl Add<f64> for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn add(mut self, c: f64) -> Jet {
         self.v += c;
         self
@@ -285,7 +290,7 @@ impl Add<f64> for Jet {
 }
 impl Sub<f64> for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn sub(mut self, c: f64) -> Jet {
         self.v -= c;
         self
@@ -293,7 +298,7 @@ impl Sub<f64> for Jet {
 }
 impl Mul<f64> for Jet {
     type Output = Jet;
-    #[inline]
+    #[inline(always)]
     fn mul(mut self, c: f64) -> Jet {
         self.v *= c;
         for g in &mut self.g {
@@ -307,15 +312,15 @@ impl Mul<f64> for Jet {
 }
 
 impl Num for Jet {
-    #[inline]
+    #[inline(always)]
     fn cst(c: f64) -> Self {
         Jet { v: c, g: [0.0; 3], h: [0.0; 6] }
     }
-    #[inline]
+    #[inline(always)]
     fn val(self) -> f64 {
         self.v
     }
-    #[inline]
+    #[inline(always)]
     fn chain(self, f: f64, df: f64, ddf: f64) -> Self {
         let gg = outer_sym(&self.g, &self.g);
         let mut r = Jet { v: f, g: [0.0; 3], h: [0.0; 6] };
@@ -329,29 +334,162 @@ impl Num for Jet {
     }
 }
 
+/// Value and gradient of a scalar function of three variables at one point: the first-order
+/// part of a [`Jet`], for callers that need no Hessian (Newton projection, normals, depth tests).
+///
+/// Every operation does the value and gradient arithmetic of the matching [`Jet`] operation, in
+/// the same order, and nothing else (the Hessian never feeds back into value or gradient), so a
+/// model evaluated with `Jet1` gives exactly the bits of `Jet::v` and `Jet::g` — only faster.
+/// Rust never contracts `a * b + c` into a fused multiply-add, so no rounding differs.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Jet1 {
+    /// The value.
+    pub v: f64,
+    /// The gradient.
+    pub g: [f64; 3],
+}
+
+impl Jet1 {
+    /// The jet of coordinate `axis` (0, 1, 2) at value `x`: gradient `e_axis`.
+    pub fn var(x: f64, axis: usize) -> Jet1 {
+        let mut g = [0.0; 3];
+        g[axis] = 1.0;
+        Jet1 { v: x, g }
+    }
+    /// The three coordinate jets of a point.
+    pub fn point(p: DVec3) -> [Jet1; 3] {
+        [Jet1::var(p.x, 0), Jet1::var(p.y, 1), Jet1::var(p.z, 2)]
+    }
+    /// The gradient as a vector.
+    pub fn grad(&self) -> DVec3 {
+        DVec3::from_array(self.g)
+    }
+}
+
+impl From<Jet> for Jet1 {
+    /// The first-order part of a second-order jet.
+    fn from(j: Jet) -> Jet1 {
+        Jet1 { v: j.v, g: j.g }
+    }
+}
+
+// The operations below mirror those of `Jet` line by line (same operands, same order) with the
+// Hessian terms dropped: that is what makes the results bit-identical.
+impl Add for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn add(self, o: Jet1) -> Jet1 {
+        let mut r = self;
+        r.v += o.v;
+        for i in 0..3 {
+            r.g[i] += o.g[i];
+        }
+        r
+    }
+}
+impl Sub for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn sub(self, o: Jet1) -> Jet1 {
+        self + (-o)
+    }
+}
+impl Neg for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn neg(self) -> Jet1 {
+        self * -1.0
+    }
+}
+impl Mul for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn mul(self, o: Jet1) -> Jet1 {
+        let mut r = Jet1 { v: self.v * o.v, g: [0.0; 3] };
+        for i in 0..3 {
+            r.g[i] = self.v * o.g[i] + o.v * self.g[i];
+        }
+        r
+    }
+}
+impl Div for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn div(self, o: Jet1) -> Jet1 {
+        let inv = 1.0 / o.v;
+        self * o.chain(inv, -inv * inv, 0.0)
+    }
+}
+impl Add<f64> for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn add(mut self, c: f64) -> Jet1 {
+        self.v += c;
+        self
+    }
+}
+impl Sub<f64> for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn sub(mut self, c: f64) -> Jet1 {
+        self.v -= c;
+        self
+    }
+}
+impl Mul<f64> for Jet1 {
+    type Output = Jet1;
+    #[inline(always)]
+    fn mul(mut self, c: f64) -> Jet1 {
+        self.v *= c;
+        for g in &mut self.g {
+            *g *= c;
+        }
+        self
+    }
+}
+
+impl Num for Jet1 {
+    #[inline(always)]
+    fn cst(c: f64) -> Self {
+        Jet1 { v: c, g: [0.0; 3] }
+    }
+    #[inline(always)]
+    fn val(self) -> f64 {
+        self.v
+    }
+    #[inline(always)]
+    fn chain(self, f: f64, df: f64, _ddf: f64) -> Self {
+        let mut r = Jet1 { v: f, g: [0.0; 3] };
+        for i in 0..3 {
+            r.g[i] = df * self.g[i];
+        }
+        r
+    }
+}
+
 /// A point whose coordinates are [`Num`]s.
 pub type P3<T> = [T; 3];
 
 /// Dot product of a [`P3`] with a constant vector.
-#[inline]
+#[inline(always)]
 pub fn dot_c<T: Num>(p: &P3<T>, d: DVec3) -> T {
     p[0] * d.x + p[1] * d.y + p[2] * d.z
 }
 
 /// Squared length of a [`P3`].
-#[inline]
+#[inline(always)]
 pub fn len2<T: Num>(p: &P3<T>) -> T {
     p[0] * p[0] + p[1] * p[1] + p[2] * p[2]
 }
 
 /// `p − c` for a constant point `c`.
-#[inline]
+#[inline(always)]
 pub fn sub_c<T: Num>(p: &P3<T>, c: DVec3) -> P3<T> {
     [p[0] - c.x, p[1] - c.y, p[2] - c.z]
 }
 
 /// `M p + t` for a constant matrix and offset.
-#[inline]
+#[inline(always)]
 pub fn affine_c<T: Num>(p: &P3<T>, m: &DMat3, t: DVec3) -> P3<T> {
     let r = |row: DVec3, off: f64| p[0] * row.x + p[1] * row.y + p[2] * row.z + off;
     let mt = m.transpose();

@@ -1,8 +1,10 @@
 //! Surfaces for nib.
 //!
 //! The drawing pipeline knows a surface only through the [`Field`] trait: value, exact
-//! gradient and Hessian (forward-mode [`jet`]s, no finite differences), batch evaluation in
-//! chunks of [`LANES`] points, bounds, iso-value and inside convention. [`Surface`] is the one
+//! gradient and Hessian (forward-mode [`jet`]s, no finite differences), a first-order path
+//! ([`Field::grad`], [`Jet1`]: value and gradient only, the same bits as the jet's, for the many
+//! callers that need no Hessian), batch evaluation in chunks of [`LANES`] points, bounds,
+//! iso-value and inside convention. [`Surface`] is the one
 //! owner of orientation; [`curvature`] derives principal curvatures from the Hessian.
 //! [`model`] implements BlobTree ([F05] §2) and SDF trees.
 //!
@@ -31,4 +33,4 @@ pub mod model;
 pub use curvature::Curvature;
 pub use field::{Aabb, Field, Inside, Local, Surface, LANES};
 pub use glam;
-pub use jet::{Jet, Num};
+pub use jet::{Jet, Jet1, Num};

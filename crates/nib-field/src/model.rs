@@ -2,9 +2,10 @@
 //!
 //! One [`Node`] tree type serves both families; the [`Family`] of the [`Model`] fixes what the
 //! operators mean (a BlobTree union is `max`, an SDF union is `min`) and which side is inside.
-//! Every node is evaluated generically over [`Num`], so the same code yields values (`f64`)
-//! or exact value–gradient–Hessian jets ([`Jet`]); warps and affine transforms compose by the
-//! chain rule for free.
+//! Every node is evaluated generically over [`Num`], so the same code yields values (`f64`),
+//! exact value–gradient jets ([`Jet1`], for [`Field::grad`]) or value–gradient–Hessian jets
+//! ([`Jet`]); warps and affine transforms compose by the chain rule for free. Since the three
+//! run the same code, `grad` returns exactly the bits of `jet`'s value and gradient (tested).
 //!
 //! BlobTree conventions: each skeletal primitive has a radius of influence R and a falloff that
 //! is 1 on the skeleton and 0 from distance R on; the default Wyvill falloff is
@@ -16,7 +17,7 @@
 
 use crate::bvh::Bvh;
 use crate::field::{Aabb, Field, Inside, LANES};
-use crate::jet::{affine_c, dot_c, len2, sub_c, Jet, Num, P3};
+use crate::jet::{affine_c, dot_c, len2, sub_c, Jet, Jet1, Num, P3};
 use glam::{DMat3, DVec3};
 
 /// Which family a model belongs to.
@@ -409,11 +410,14 @@ struct Acc<T> {
     count: usize,
 }
 
+// Forced inline: the fold runs once per child per point, and only inlined into the loop does the
+// operator dispatch become loop-invariant (inlining changes no arithmetic, so no bits).
 impl<T: Num> Acc<T> {
+    #[inline(always)]
     fn new(op: Op, family: Family, iso: f64) -> Self {
         Acc { op, family, iso, acc: None, count: 0 }
     }
-    #[inline]
+    #[inline(always)]
     fn push(&mut self, v: T) {
         let blob = self.family == Family::Blob;
         let first = self.count == 0;
@@ -454,6 +458,7 @@ impl<T: Num> Acc<T> {
         };
         self.acc = Some(a);
     }
+    #[inline(always)]
     fn finish(self) -> T {
         match (self.op, self.acc) {
             (Op::Ricci(k), Some(a)) => a.powf(1.0 / k),
@@ -1000,6 +1005,29 @@ impl Field for Model {
             return Jet::cst(0.0);
         }
         self.root.eval(self.family, self.iso, Jet::point(p))
+    }
+    fn grad(&self, p: DVec3) -> (f64, DVec3) {
+        if self.family == Family::Blob && !self.bounds.contains(p) {
+            return (0.0, DVec3::ZERO);
+        }
+        let j = self.root.eval(self.family, self.iso, Jet1::point(p));
+        (j.v, j.grad())
+    }
+    fn grads(&self, xs: &[f64], ys: &[f64], zs: &[f64], vals: &mut [f64], grads: &mut [DVec3]) {
+        debug_assert!(vals.len() == grads.len() && vals.len() <= xs.len());
+        let mut pts = [[Jet1::cst(0.0); 3]; LANES];
+        let mut tmp = [Jet1::cst(0.0); LANES];
+        for (c, (v, g)) in vals.chunks_mut(LANES).zip(grads.chunks_mut(LANES)).enumerate() {
+            let (o, n) = (c * LANES, v.len());
+            for (l, p) in pts.iter_mut().enumerate().take(n) {
+                *p = Jet1::point(DVec3::new(xs[o + l], ys[o + l], zs[o + l]));
+            }
+            self.root.eval_chunk(self.family, self.iso, &pts[..n], &mut tmp[..n]);
+            for l in 0..n {
+                v[l] = tmp[l].v;
+                g[l] = tmp[l].grad();
+            }
+        }
     }
     fn bounds(&self) -> Aabb {
         self.bounds

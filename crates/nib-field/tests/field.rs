@@ -294,3 +294,261 @@ proptest! {
         prop_assert_eq!(node.lipschitz(Family::Blob, &far), 0.0);
     }
 }
+
+/// A blend built like examples/paper/stalagmite.rhai: 139 rings of 96 small point primitives on
+/// a knobbly tapering column (13,344 children, BVH and grid), built once.
+fn stalagmite() -> &'static Model {
+    static M: std::sync::OnceLock<Model> = std::sync::OnceLock::new();
+    M.get_or_init(|| {
+        let (levels, per) = (139, 96);
+        let mut kids = vec![];
+        for k in 0..levels {
+            let v = k as f64 / (levels - 1) as f64;
+            let y = -1.5 + 3.0 * v;
+            let r0 = 0.42 * (1.0 - 0.75 * v) + 0.04;
+            for j in 0..per {
+                let a = std::f64::consts::TAU * j as f64 / per as f64 + 0.37 * k as f64;
+                let knob = 1.0 + 0.16 * (5.0 * a + 4.0 * y).sin() + 0.06 * (13.0 * a - 9.0 * y).sin();
+                let r = r0 * knob;
+                kids.push(Node::Blob(BlobPrim {
+                    skeleton: Skeleton::Point(DVec3::new(r * a.cos(), y, r * a.sin())),
+                    radius: 0.075,
+                    strength: 0.11,
+                    falloff: Falloff::Wyvill,
+                }));
+            }
+        }
+        Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
+    })
+}
+
+/// CSG trees deep enough to exercise every operator with and without a BVH, nested warps and
+/// transforms, in both families.
+fn csg_zoo() -> Vec<(&'static str, Model)> {
+    let f = Family::Blob;
+    let ring = |i: usize, r: f64| {
+        let a = i as f64 * 0.9;
+        blob(Skeleton::Point(DVec3::new(0.5 * a.cos(), 0.15 * (i as f64 - 3.0), 0.5 * a.sin())), r)
+    };
+    // Eight children: operators with a BVH (union, blend, Ricci) and without (the rest).
+    let many = |r: f64| (0..8).map(|i| ring(i, r)).collect::<Vec<_>>();
+    let seg = || blob(Skeleton::Segment(DVec3::new(-0.6, 0.0, 0.0), DVec3::new(0.6, 0.2, 0.1)), 0.5);
+    let n = DVec3::new(0.2, 1.0, -0.3).normalize();
+    let disc = || blob(Skeleton::Disc { center: DVec3::new(0.0, 0.1, 0.0), normal: n, radius: 0.4 }, 0.5);
+    let m = DMat3::from_cols(DVec3::new(1.1, 0.2, 0.0), DVec3::new(-0.1, 0.8, 0.2), DVec3::new(0.1, 0.0, 1.3));
+    let mut v = vec![
+        ("blob-union-bvh", Node::op(Op::Union, many(0.45), f)),
+        ("blob-ricci-bvh", Node::op(Op::Ricci(2.5), many(0.45), f)),
+        ("blob-intersection-8", Node::op(Op::Intersection, many(2.0), f)),
+        (
+            "blob-difference-warped",
+            Node::op(
+                Op::Difference,
+                vec![
+                    Node::Warp(Warp::Twist { rate: 1.1 }, Box::new(Node::op(Op::Blend, many(0.45), f))),
+                    Node::Warp(Warp::Bend { rate: 0.7 }, Box::new(seg())),
+                    Node::transform(m, DVec3::new(0.0, 0.2, 0.0), disc()).unwrap(),
+                ],
+                f,
+            ),
+        ),
+        (
+            "blob-taper-of-union",
+            Node::Warp(Warp::Taper { rate: 0.5 }, Box::new(Node::op(Op::Union, vec![seg(), disc(), ring(2, 0.5)], f))),
+        ),
+    ];
+    let mut out: Vec<(&str, Model)> = v.drain(..).map(|(s, n)| (s, Model::new(n, f, None))).collect();
+    let f = Family::Sdf;
+    let sph = |c: DVec3, r: f64| Node::Sdf(SdfPrim::Sphere { center: c, radius: r });
+    let bx = || Node::Sdf(SdfPrim::Box { center: DVec3::ZERO, half: DVec3::new(0.6, 0.5, 0.7), round: 0.1 });
+    let cyl = || Node::Sdf(SdfPrim::Cylinder { center: DVec3::ZERO, radius: 0.3, half_height: 0.9 });
+    let tor = || Node::Sdf(SdfPrim::Torus { center: DVec3::ZERO, major: 0.6, minor: 0.2 });
+    let cap =
+        || Node::Sdf(SdfPrim::Capsule { a: DVec3::new(-0.7, 0.0, 0.0), b: DVec3::new(0.7, 0.1, 0.0), radius: 0.2 });
+    let pl = || Node::Sdf(SdfPrim::Plane { normal: DVec3::new(0.0, 1.0, 0.0), offset: 0.3 });
+    let sdf = vec![
+        (
+            "sdf-nested-smooth",
+            Node::op(
+                Op::SmoothDifference(0.15),
+                vec![
+                    Node::op(Op::SmoothUnion(0.2), vec![bx(), sph(DVec3::new(0.5, 0.4, 0.0), 0.4), tor()], f),
+                    Node::op(Op::SmoothIntersection(0.1), vec![cyl(), pl()], f),
+                    cap(),
+                ],
+                f,
+            ),
+        ),
+        (
+            "sdf-csg-warped",
+            Node::op(
+                Op::Difference,
+                vec![
+                    Node::op(Op::Intersection, vec![bx(), sph(DVec3::ZERO, 0.85)], f),
+                    Node::Warp(Warp::Twist { rate: 2.0 }, Box::new(Node::op(Op::Union, vec![cyl(), cap()], f))),
+                    Node::transform(m, DVec3::new(0.1, 0.0, -0.2), tor()).unwrap(),
+                ],
+                f,
+            ),
+        ),
+        (
+            "sdf-bend-taper",
+            Node::Warp(Warp::Bend { rate: 0.9 }, Box::new(Node::Warp(Warp::Taper { rate: 0.3 }, Box::new(cap())))),
+        ),
+    ];
+    out.extend(sdf.into_iter().map(|(s, n)| (s, Model::new(n, f, None))));
+    out
+}
+
+/// `grad` and `grads` against `jet` and `jets`, bit for bit (value and every gradient component,
+/// signs of zeros included), and the oriented `Surface::grad_local` against `Surface::local`.
+fn check_grad_bits(name: &str, m: &Model, pts: &[DVec3]) -> Result<(), TestCaseError> {
+    let s = Surface::new(m);
+    let bits = |v: DVec3| v.to_array().map(f64::to_bits);
+    for &p in pts {
+        let (j, (v, g)) = (m.jet(p), m.grad(p));
+        prop_assert_eq!(v.to_bits(), j.v.to_bits(), "{}: value at {}", name, p);
+        prop_assert_eq!(bits(g), bits(j.grad()), "{}: gradient at {}", name, p);
+        let (l, (phi, gl)) = (s.local(p), s.grad_local(p));
+        prop_assert_eq!(phi.to_bits(), l.phi.to_bits(), "{}: phi at {}", name, p);
+        prop_assert_eq!(bits(gl), bits(l.grad), "{}: oriented gradient at {}", name, p);
+    }
+    let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) =
+        (pts.iter().map(|p| p.x).collect(), pts.iter().map(|p| p.y).collect(), pts.iter().map(|p| p.z).collect());
+    let mut jets = vec![nib_field::Jet::default(); pts.len()];
+    let (mut vals, mut grads) = (vec![0.0; pts.len()], vec![DVec3::ZERO; pts.len()]);
+    m.jets(&xs, &ys, &zs, &mut jets);
+    m.grads(&xs, &ys, &zs, &mut vals, &mut grads);
+    for i in 0..pts.len() {
+        prop_assert_eq!(vals[i].to_bits(), jets[i].v.to_bits(), "{}: batch value at {}", name, pts[i]);
+        prop_assert_eq!(bits(grads[i]), bits(jets[i].grad()), "{}: batch gradient at {}", name, pts[i]);
+    }
+    let (mut phis, mut ogr) = (vec![0.0; pts.len()], vec![DVec3::ZERO; pts.len()]);
+    s.grad_locals(&xs, &ys, &zs, &mut phis, &mut ogr);
+    for i in 0..pts.len() {
+        let (phi, g) = s.grad_local(DVec3::new(xs[i], ys[i], zs[i]));
+        // Batch and single paths may differ in the sign of a zero (culled children add +0);
+        // the oriented batch must be the oriented form of the raw batch exactly.
+        let sign = if m.inside() == nib_field::Inside::Above { -1.0 } else { 1.0 };
+        prop_assert_eq!(phis[i].to_bits(), (sign * (vals[i] - m.iso())).to_bits(), "{}", name);
+        prop_assert_eq!(bits(ogr[i]), bits(sign * grads[i]), "{}", name);
+        prop_assert!((phis[i] - phi).abs() <= 1e-12 && (ogr[i] - g).length() <= 1e-12, "{}", name);
+    }
+    Ok(())
+}
+
+/// Points near the surface: `p0` projected onto it, plus a fan of 11 offsets (more than one
+/// batch chunk), each pulled towards `φ = 0` by two capped Newton steps so most lie within a
+/// fraction of the features' size from it, where the pipeline evaluates.
+fn near_surface(m: &Model, p0: DVec3, spread: f64) -> Vec<DVec3> {
+    let s = Surface::new(m);
+    // Onto the surface first where Newton gets there (not from where the field is flat 0).
+    let p0 = s.project(p0, 1e-9, 40, 0.3).0;
+    (0..11)
+        .map(|i| {
+            let t = i as f64;
+            let q = p0 + spread * DVec3::new((1.7 * t).sin(), (2.3 * t).cos(), (0.9 * t).sin() * 0.5);
+            s.project(q, 1e-9, 2, spread).0
+        })
+        .collect()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(96))]
+    /// The first-order path is the jets' first-order part, bit for bit, on every model kind.
+    #[test]
+    fn grad_is_bitwise_the_jet_gradient(x in -1.2f64..1.2, y in -1.2f64..1.2, z in -1.2f64..1.2) {
+        let p = DVec3::new(x, y, z);
+        for (name, m) in blob_zoo().iter().chain(sdf_zoo().iter()).chain(csg_zoo().iter()) {
+            let mut pts = near_surface(m, p, 0.1);
+            pts.push(p);
+            check_grad_bits(name, m, &pts)?;
+        }
+    }
+
+    /// The same on the 13,344-primitive blend (grid point queries, merged chunk queries).
+    #[test]
+    fn grad_is_bitwise_the_jet_gradient_on_a_big_blend(k in 0usize..13_344, dx in -0.1f64..0.1, dz in -0.1f64..0.1) {
+        let m = stalagmite();
+        let Node::Op { kids, .. } = m.root() else { unreachable!() };
+        let Node::Blob(BlobPrim { skeleton: Skeleton::Point(c), .. }) = &kids[k] else { unreachable!() };
+        let p = *c + DVec3::new(dx, 0.02, dz);
+        let mut pts = near_surface(m, p, 0.03);
+        pts.push(p);
+        check_grad_bits("stalagmite", m, &pts)?;
+    }
+}
+
+/// The near-surface points above really straddle the surfaces (so the bit test sees inside,
+/// outside and near-zero values, not just far-field zeros).
+#[test]
+fn near_surface_points_straddle_the_surface() {
+    let mut rng = fastish(5);
+    let models: Vec<(&str, &Model)> = vec![("stalagmite", stalagmite())];
+    let zoo = csg_zoo();
+    for (name, m) in models.into_iter().chain(zoo.iter().map(|(s, m)| (*s, m))) {
+        let s = Surface::new(m);
+        let (mut inside, mut outside, mut near) = (0, 0, 0);
+        for _ in 0..40 {
+            let p = if name == "stalagmite" {
+                DVec3::new(0.25 * (rng() - 0.5), 3.0 * rng() - 1.5, 0.5 * (rng() - 0.5))
+            } else {
+                let b = m.bounds().intersect(&nib_field::Aabb::around(DVec3::ZERO, DVec3::splat(1.2)));
+                b.min + b.size() * DVec3::new(rng(), rng(), rng())
+            };
+            for q in near_surface(m, p, 0.1) {
+                let (phi, g) = s.grad_local(q);
+                inside += (phi < 0.0) as usize;
+                outside += (phi > 0.0) as usize;
+                near += (phi.abs() < 0.05 * g.length()) as usize;
+            }
+        }
+        eprintln!("{name}: {inside} in, {outside} out, {near} near");
+        assert!(inside > 20 && outside > 20 && near > 80, "{name}: {inside} in, {outside} out, {near} near");
+    }
+}
+
+/// A field with only `jet`: the default `grad`/`grads` are its first-order part; the smart
+/// pointer wrappers forward to an override instead of falling back to the default.
+#[test]
+fn default_and_forwarded_grad() {
+    struct Quad(std::sync::atomic::AtomicUsize);
+    impl Field for Quad {
+        fn value(&self, p: DVec3) -> f64 {
+            p.x * p.x + 2.0 * p.y * p.z
+        }
+        fn jet(&self, p: DVec3) -> nib_field::Jet {
+            self.0.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let [x, y, z] = nib_field::Jet::point(p);
+            x * x + y * z * 2.0
+        }
+        fn bounds(&self) -> nib_field::Aabb {
+            nib_field::Aabb::ALL
+        }
+        fn iso(&self) -> f64 {
+            0.0
+        }
+        fn inside(&self) -> nib_field::Inside {
+            nib_field::Inside::Below
+        }
+    }
+    let q = Quad(Default::default());
+    let p = DVec3::new(0.5, -1.0, 2.0);
+    assert_eq!(q.grad(p), (0.25 - 4.0, DVec3::new(1.0, 4.0, -2.0)));
+    let xs = [0.5, 1.0];
+    let (ys, zs) = ([-1.0, 0.0], [2.0, 3.0]);
+    let (mut v, mut g) = ([0.0; 2], [DVec3::ZERO; 2]);
+    q.grads(&xs, &ys, &zs, &mut v, &mut g);
+    assert_eq!(v, [-3.75, 1.0]);
+    assert_eq!(g, [DVec3::new(1.0, 4.0, -2.0), DVec3::new(2.0, 6.0, 0.0)]);
+    // Boxed and shared models reach `Model::grad` (the first-order path), not `jet`.
+    let m = stalagmite().clone();
+    let bx: Box<dyn Field> = Box::new(m.clone());
+    let arc = std::sync::Arc::new(m.clone());
+    let c = DVec3::new(0.4, -1.2, 0.05);
+    assert_eq!(bx.grad(c), m.grad(c));
+    assert_eq!(arc.grad(c), m.grad(c));
+    let counted: Box<Quad> = Box::new(Quad(Default::default()));
+    let _ = counted.grad(p);
+    assert_eq!(counted.0.load(std::sync::atomic::Ordering::Relaxed), 1, "default grad calls jet once");
+}
