@@ -62,19 +62,118 @@ pub struct Surfel {
     pub radius: f64,
 }
 
-/// A depth buffer of surfels at the camera's resolution.
+/// The surfels' depth at the camera's resolution, evaluated where it is asked for.
+///
+/// Only the pixels around the points tested ever matter — a chain vertex or a particle reads the
+/// 3×3 pixels around it — and those are a small share of the image the discs cover (each pixel
+/// under the model is covered by several discs). So the discs are binned into tiles of
+/// [`TILE`]² pixels and a pixel's depth is the nearest of its tile's discs at that pixel,
+/// computed on demand. A pixel's depth is the same number either way: [`ZBuffer::raster`]
+/// computes the whole buffer with the same per-pixel test, and the minimum does not depend on
+/// the order of the discs.
 #[derive(Clone, Debug)]
 pub struct ZBuffer {
     /// Width in pixels.
     pub width: u32,
     /// Height in pixels.
     pub height: u32,
-    /// Depth per pixel, row-major; infinity where no disc covers it.
-    pub depth: Vec<f64>,
     /// Discs drawn.
     pub surfels: usize,
-    /// Pixels written (a measure of the work).
-    pub fragments: usize,
+    raster: Raster,
+    /// Front-facing discs with their pixel rectangles `[x0, x1) × [y0, y1)`.
+    discs: Vec<(Surfel, [u32; 4])>,
+    /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
+    tiles: Vec<Vec<u32>>,
+    tiles_x: usize,
+}
+
+/// Tile size (pixels) of the [`ZBuffer`]'s disc bins.
+pub const TILE: u32 = 16;
+
+/// The camera terms of the per-pixel ray–plane test.
+#[derive(Clone, Copy, Debug)]
+struct Raster {
+    eye: DVec3,
+    fwd: DVec3,
+    right: DVec3,
+    up: DVec3,
+    scale: f64,
+    persp: bool,
+    w: u32,
+    h: u32,
+}
+
+/// One disc on one pixel row: pixel `x`'s ray is `a + t·b` with depth `t` (`b·forward = 1`),
+/// where `a` and `b` are affine in the pixel's image-plane offset `u`, so the plane-hit depth
+/// is `t = (num − u·dnum)/(den + u·dden)` and the hit, relative to the centre,
+/// `q0 + u·qx + t·(b0 + u·bx)` — a few multiply-adds per pixel.
+#[derive(Clone, Copy, Debug)]
+struct DiscRow {
+    q0: DVec3,
+    qx: DVec3,
+    b0: DVec3,
+    bx: DVec3,
+    num: f64,
+    dnum: f64,
+    den: f64,
+    dden: f64,
+    rr: f64,
+    half_w: f64,
+}
+
+impl Raster {
+    fn new(cam: &Camera) -> Raster {
+        let (fwd, right, up) = cam.basis();
+        Raster {
+            eye: cam.eye,
+            fwd,
+            right,
+            up,
+            scale: cam.world_per_px(cam.eye + fwd),
+            persp: cam.is_perspective(),
+            w: cam.width,
+            h: cam.height,
+        }
+    }
+
+    #[inline]
+    fn row(&self, d: &Surfel, y: u32) -> DiscRow {
+        let (fwd, right, up, scale) = (self.fwd, self.right, self.up, self.scale);
+        let (nr, nf) = (d.normal.dot(right) * scale, d.normal.dot(fwd));
+        let sy = (0.5 * self.h as f64 - (y as f64 + 0.5)) * scale;
+        let (q0, qx, b0, bx, num, dnum, den, dden) = if self.persp {
+            let b0 = fwd + up * sy;
+            (
+                self.eye - d.center,
+                DVec3::ZERO,
+                b0,
+                right * scale,
+                (d.center - self.eye).dot(d.normal),
+                0.0,
+                b0.dot(d.normal),
+                nr,
+            )
+        } else {
+            let a0 = self.eye + up * sy;
+            (a0 - d.center, right * scale, fwd, DVec3::ZERO, (d.center - a0).dot(d.normal), nr, nf, 0.0)
+        };
+        DiscRow { q0, qx, b0, bx, num, dnum, den, dden, rr: d.radius * d.radius, half_w: 0.5 * self.w as f64 }
+    }
+}
+
+impl DiscRow {
+    /// The depth at which pixel `x`'s ray meets the disc, if it does.
+    #[inline]
+    fn depth(&self, x: u32) -> Option<f64> {
+        let u = x as f64 + 0.5 - self.half_w;
+        let dn = self.den + u * self.dden;
+        if dn.abs() < 1e-12 {
+            return None;
+        }
+        let t = (self.num - u * self.dnum) / dn;
+        let q = self.q0 + self.qx * u + (self.b0 + self.bx * u) * t;
+        (t > 0.0 && !(q.length_squared() > self.rr)).then_some(t)
+    }
 }
 
 /// The surfels of a set of particles, trimmed at the given feature-line points.
@@ -134,20 +233,58 @@ fn footprint(cam: &Camera, sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
 }
 
 impl ZBuffer {
-    /// Draw the discs. Rows are split into fixed bands processed in parallel; a pixel keeps the
-    /// nearest depth, which does not depend on the order, so the buffer is deterministic.
+    /// Bin the discs. A back-facing disc lies behind the front of a closed solid everywhere it
+    /// could be seen, so it is culled: it would only double the work. Deterministic: bins list
+    /// discs in input order.
     pub fn draw(cam: &Camera, discs: &[Surfel]) -> ZBuffer {
         let (w, h) = (cam.width, cam.height);
-        // A back-facing disc lies behind the front of a closed solid everywhere it could be
-        // seen, so it is culled: it would only double the fragments.
-        let rects: Vec<Option<(u32, u32, u32, u32)>> = discs
+        let kept: Vec<(Surfel, [u32; 4])> = discs
             .par_iter()
-            .map(|d| if d.normal.dot(cam.view_dir(d.center)) > 0.0 { None } else { footprint(cam, d) })
+            .map(|d| {
+                if d.normal.dot(cam.view_dir(d.center)) > 0.0 {
+                    None
+                } else {
+                    footprint(cam, d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1]))
+                }
+            })
+            .collect::<Vec<_>>()
+            .into_iter()
+            .flatten()
             .collect();
+        let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
+        let mut tiles = vec![vec![]; tx * ty];
+        for (i, (_, [x0, x1, y0, y1])) in kept.iter().enumerate() {
+            for j in (y0 / TILE)..=((y1 - 1) / TILE) {
+                for k in (x0 / TILE)..=((x1 - 1) / TILE) {
+                    tiles[k as usize + j as usize * tx].push(i as u32);
+                }
+            }
+        }
+        ZBuffer { width: w, height: h, surfels: discs.len(), raster: Raster::new(cam), discs: kept, tiles, tiles_x: tx }
+    }
+
+    /// The nearest disc depth at pixel `(x, y)` (inside the image); infinity where no disc
+    /// covers it.
+    pub fn depth_at(&self, x: u32, y: u32) -> f64 {
+        let mut best = f64::INFINITY;
+        for &i in &self.tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
+            let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                continue;
+            }
+            if let Some(t) = self.raster.row(d, y).depth(x) {
+                best = best.min(t);
+            }
+        }
+        best
+    }
+
+    /// The whole buffer, row-major, disc by disc and row by row (in 16-row bands in parallel),
+    /// and the number of pixels written: what [`ZBuffer::depth_at`] gives at every pixel, for
+    /// tests and pictures.
+    pub fn raster(&self) -> (Vec<f64>, usize) {
+        let (w, h) = (self.width, self.height);
         let band = 16u32;
-        let (fwd, right, up) = cam.basis();
-        let scale = cam.world_per_px(cam.eye + fwd);
-        let persp = cam.is_perspective();
         let mut depth = vec![f64::INFINITY; w as usize * h as usize];
         let frags: usize = depth
             .par_chunks_mut(band as usize * w as usize)
@@ -156,58 +293,25 @@ impl ZBuffer {
                 let by0 = bi as u32 * band;
                 let by1 = (by0 + band).min(h);
                 let mut frags = 0usize;
-                for (d, rect) in discs.iter().zip(&rects) {
-                    let Some((x0, x1, y0, y1)) = *rect else { continue };
-                    let (ya, yb) = (y0.max(by0), y1.min(by1));
-                    let rr = d.radius * d.radius;
-                    // Pixel (x, y)'s ray is a + t·b with depth t (b·forward = 1), where a and b
-                    // are affine in the pixel's image-plane offsets: the plane-hit depth is
-                    // t = (num − x·dnum)/(den + x·dden) and the hit, relative to the centre,
-                    // q0 + x·qx + t·(b0 + x·bx) — a few multiply-adds per pixel.
-                    let (nr, nf) = (d.normal.dot(right) * scale, d.normal.dot(fwd));
-                    let cx = |x: u32| x as f64 + 0.5 - 0.5 * w as f64;
-                    for y in ya..yb {
-                        let sy = (0.5 * h as f64 - (y as f64 + 0.5)) * scale;
-                        let (q0, qx, b0, bx, num, dnum, den, dden) = if persp {
-                            let b0 = fwd + up * sy;
-                            (
-                                cam.eye - d.center,
-                                DVec3::ZERO,
-                                b0,
-                                right * scale,
-                                (d.center - cam.eye).dot(d.normal),
-                                0.0,
-                                b0.dot(d.normal),
-                                nr,
-                            )
-                        } else {
-                            let a0 = cam.eye + up * sy;
-                            (a0 - d.center, right * scale, fwd, DVec3::ZERO, (d.center - a0).dot(d.normal), nr, nf, 0.0)
-                        };
+                for (d, [x0, x1, y0, y1]) in &self.discs {
+                    for y in (*y0).max(by0)..(*y1).min(by1) {
+                        let r = self.raster.row(d, y);
                         let row = &mut rows[((y - by0) * w) as usize..][..w as usize];
-                        for x in x0..x1 {
-                            let u = cx(x);
-                            let dn = den + u * dden;
-                            if dn.abs() < 1e-12 {
-                                continue;
+                        for x in *x0..*x1 {
+                            if let Some(t) = r.depth(x) {
+                                let cell = &mut row[x as usize];
+                                if t < *cell {
+                                    *cell = t;
+                                }
+                                frags += 1;
                             }
-                            let t = (num - u * dnum) / dn;
-                            let q = q0 + qx * u + (b0 + bx * u) * t;
-                            if !(t > 0.0) || q.length_squared() > rr {
-                                continue;
-                            }
-                            let cell = &mut row[x as usize];
-                            if t < *cell {
-                                *cell = t;
-                            }
-                            frags += 1;
                         }
                     }
                 }
                 frags
             })
             .sum();
-        ZBuffer { width: w, height: h, depth, surfels: discs.len(), fragments: frags }
+        (depth, frags)
     }
 
     /// Whether a world point is in front of the discs at its pixel (with `tol` world units of
@@ -224,11 +328,15 @@ impl ZBuffer {
         if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
             return true;
         }
-        let (px, py, w, h) = (px as usize, py as usize, self.width as usize, self.height as usize);
+        let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
+        // The farthest of the nine; the test fails only if all nine are in front.
         let mut far = f64::NEG_INFINITY;
         for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
             for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
-                far = far.max(self.depth[y * w + x]);
+                far = far.max(self.depth_at(x, y));
+                if !(far + tol < q.depth) {
+                    return true;
+                }
             }
         }
         !(far + tol < q.depth)

@@ -237,6 +237,7 @@ fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
         let disc =
             Surfel { center: DVec3::new(0.2, -0.1, 0.3), normal: DVec3::new(0.3, 0.2, 1.0).normalize(), radius: 0.5 };
         let zb = ZBuffer::draw(&c, &[disc]);
+        let (depth, fragments) = zb.raster();
         let (mut inside, mut checked) = (0, 0);
         for y in 0..c.height {
             for x in 0..c.width {
@@ -244,7 +245,8 @@ fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
                 let s = (disc.center - o).dot(disc.normal) / d.dot(disc.normal);
                 let hit = o + d * s;
                 let want = (hit.distance(disc.center) <= disc.radius).then(|| c.project(hit).depth);
-                let got = zb.depth[(y * c.width + x) as usize];
+                let got = depth[(y * c.width + x) as usize];
+                assert_eq!(got.to_bits(), zb.depth_at(x, y).to_bits(), "on demand = whole buffer");
                 // Pixels whose ray grazes the rim by a hair may go either way.
                 if (hit.distance(disc.center) - disc.radius).abs() < 1e-9 {
                     continue;
@@ -260,6 +262,6 @@ fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
             }
         }
         assert!(inside > 500 && checked > 19000, "{inside} of {checked}");
-        assert_eq!(zb.fragments, inside);
+        assert_eq!(fragments, inside);
     }
 }
