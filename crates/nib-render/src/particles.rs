@@ -156,31 +156,35 @@ impl Particles {
             return;
         }
         let grid = Grid::new(&self.pos, r);
+        let r2 = r * r * (1.0 + 1e-9);
         let deltas = self.density_factors(s, cam, cfg.density);
         let old = &self.pos;
         let new: Vec<DVec3> = (0..old.len())
             .into_par_iter()
             .map(|i| {
                 let x = old[i];
-                let l = s.local(x);
-                let g2 = l.grad.length_squared();
+                let (phi, grad) = s.grad_local(x);
+                let g2 = grad.length_squared();
                 if !(g2 > 1e-300) || !g2.is_finite() {
                     return x;
                 }
-                let attract = -l.phi / g2 * l.grad;
+                let attract = -phi / g2 * grad;
                 let mut rep = DVec3::ZERO;
-                grid.for_neighbours(x, |j| {
-                    if j == i {
+                grid.for_neighbour_points(x, |j, y| {
+                    let d = x - y;
+                    // Most candidates of the 27 cells lie beyond r: reject them on the square,
+                    // with a margin so that the exact test below decides every borderline case.
+                    let d2 = d.length_squared();
+                    if j == i || !(d2 < r2) {
                         return;
                     }
-                    let d = x - old[j];
-                    let dl = d.length();
+                    let dl = d2.sqrt();
                     if dl < r && dl > 1e-12 * r {
                         rep += d * ((r - dl) / (r * dl));
                     }
                 });
                 rep *= deltas[i];
-                let n = l.grad / g2.sqrt();
+                let n = grad / g2.sqrt();
                 let rep_t = rep - n * rep.dot(n);
                 let mut step = cfg.adhere * attract + cfg.repel * r * rep_t;
                 // Never jump further than the radius in one step.
@@ -191,7 +195,8 @@ impl Particles {
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
                 // silhouette seeds and interior measures rely on.
-                s.project(x + step, 1e-12 * r, 2, r).0
+                // Relaxation keeps the point whether or not the steps converged.
+                s.newton(x + step, 1e-12 * r, 2, r).0
             })
             .collect();
         self.prev = std::mem::replace(&mut self.pos, new);
@@ -253,36 +258,110 @@ impl Hasher for CellHasher {
 pub type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
 
 /// A uniform spatial grid over points: cell size `h`, neighbours in the 27 surrounding cells.
+///
+/// The points are sorted by cell `(x, y, z)` (then index), so the three cells `z − 1 ..= z + 1`
+/// of one `(x, y)` column are one contiguous run: a query makes 9 column look-ups instead of
+/// 27 cell look-ups and reads each run in order. Relaxation queries every particle every frame.
 pub struct Grid {
     h: f64,
-    cells: CellMap<(i64, i64, i64), Vec<u32>>,
+    /// Point indices, sorted by cell, then index.
+    idx: Vec<u32>,
+    /// The points in that order (queries read them sequentially).
+    pts: Vec<DVec3>,
+    /// The `z` cell of each entry of `idx`.
+    zs: Vec<i64>,
+    /// Each `(x, y)` column's range in `idx`.
+    cols: Columns,
+}
+
+/// Where a column's run starts and ends: a dense table over the columns' bounding rectangle
+/// when that is small (points on a surface fill few columns per row of the table: a look-up is
+/// one index), else a hash map.
+enum Columns {
+    Dense { x0: i64, y0: i64, w: i64, h: i64, runs: Vec<(u32, u32)> },
+    Sparse(CellMap<(i64, i64), (u32, u32)>),
+}
+
+impl Columns {
+    #[inline]
+    fn get(&self, x: i64, y: i64) -> Option<(u32, u32)> {
+        match self {
+            Columns::Dense { x0, y0, w, h, runs } => {
+                let (i, j) = (x.wrapping_sub(*x0), y.wrapping_sub(*y0));
+                if !(0..*w).contains(&i) || !(0..*h).contains(&j) {
+                    return None;
+                }
+                let r = runs[(i + j * w) as usize];
+                (r.1 > r.0).then_some(r)
+            }
+            Columns::Sparse(m) => m.get(&(x, y)).copied(),
+        }
+    }
 }
 
 impl Grid {
     /// Bucket `pts` into cells of size `h` (each cell lists indices in increasing order).
     pub fn new(pts: &[DVec3], h: f64) -> Grid {
-        let mut cells: CellMap<(i64, i64, i64), Vec<u32>> =
-            CellMap::with_capacity_and_hasher(pts.len(), Default::default());
-        for (i, &p) in pts.iter().enumerate() {
-            cells.entry(Self::key_of(p, h)).or_default().push(i as u32);
+        let mut keyed: Vec<((i64, i64, i64), u32)> =
+            pts.iter().enumerate().map(|(i, &p)| (Self::key_of(p, h), i as u32)).collect();
+        // Keys are unique (the index is part of them), so the unstable sort is deterministic.
+        keyed.par_sort_unstable();
+        let mut runs: Vec<((i64, i64), (u32, u32))> = vec![];
+        let mut start = 0;
+        for k in 1..=keyed.len() {
+            let col = |k: usize| (keyed[k].0 .0, keyed[k].0 .1);
+            if k == keyed.len() || col(k) != col(start) {
+                runs.push((col(start), (start as u32, k as u32)));
+                start = k;
+            }
         }
-        Grid { h, cells }
+        let (mut lo, mut hi) = ((i64::MAX, i64::MAX), (i64::MIN, i64::MIN));
+        for &((x, y), _) in &runs {
+            (lo, hi) = ((lo.0.min(x), lo.1.min(y)), (hi.0.max(x), hi.1.max(y)));
+        }
+        // The table's size in i128 (keys of far-off points saturate to the i64 range).
+        let cells = (hi.0 as i128 - lo.0 as i128 + 1) * (hi.1 as i128 - lo.1 as i128 + 1);
+        let cols = if !runs.is_empty() && cells <= 8 * runs.len() as i128 + 4096 {
+            let (w, h) = (hi.0 - lo.0 + 1, hi.1 - lo.1 + 1);
+            let mut table = vec![(0u32, 0u32); (w * h) as usize];
+            for ((x, y), r) in runs {
+                table[((x - lo.0) + (y - lo.1) * w) as usize] = r;
+            }
+            Columns::Dense { x0: lo.0, y0: lo.1, w, h, runs: table }
+        } else {
+            Columns::Sparse(runs.into_iter().collect())
+        };
+        Grid {
+            h,
+            idx: keyed.iter().map(|e| e.1).collect(),
+            pts: keyed.iter().map(|e| pts[e.1 as usize]).collect(),
+            zs: keyed.iter().map(|e| e.0 .2).collect(),
+            cols,
+        }
     }
     fn key_of(p: DVec3, h: f64) -> (i64, i64, i64) {
         let q = (p / h).floor();
         (q.x as i64, q.y as i64, q.z as i64)
     }
-    /// Calls `f(j)` for every point in the 3×3×3 cells around `p`, in a fixed order.
+    /// Calls `f(j)` for every point in the 3×3×3 cells around `p`, in a fixed order: by `x`,
+    /// then `y`, then `z` cell, and increasing index within a cell.
     pub fn for_neighbours(&self, p: DVec3, mut f: impl FnMut(usize)) {
+        self.for_neighbour_points(p, |j, _| f(j));
+    }
+
+    /// [`Grid::for_neighbours`], also passing each point.
+    pub fn for_neighbour_points(&self, p: DVec3, mut f: impl FnMut(usize, DVec3)) {
         let (x, y, z) = Self::key_of(p, self.h);
         for dx in -1..=1 {
             for dy in -1..=1 {
-                for dz in -1..=1 {
-                    if let Some(v) = self.cells.get(&(x + dx, y + dy, z + dz)) {
-                        for &j in v {
-                            f(j as usize);
-                        }
+                let Some((a, b)) = self.cols.get(x.saturating_add(dx), y.saturating_add(dy)) else { continue };
+                let (a, b) = (a as usize, b as usize);
+                let from = a + self.zs[a..b].partition_point(|&zk| zk < z.saturating_sub(1));
+                for k in from..b {
+                    if self.zs[k] > z.saturating_add(1) {
+                        break;
                     }
+                    f(self.idx[k] as usize, self.pts[k]);
                 }
             }
         }
