@@ -92,10 +92,7 @@ impl Camera {
 
     /// World size of one pixel at a point.
     pub fn world_per_px(&self, x: DVec3) -> f64 {
-        match self.projection {
-            Projection::Perspective { .. } => self.scale() * self.project(x).depth.max(1e-9),
-            Projection::Orthographic { .. } => self.scale(),
-        }
+        self.frame().world_per_px(x)
     }
 
     /// The view vector `V` at `x` ([F05] Eq. 9): unit, from the eye towards `x`.
@@ -119,29 +116,26 @@ impl Camera {
 
     /// Project a world point.
     pub fn project(&self, x: DVec3) -> Projected {
-        let (f, r, u) = self.basis();
-        let d = x - self.eye;
-        let depth = d.dot(f);
-        let s = self.scale();
-        let (sx, sy) = match self.projection {
-            Projection::Perspective { .. } => {
-                let z = depth.max(1e-12);
-                (d.dot(r) / (z * s), d.dot(u) / (z * s))
-            }
-            Projection::Orthographic { .. } => (d.dot(r) / s, d.dot(u) / s),
-        };
-        Projected { px: DVec2::new(0.5 * self.width as f64 + sx, 0.5 * self.height as f64 - sy), depth }
+        self.frame().project(x)
     }
 
     /// The camera ray through image position `px`: origin and unit direction.
     pub fn ray(&self, px: DVec2) -> (DVec3, DVec3) {
+        self.frame().ray(px)
+    }
+
+    /// The camera's axes and pixel scale, computed once, for loops that project or cast many
+    /// points (the basis costs a normalisation and two cross products per call).
+    pub fn frame(&self) -> CameraFrame {
         let (f, r, u) = self.basis();
-        let s = self.scale();
-        let sx = (px.x - 0.5 * self.width as f64) * s;
-        let sy = (0.5 * self.height as f64 - px.y) * s;
-        match self.projection {
-            Projection::Perspective { .. } => (self.eye, (f + r * sx + u * sy).normalize()),
-            Projection::Orthographic { .. } => (self.eye + r * sx + u * sy, f),
+        CameraFrame {
+            eye: self.eye,
+            f,
+            r,
+            u,
+            scale: self.scale(),
+            half: DVec2::new(0.5 * self.width as f64, 0.5 * self.height as f64),
+            perspective: self.is_perspective(),
         }
     }
 
@@ -163,6 +157,58 @@ impl Camera {
         let axis = self.up.normalize_or(DVec3::Y);
         let q = glam::DQuat::from_axis_angle(axis, angle_rad);
         Camera { eye: self.target + q * (self.eye - self.target), ..*self }
+    }
+}
+
+/// A [`Camera`] with its basis and pixel scale precomputed ([`Camera::frame`]). Its methods
+/// give the same bits as the camera's own: they are the camera's implementation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CameraFrame {
+    eye: DVec3,
+    f: DVec3,
+    r: DVec3,
+    u: DVec3,
+    scale: f64,
+    half: DVec2,
+    perspective: bool,
+}
+
+impl CameraFrame {
+    /// Project a world point (as [`Camera::project`]).
+    #[inline]
+    pub fn project(&self, x: DVec3) -> Projected {
+        let d = x - self.eye;
+        let depth = d.dot(self.f);
+        let s = self.scale;
+        let (sx, sy) = if self.perspective {
+            let z = depth.max(1e-12);
+            (d.dot(self.r) / (z * s), d.dot(self.u) / (z * s))
+        } else {
+            (d.dot(self.r) / s, d.dot(self.u) / s)
+        };
+        Projected { px: DVec2::new(self.half.x + sx, self.half.y - sy), depth }
+    }
+
+    /// The camera ray through image position `px` (as [`Camera::ray`]).
+    #[inline]
+    pub fn ray(&self, px: DVec2) -> (DVec3, DVec3) {
+        let sx = (px.x - self.half.x) * self.scale;
+        let sy = (self.half.y - px.y) * self.scale;
+        if self.perspective {
+            (self.eye, (self.f + self.r * sx + self.u * sy).normalize())
+        } else {
+            (self.eye + self.r * sx + self.u * sy, self.f)
+        }
+    }
+
+    /// World size of one pixel at a point (as [`Camera::world_per_px`]).
+    #[inline]
+    pub fn world_per_px(&self, x: DVec3) -> f64 {
+        if self.perspective {
+            self.scale * (x - self.eye).dot(self.f).max(1e-9)
+        } else {
+            self.scale
+        }
     }
 }
 

@@ -317,9 +317,14 @@ impl Beam {
     /// `[lo, hi]` (pixels). A circular cone is convex, so holding the four corner rays it holds
     /// every ray between them.
     pub fn of_rect(cam: &crate::camera::Camera, lo: glam::DVec2, hi: glam::DVec2) -> Beam {
+        Beam::of_rect_in(&cam.frame(), cam.is_perspective(), lo, hi)
+    }
+
+    /// [`Beam::of_rect`] for a camera whose frame is already computed.
+    pub fn of_rect_in(cam: &crate::camera::CameraFrame, perspective: bool, lo: glam::DVec2, hi: glam::DVec2) -> Beam {
         let (o, axis) = cam.ray(0.5 * (lo + hi));
         let corners = [lo, hi, glam::DVec2::new(lo.x, hi.y), glam::DVec2::new(hi.x, lo.y)];
-        if cam.is_perspective() {
+        if perspective {
             let k = corners
                 .iter()
                 .map(|&c| {
