@@ -158,7 +158,7 @@ impl<'a> Straddle<'a> {
     }
 
     fn normal(&self, x: DVec3) -> DVec3 {
-        self.s.local(x).normal().unwrap_or(DVec3::ZERO)
+        self.s.normal(x).unwrap_or(DVec3::ZERO)
     }
 
     /// True when `a` and `b` lie on different smooth pieces.
@@ -202,20 +202,33 @@ impl<'a> Straddle<'a> {
 
     /// Shrinkwrap-like bisection ([F05] §6.1): tighten a straddling pair `(a, b)` until the
     /// points are closer than `tol`, keeping each on its own piece. Returns the tightened pair.
+    ///
+    /// Each step moves one point, so the other's normal, and the two start points' keys for the
+    /// side test, are kept from step to step instead of evaluated again (the same values: a
+    /// pair that does not converge runs all `iters` steps, and on the train most of a frame's
+    /// tightened pairs do).
     pub fn tighten(&self, mut a: DVec3, mut b: DVec3, tol: f64, iters: usize) -> (DVec3, DVec3) {
-        let (a0, b0) = (a, b);
+        let (ka, kb) = (self.key(a), self.key(b));
         let diag = self.s.bounds().diagonal();
+        let (mut na, mut nb) = (self.normal(a), self.normal(b));
         for _ in 0..iters {
             if (a - b).length() < tol {
                 break;
             }
             let l = (a - b).length();
-            let n = (self.normal(a) + self.normal(b)).normalize_or(self.normal(a));
+            let n = (na + nb).normalize_or(na);
             let Some(m) = project_along(self.s, 0.5 * (a + b), n, 2.0 * l + 1e-9 * diag) else { break };
-            if self.on_side_of(m, a0, b0) {
-                a = m;
+            // `on_side_of(m, a0, b0)` from the start points' keys.
+            let (on_a, nm) = match (self.key(m), ka, kb) {
+                (PieceKey::Region(r), PieceKey::Region(ra), PieceKey::Region(rb)) => (r == ra || r != rb, None),
+                (PieceKey::Normal(n), PieceKey::Normal(n0), PieceKey::Normal(n1)) => (n.dot(n0) >= n.dot(n1), Some(n)),
+                _ => unreachable!("one straddle mode"),
+            };
+            let nm = nm.unwrap_or_else(|| self.normal(m));
+            if on_a {
+                (a, na) = (m, nm);
             } else {
-                b = m;
+                (b, nb) = (m, nm);
             }
         }
         (a, b)
@@ -224,16 +237,15 @@ impl<'a> Straddle<'a> {
     /// The crease point nearest the pair's midpoint: where the tangent planes at `a` and `b`
     /// meet. `None` when the planes are (nearly) parallel.
     pub fn crease_point(&self, a: DVec3, b: DVec3) -> Option<DVec3> {
-        let (la, lb) = (self.s.local(a), self.s.local(b));
-        let (ga, gb) = (la.grad, lb.grad);
+        let ((pa, ga), (pb, gb)) = (self.s.grad_local(a), self.s.grad_local(b));
         let m = 0.5 * (a + b);
         let (a11, a12, a22) = (ga.dot(ga), ga.dot(gb), gb.dot(gb));
         let det = a11 * a22 - a12 * a12;
         if !(det > 1e-6 * a11 * a22) {
             return None;
         }
-        let r1 = -la.phi - ga.dot(m - a);
-        let r2 = -lb.phi - gb.dot(m - b);
+        let r1 = -pa - ga.dot(m - a);
+        let r2 = -pb - gb.dot(m - b);
         let l1 = (r1 * a22 - r2 * a12) / det;
         let l2 = (r2 * a11 - r1 * a12) / det;
         Some(m + ga * l1 + gb * l2)
@@ -291,7 +303,7 @@ impl Tracker<'_> {
 
     /// The crease's mean normal at a straddling pair: the sum of the two sides' unit normals.
     fn bisector(&self, a: DVec3, b: DVec3) -> DVec3 {
-        let n = |x: DVec3| self.s.local(x).normal().unwrap_or(DVec3::ZERO);
+        let n = |x: DVec3| self.s.normal(x).unwrap_or(DVec3::ZERO);
         (n(a) + n(b)).normalize_or_zero()
     }
 
@@ -305,7 +317,7 @@ impl Tracker<'_> {
     /// lost the crease. So when the guessed side is not on the right piece the other side is
     /// tried.
     fn side_point(&self, xf: DVec3, d: DVec3, old: DVec3, dist: f64, on_piece: impl Fn(DVec3) -> bool) -> DVec3 {
-        let n = self.s.local(old).normal().unwrap_or(DVec3::Z);
+        let n = self.s.normal(old).unwrap_or(DVec3::Z);
         let mut u = n.cross(d).normalize_or_zero();
         if u.dot(old - xf) < 0.0 {
             u = -u;
@@ -344,7 +356,7 @@ impl Tracker<'_> {
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let (mut check, mut next_check) = ((xf0, 0usize), 1usize);
         for _ in 0..self.cfg.max_points {
-            let (ga, gb) = (self.s.local(a).grad, self.s.local(b).grad);
+            let (ga, gb) = (self.s.grad_local(a).1, self.s.grad_local(b).1);
             let mut d = ga.cross(gb).normalize_or_zero();
             if d == DVec3::ZERO {
                 return (pts, norms, End::Stuck);

@@ -58,8 +58,7 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
         })
         .collect();
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
-    let normal: Vec<DVec3> =
-        hits.par_iter().map(|h| h.and_then(|(_, p)| s.local(p).normal()).unwrap_or(DVec3::ZERO)).collect();
+    let normal: Vec<DVec3> = hits.par_iter().map(|h| h.and_then(|(_, p)| s.normal(p)).unwrap_or(DVec3::ZERO)).collect();
     let contours = neighbour_contours(w, h, |k, k2| {
         let edge = match (hits[k], hits[k2]) {
             (Some(_), None) | (None, Some(_)) => true,

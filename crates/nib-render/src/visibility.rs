@@ -40,7 +40,7 @@ impl Default for VisibilityConfig {
 /// Ray-cast visibility of one surface point.
 pub fn point_visible(s: &Surface, cam: &Camera, march: &MarchConfig, cfg: &VisibilityConfig, x: DVec3) -> bool {
     let diag = s.bounds().diagonal();
-    let n = s.local(x).normal().unwrap_or(DVec3::ZERO);
+    let n = s.normal(x).unwrap_or(DVec3::ZERO);
     let start = x + n * (cfg.normal_offset * diag);
     let (d, dist) = cam.towards_eye(start);
     !blocked(s, march, start, d, cfg.skip * diag, dist)
