@@ -88,6 +88,9 @@ enum Cmd {
         /// Override the silhouette fallback grid spacing in pixels (0 = particle seeds only).
         #[arg(long)]
         fallback_px: Option<f64>,
+        /// Override how many orbit frames share one fallback scan (1 = a full scan every frame).
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=1000))]
+        fallback_frames: Option<u32>,
         /// Print JSON instead of a table.
         #[arg(long)]
         json: bool,
@@ -399,6 +402,7 @@ fn cmd_bench(
     particles: usize,
     init_particles: usize,
     fallback_px: Option<f64>,
+    fallback_frames: Option<u32>,
     json: bool,
 ) -> Result<(), Failure> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
@@ -420,6 +424,9 @@ fn cmd_bench(
         scene.config.particles.count = particles;
         if let Some(f) = fallback_px {
             scene.config.silhouette.fallback_px = f.max(0.0);
+        }
+        if let Some(k) = fallback_frames {
+            scene.config.silhouette.fallback_frames = k as usize;
         }
         let nodes = scene.nodes;
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -543,10 +550,10 @@ fn main() -> ExitCode {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, ghost, centerline, set } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *ghost, *centerline, set)
         }
-        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, json, suite, quick } => {
+        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, fallback_frames, json, suite, quick } => {
             let mut r = Ok(());
             if suite == "f05" || suite == "all" {
-                r = cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *json);
+                r = cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *fallback_frames, *json);
             }
             if r.is_ok() && (suite == "hrbf" || suite == "mesh" || suite == "all") {
                 r = cmd_bench_suites(suite, *quick, *json);

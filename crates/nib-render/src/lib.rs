@@ -131,6 +131,19 @@ impl std::fmt::Debug for Scene {
     }
 }
 
+/// Whether `cam` is close enough to `prev` for a frame to reuse the one before: the same image
+/// and projection, the view axis turned by at most 10°, the eye's distance to the target
+/// changed by at most 25 %. An orbit's steps are; a cut to another view is not.
+fn coherent(prev: &Camera, cam: &Camera) -> bool {
+    let (f0, f1) = (prev.basis().0, cam.basis().0);
+    let (d0, d1) = ((prev.eye - prev.target).length(), (cam.eye - cam.target).length());
+    prev.width == cam.width
+        && prev.height == cam.height
+        && prev.projection == cam.projection
+        && f0.dot(f1) >= 10f64.to_radians().cos()
+        && (d1 / d0 - 1.0).abs() <= 0.25
+}
+
 /// Wall times (seconds) and counts of one frame.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct FrameStats {
@@ -187,12 +200,16 @@ pub struct Renderer {
     /// Feature lines of earlier frames and the nominal step they were traced at: a crease does
     /// not move with the camera, so later frames at a similar scale reuse them.
     features: Option<(Vec<silhouette::Chain>, f64)>,
+    /// The silhouette chains of the last frame, its camera, and how many frames ran: the next
+    /// frame of a sequence seeds from the chains and scans only its share of the fallback grid.
+    last: Option<(Vec<silhouette::Chain>, Camera)>,
+    frames: usize,
 }
 
 impl Renderer {
     /// A renderer for a scene.
     pub fn new(scene: Scene) -> Renderer {
-        Renderer { scene, particles: None, features: None }
+        Renderer { scene, particles: None, features: None, last: None, frames: 0 }
     }
 
     /// The scene.
@@ -228,8 +245,25 @@ impl Renderer {
         let straddle = feature_lines::Straddle::new(&s, cfg.features.mode, cfg.features.angle_deg);
         // The fallback scan also collects start pairs of visible creases for the feature stage.
         let want_pairs = cfg.features.enabled && cfg.features.image_seeds && s.has_creases();
-        let (chains, sil, crease_pairs) =
-            silhouette::trace_silhouettes_with(&s, &straddle, cam, &cfg.silhouette, &march, &parts.pos, want_pairs);
+        // A frame close to the one before (an orbit's next step) shares the fallback scan.
+        let (carried, part) = match self.last.take() {
+            Some((c, prev)) if cfg.silhouette.fallback_frames > 1 && coherent(&prev, cam) => {
+                let of = cfg.silhouette.fallback_frames;
+                (c, silhouette::ScanPart { index: self.frames % of, of })
+            }
+            _ => (vec![], silhouette::ScanPart::ALL),
+        };
+        let (chains, sil, crease_pairs) = silhouette::trace_silhouettes_frame(
+            &s,
+            &straddle,
+            cam,
+            &cfg.silhouette,
+            &march,
+            &parts.pos,
+            &carried,
+            part,
+            want_pairs,
+        );
         st.seconds.silhouettes = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
@@ -261,6 +295,8 @@ impl Renderer {
             chains
         };
         st.seconds.features = t.elapsed().as_secs_f64();
+        self.last = Some((chains.clone(), *cam));
+        self.frames += 1;
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.
         let t = Instant::now();
@@ -277,11 +313,8 @@ impl Renderer {
         let (dnear, dfar) = depth_range(&s, cam);
         let mut agreement = cfg.compare_hidden.then(Agreement::default);
         let marks = if cfg.interior.enabled {
-            let front: Vec<bool> = parts
-                .pos
-                .par_iter()
-                .map(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0))
-                .collect();
+            let front: Vec<bool> =
+                parts.pos.par_iter().map(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0)).collect();
             let ray = || {
                 visibility::particle_visibility(
                     &s,
@@ -474,4 +507,21 @@ fn width_weights(s: &Surface, cam: &Camera, stroke: &Stroke, style: &StrokeStyle
 /// Draw one view of a scene with fresh particles.
 pub fn render(scene: &Scene) -> (Drawing, FrameStats) {
     Renderer::new(scene.clone()).frame(&scene.camera)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_orbit_step_is_coherent_and_a_cut_is_not() {
+        let c = Camera { eye: DVec3::new(0.5, 1.0, 4.0), ..Camera::default() };
+        assert!(coherent(&c, &c));
+        assert!(coherent(&c, &c.orbit(3f64.to_radians())));
+        assert!(coherent(&c, &c.orbit(-9f64.to_radians())));
+        assert!(!coherent(&c, &c.orbit(15f64.to_radians())), "turned too far");
+        assert!(!coherent(&c, &Camera { eye: c.eye * 2.0, ..c }), "zoomed out twice as far");
+        assert!(!coherent(&c, &Camera { width: 400, ..c }), "another image size");
+        assert!(!coherent(&c, &Camera { projection: Projection::Orthographic { height: 3.0 }, ..c }));
+    }
 }

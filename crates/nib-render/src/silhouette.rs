@@ -14,8 +14,11 @@
 //!   crease start pairs ([`fallback_scan_with`]). Once the feature lines are traced, the points
 //!   where a piece's `n·V` changes sign along a crease seed the silhouettes that end there
 //!   ([`trace_junction_silhouettes`]): a distant wheel's disc rim, a few pixels long between
-//!   two creases, that neither particles nor the coarse scan find. Not guaranteed: a silhouette
-//!   that ends on no traced crease and is smaller than the scan grid is still missed.
+//!   two creases, that neither particles nor the coarse scan find. Across a part thinner than
+//!   [`SilhouetteConfig::thin_px`] each traced contour seeds the one on the far side
+//!   ([`thin_part_seeds`]: a distant axle's two contours lie between two scan rays). Not
+//!   guaranteed: a silhouette that ends on no traced crease and is smaller than the scan grid
+//!   is still missed.
 //!   Rays are culled by cone marching with the field's Lipschitz bound (a beam quadtree over the
 //!   grid), which never turns a hit into a miss. Counts per seeding are reported.
 //! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
@@ -25,13 +28,14 @@
 //!   converges quadratically, so chain points satisfy both equations to ~1e-10 of the model size.
 //!   The step is `step_px` pixels in the image at the point's depth (bounded in 3D).
 //! - A fine spatial grid of traced points stops re-tracing and detects ends: a chain closes when
-//!   it returns to its start heading towards it, ends when it meets another chain, and stops at an
+//!   it returns to its start heading towards it, ends when it meets another chain on a sheet
+//!   facing the same way (the far contour of a thin part is another chain), and stops at an
 //!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced both
 //!   ways. Then chain ends closer than `link_px` are linked, and chains that ended because the
 //!   corrector failed are retried from that end with a quarter of the step.
 //! - Every walk has a point cap ([`SilhouetteConfig::max_points`]); hitting it is reported.
 
-use crate::camera::Camera;
+use crate::camera::{Camera, CameraFrame};
 use crate::feature_lines::Straddle;
 use crate::particles::CellMap;
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
@@ -56,11 +60,19 @@ pub struct SilhouetteConfig {
     pub link_px: f64,
     /// Spacing of the fallback seed grid in pixels (0 disables the fallback).
     pub fallback_px: f64,
+    /// Frames of a camera sequence that share one fallback scan: each scans every this-many-th
+    /// stripe of the grid, in turn ([`ScanPart`]), and the chains of the frame before seed the
+    /// next. The first frame, and any frame whose camera jumped, scans the whole grid; 1 scans
+    /// it every frame.
+    pub fallback_frames: usize,
     /// Retries with a smaller step for chains whose corrector failed.
     pub retries: usize,
     /// Also trace silhouettes from the points where one ends on a feature line
     /// ([`trace_junction_silhouettes`]; needs feature lines).
     pub junctions: bool,
+    /// Parts thinner than this many pixels get the contour on their far side seeded from each
+    /// traced one ([`thin_part_seeds`]; 0 disables).
+    pub thin_px: f64,
 }
 
 impl Default for SilhouetteConfig {
@@ -73,8 +85,10 @@ impl Default for SilhouetteConfig {
             max_points: 200_000,
             link_px: 3.0,
             fallback_px: 4.0,
+            fallback_frames: 4,
             retries: 2,
             junctions: true,
+            thin_px: 4.0,
         }
     }
 }
@@ -103,6 +117,8 @@ pub enum Seeding {
     Particle,
     /// The image-space fallback.
     Fallback,
+    /// A chain of the frame before ([`trace_silhouettes_frame`]).
+    Carried,
 }
 
 /// A traced silhouette chain in world space.
@@ -129,6 +145,10 @@ pub struct SilhouetteStats {
     pub fallback_seeds: usize,
     /// Chains traced from fallback seeds (silhouettes the particles missed).
     pub fallback_chains: usize,
+    /// Seeds from the chains of the frame before ([`trace_silhouettes_frame`]).
+    pub carried_seeds: usize,
+    /// Chains traced from them (silhouettes the particles missed, found by an earlier frame).
+    pub carried_chains: usize,
     /// Fallback ray pairs skipped because a traced chain already explains them.
     pub fallback_covered: usize,
     /// Fallback rays answered "miss" by the beam test without marching.
@@ -146,6 +166,10 @@ pub struct SilhouetteStats {
     pub junction_seeds: usize,
     /// Chains traced from those points (silhouettes the particles and the scan missed).
     pub junction_chains: usize,
+    /// Points across a thin part from a traced contour ([`thin_part_seeds`]).
+    pub thin_seeds: usize,
+    /// Chains traced from those points (the far contour of a part thinner than the scan grid).
+    pub thin_chains: usize,
 }
 
 /// Context for tracing in one view.
@@ -219,7 +243,13 @@ impl<'a> Tracer<'a> {
                 return None;
             }
             if dl < self.tol {
-                return Some(x);
+                // A vanishing step proves convergence only where the two constraints are
+                // independent. On a planar face (a disc's, whose field depends on one
+                // coordinate) `Hφ·w ∥ ∇φ`: the step fixes φ and stalls with n·V far from 0
+                // (the locomotive's wheel face drew a "silhouette" straight across its hub).
+                // The silhouette residual before this step is the one after, up to `dl`.
+                let ok = c2.abs() <= 1e-6 * j1.length() * w.length();
+                return ok.then_some(x);
             }
         }
         // Accept if the residuals are tiny even without a tiny last step.
@@ -249,11 +279,19 @@ impl<'a> Tracer<'a> {
         (q.x as i64, q.y as i64, q.z as i64)
     }
 
-    /// Nearest traced point of a chain other than `skip` within `r` of `x`.
-    fn near_other(&self, x: DVec3, r: f64, skip: Option<u32>) -> Option<(u32, u32)> {
+    /// Whether a traced point of a chain other than `skip` lies within `r` of `x` on a sheet
+    /// facing the same way: its outward normal less than 90° from `nrm`, the normal at `x`.
+    ///
+    /// Why the facing test: the two contours of a part thinner than a step — the top and bottom
+    /// of a distant axle, 1.3 px apart, or a distant wheel's outer and hole contours — are
+    /// closer in 3D than the join distance, and without it the second was taken for the first
+    /// (its seeds covered, its walk "joined" at once) and never drawn. Along one contour
+    /// generator the normal turns continuously, so a chain meeting itself or another stretch of
+    /// the same contour still matches; the two sides of a thin part face opposite ways. The
+    /// candidate's normal is evaluated only for points within `r` (rare outside joins).
+    fn near_other(&self, x: DVec3, r: f64, skip: Option<u32>, nrm: DVec3) -> bool {
         let (kx, ky, kz) = self.key(x);
         let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
-        let mut best: Option<((u32, u32), f64)> = None;
         for dx in -reach..=reach {
             for dy in -reach..=reach {
                 for dz in -reach..=reach {
@@ -262,16 +300,25 @@ impl<'a> Tracer<'a> {
                             if Some(c) == skip {
                                 continue;
                             }
-                            let d = (self.chains[c as usize].points[i as usize] - x).length();
-                            if d < r && best.is_none_or(|(_, bd)| d < bd) {
-                                best = Some(((c, i), d));
+                            let p = self.chains[c as usize].points[i as usize];
+                            if (p - x).length() < r && self.facing_alike(p, nrm) {
+                                return true;
                             }
                         }
                     }
                 }
             }
         }
-        best.map(|b| b.0)
+        false
+    }
+
+    /// Whether the outward normal at `p` is less than 90° from `nrm` (true where either is
+    /// unknown).
+    fn facing_alike(&self, p: DVec3, nrm: DVec3) -> bool {
+        match self.s.normal(p) {
+            Some(n) => !(n.dot(nrm) < 0.0),
+            None => true,
+        }
     }
 
     fn insert(&mut self, c: u32, i: u32) {
@@ -364,7 +411,8 @@ impl<'a> Tracer<'a> {
             {
                 return (pts, End::Loop);
             }
-            if self.near_other(y, 0.75 * step, Some(own)).is_some() {
+            let ny = self.s.normal(y).unwrap_or(DVec3::ZERO);
+            if self.near_other(y, 0.75 * step, Some(own), ny) {
                 return (pts, End::Joined);
             }
             prev_t = Some((y - x) / step);
@@ -390,7 +438,8 @@ impl<'a> Tracer<'a> {
         seeding: Seeding,
         stats: &mut SilhouetteStats,
     ) -> Option<usize> {
-        if self.near_other(seed, reach * self.step_at(seed), None).is_some() {
+        let n = self.s.normal(seed).unwrap_or(DVec3::ZERO);
+        if self.near_other(seed, reach * self.step_at(seed), None, n) {
             return None;
         }
         let id = self.chains.len() as u32;
@@ -605,6 +654,8 @@ enum Leaf {
 /// neighbouring rays lies in one of their leaves.
 struct ScanGrid {
     px: f64,
+    /// The camera's basis, computed once for all rays.
+    frame: CameraFrame,
     /// Bracket width at which a hit is accepted.
     tol: f64,
     nx: usize,
@@ -614,7 +665,9 @@ struct ScanGrid {
 }
 
 impl ScanGrid {
-    fn new(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -> ScanGrid {
+    /// The grid of one view, its quadtree descended in the top tiles that hold a row for which
+    /// `rows(j)` is true (rays of the other rows are never cast: their leaves stay empty).
+    fn new(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, rows: &(dyn Fn(usize) -> bool + Sync)) -> ScanGrid {
         let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
         let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
         let (lx, ly) = (nx.div_ceil(LEAF), ny.div_ceil(LEAF));
@@ -624,7 +677,11 @@ impl ScanGrid {
             .into_par_iter()
             .map(|k| {
                 let mut out = vec![];
-                descend(s, cam, march.step, px, (nx, ny), ((k % tx) * TOP, (k / tx) * TOP), TOP, 0.0, lx, &mut out);
+                let j0 = (k / tx) * TOP;
+                if !(j0..(j0 + TOP).min(ny)).any(rows) {
+                    return out;
+                }
+                descend(s, cam, march.step, px, (nx, ny), ((k % tx) * TOP, j0), TOP, 0.0, lx, rows, &mut out);
                 out
             })
             .collect();
@@ -632,7 +689,7 @@ impl ScanGrid {
         for (i, l) in found.into_iter().flatten() {
             leaves[i] = l;
         }
-        ScanGrid { px, tol: march.step / 1024.0, nx, ny, lx, leaves }
+        ScanGrid { px, frame: cam.frame(), tol: march.step / 1024.0, nx, ny, lx, leaves }
     }
 
     fn pos(&self, i: usize, j: usize) -> DVec2 {
@@ -640,8 +697,8 @@ impl ScanGrid {
     }
 
     /// The first hit of the camera ray through image point `p`, as (ray parameter, point).
-    fn cast(&self, s: &Surface, cam: &Camera, march: &MarchConfig, p: DVec2) -> Option<(f64, DVec3)> {
-        let (o, d) = cam.ray(p);
+    fn cast(&self, s: &Surface, march: &MarchConfig, p: DVec2) -> Option<(f64, DVec3)> {
+        let (o, d) = self.frame.ray(p);
         let cell = LEAF as f64 * self.px;
         let (li, lj) = ((p.x / cell).floor(), (p.y / cell).floor());
         let mut t0 = 0.0;
@@ -668,13 +725,19 @@ fn descend(
     size: usize,
     from: f64,
     lx: usize,
+    rows: &dyn Fn(usize) -> bool,
     out: &mut Vec<(usize, Leaf)>,
 ) {
     let (i1, j1) = ((i0 + size).min(nx), (j0 + size).min(ny));
     if i0 >= i1 || j0 >= j1 {
         return;
     }
-    let beam = Beam::of_rect(cam, DVec2::new(i0 as f64, j0 as f64) * px, DVec2::new(i1 as f64, j1 as f64) * px);
+    let beam = Beam::of_rect_in(
+        &cam.frame(),
+        cam.is_perspective(),
+        DVec2::new(i0 as f64, j0 as f64) * px,
+        DVec2::new(i1 as f64, j1 as f64) * px,
+    );
     // A point of this beam at its own axial depth w is at most w/cos α from the apex, so at
     // parent depth ≤ w·√(1+k²): the parent's clear depth `from` is `from/√(1+k²)` here.
     let from = from / (1.0 + beam.k * beam.k).sqrt();
@@ -692,7 +755,10 @@ fn descend(
         BeamClear::Until(u) => {
             let h = size / 2;
             for (di, dj) in [(0, 0), (h, 0), (0, h), (h, h)] {
-                descend(s, cam, min_room, px, (nx, ny), (i0 + di, j0 + dj), h, u, lx, out);
+                // Quadrants without a row to cast are left empty (their rays are never cast).
+                if ((j0 + dj)..(j0 + dj + h).min(j1)).any(rows) {
+                    descend(s, cam, min_room, px, (nx, ny), (i0 + di, j0 + dj), h, u, lx, rows, out);
+                }
             }
         }
     }
@@ -711,6 +777,7 @@ struct Coverage {
 }
 
 impl Coverage {
+    #[allow(clippy::too_many_arguments)]
     fn new(
         s: &Surface,
         cam: &Camera,
@@ -719,6 +786,7 @@ impl Coverage {
         ny: usize,
         px: f64,
         chains: &[Chain],
+        rows: &(dyn Fn(usize) -> bool + Sync),
     ) -> Coverage {
         let mut c = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
         let vcfg = crate::visibility::VisibilityConfig::default();
@@ -731,8 +799,21 @@ impl Coverage {
                 (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
             })
             .collect();
-        let tv: Vec<bool> =
-            tested.par_iter().map(|&x| crate::visibility::point_visible(s, cam, march, &vcfg, x)).collect();
+        // Only points within two grid rows of a row being scanned can cover one of its pairs
+        // (neighbouring tested points are about one row apart); the others count as hidden,
+        // which leaves the pairs far from them unaffected and saves their visibility rays.
+        let near_rows = |x: DVec3| {
+            let y = cam.project(x).px.y / px - 0.5;
+            if !y.is_finite() {
+                return true;
+            }
+            let j = y.round() as i64;
+            (j - 2..=j + 2).any(|r| (0..ny as i64).contains(&r) && rows(r as usize))
+        };
+        let tv: Vec<bool> = tested
+            .par_iter()
+            .map(|&x| near_rows(x) && crate::visibility::point_visible(s, cam, march, &vcfg, x))
+            .collect();
         let mut first = 0;
         for ch in chains {
             let n = ch.points.len();
@@ -864,6 +945,51 @@ pub fn fallback_scan_with(
     traced: &[Chain],
     straddle: Option<&Straddle>,
 ) -> FallbackScan {
+    fallback_scan_part(s, cam, march, px, traced, straddle, ScanPart::ALL)
+}
+
+/// Which rows of the fallback grid a scan covers: the grid's rows are cut into stripes of
+/// [`STRIPE`] rows, and a part scans the stripes `k` with `k mod of = index` — the transitions
+/// between neighbouring rays of those stripes' rows, and between their last row and the next
+/// stripe's first. The parts `0..of` of one view together scan exactly what [`ScanPart::ALL`]
+/// does, pair for pair, with the same seeds.
+///
+/// Why: an orbit's frames can share the scan ([`SilhouetteConfig::fallback_frames`]). The scan
+/// is the largest cost of a frame, yet what it adds to the particle seeds and the chains carried
+/// from the frame before is only a silhouette none of them found; scanning each stripe every
+/// `of`-th frame finds such a silhouette within `of` frames, and the carried chains keep it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ScanPart {
+    /// Which part, `0..of`.
+    pub index: usize,
+    /// Into how many parts the stripes are dealt (1: the whole grid).
+    pub of: usize,
+}
+
+impl ScanPart {
+    /// The whole grid.
+    pub const ALL: ScanPart = ScanPart { index: 0, of: 1 };
+
+    /// Whether grid row `j` lies in a stripe of this part.
+    fn has_row(&self, j: usize) -> bool {
+        self.of <= 1 || (j / STRIPE) % self.of == self.index % self.of
+    }
+}
+
+/// Rows per stripe of a [`ScanPart`]: one top tile of the beam quadtree, so a part descends
+/// only the tiles of its own stripes (and of the row after each).
+pub const STRIPE: usize = TOP;
+
+/// [`fallback_scan_with`] over one [`ScanPart`] of the grid.
+pub fn fallback_scan_part(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    px: f64,
+    traced: &[Chain],
+    straddle: Option<&Straddle>,
+    part: ScanPart,
+) -> FallbackScan {
     if !(px > 0.0) {
         return FallbackScan::default();
     }
@@ -871,25 +997,32 @@ pub fn fallback_scan_with(
     // march step (step/1024, some 30 times finer than what the quick depth test of
     // [`depth_jump_quick`] resolves), not the reference's precision; at most 40 refinements.
     let march = MarchConfig { bisect: 40, ..*march };
-    let grid = ScanGrid::new(s, cam, &march, px);
+    // Rows cast: the part's own, and the first row after each of its stripes (for the vertical
+    // pairs across the stripe's lower edge).
+    let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
+    let grid = ScanGrid::new(s, cam, &march, px, &rows_needed);
     let (nx, ny) = (grid.nx, grid.ny);
-    let cast = |p: DVec2| grid.cast(s, cam, &march, p);
+    let cast = |p: DVec2| grid.cast(s, &march, p);
     // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
     let hits: Vec<Option<Hit>> = (0..nx * ny)
         .into_par_iter()
         .map(|k| {
+            if !rows_needed(k / nx) {
+                return None;
+            }
             cast(grid.pos(k % nx, k / nx)).map(|(t, x)| {
-                let l = s.local(x);
-                let g = l.grad.length();
-                let ndv = l.normal().map_or(0.0, |n| n.dot(cam.view_dir(x)));
+                let grad = s.grad_local(x).1;
+                let g = grad.length();
+                let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
+                let ndv = n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
                 Hit { t, x, g, ndv }
             })
         })
         .collect();
     let culled = grid.leaves.iter().filter(|l| matches!(l, Leaf::Empty)).count();
-    let cover = Coverage::new(s, cam, &march, nx, ny, px, traced);
+    let cover = Coverage::new(s, cam, &march, nx, ny, px, traced, &rows_needed);
     let mut pairs = vec![];
-    for j in 0..ny {
+    for j in (0..ny).filter(|&j| part.has_row(j)) {
         for i in 0..nx {
             let a = i + j * nx;
             if i + 1 < nx && (hits[a].is_some() || hits[a + 1].is_some()) {
@@ -947,6 +1080,9 @@ pub fn fallback_scan_with(
     } else {
         (0..nx * ny)
             .filter(|&k| {
+                if !rows_needed(k / nx) {
+                    return false;
+                }
                 let (li, lj) = ((k % nx) / LEAF, (k / nx) / LEAF);
                 matches!(grid.leaves[li + lj * grid.lx], Leaf::Empty)
             })
@@ -997,14 +1133,14 @@ pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
         return false;
     }
     let gap = [0.25, 0.5, 0.75].iter().any(|&u| {
-        let loc = s.local(a.lerp(b, u));
-        let g = loc.grad.length().max(1e-300);
-        (loc.phi / g).abs() > 0.1 * l
+        let (phi, grad) = s.grad_local(a.lerp(b, u));
+        let g = grad.length().max(1e-300);
+        (phi / g).abs() > 0.1 * l
     });
     if gap {
         return true;
     }
-    let ndv = |x: DVec3| s.local(x).normal().map_or(0.0, |n| n.dot(cam.view_dir(x)));
+    let ndv = |x: DVec3| s.normal(x).map_or(0.0, |n| n.dot(cam.view_dir(x)));
     if ndv(a).abs() >= 0.3 && ndv(b).abs() >= 0.3 {
         return false;
     }
@@ -1072,13 +1208,44 @@ pub fn trace_silhouettes_with(
     particles: &[DVec3],
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
+    trace_silhouettes_frame(s, straddle, cam, cfg, march, particles, &[], ScanPart::ALL, crease_pairs)
+}
+
+/// Chain points carried into the next frame as seeds: every this many points of each chain
+/// (and its last point). One seed that corrects onto the new silhouette traces the whole chain
+/// and the others are then skipped as covered, but dense seeds keep the short contours of a
+/// detailed model (the train's orbit frames: 97.4 % recall with every other point, 95.8 % with
+/// every 24th, against 97.5 % scanning every frame in full).
+pub const CARRY_STRIDE: usize = 2;
+
+/// Chains of at least this many points are carried with a seed every `3 × CARRY_STRIDE` points:
+/// on a large model the corrections of the carried seeds would otherwise cost half as much as
+/// tracing the chains.
+pub const CARRY_LONG: usize = 64;
+
+/// [`trace_silhouettes_with`] for one frame of a sequence: `carried` are the silhouette chains
+/// of the frame before (traced under a nearby camera), whose points seed this frame after the
+/// particles' — a silhouette found once, by whichever seeding, is kept while it moves — and
+/// `part` is the share of the fallback grid this frame scans ([`ScanPart`]).
+#[allow(clippy::too_many_arguments)]
+pub fn trace_silhouettes_frame(
+    s: &Surface,
+    straddle: &Straddle,
+    cam: &Camera,
+    cfg: &SilhouetteConfig,
+    march: &MarchConfig,
+    particles: &[DVec3],
+    carried: &[Chain],
+    part: ScanPart,
+    crease_pairs: bool,
+) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
     let mut stats = SilhouetteStats::default();
     let mut tr = Tracer::new(s, straddle, cam, cfg);
     // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
     let cands: Vec<DVec3> = particles
         .iter()
         .copied()
-        .filter(|&x| s.local(x).normal().is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
+        .filter(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
         .collect();
     stats.particle_seeds = cands.len();
     // Seeds are corrected onto the silhouette in parallel (each within its reach), then traced
@@ -1096,17 +1263,83 @@ pub fn trace_silhouettes_with(
     };
     let seeds: Vec<(DVec3, f64)> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x))).collect();
     stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
+    // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within three
+    // tracing steps (a wider reach lets seeds of a small contour jump onto a neighbouring one).
+    let seeds: Vec<(DVec3, f64)> = carried
+        .iter()
+        .flat_map(|c| {
+            let n = c.points.len();
+            let stride = if n < CARRY_LONG { CARRY_STRIDE } else { 3 * CARRY_STRIDE };
+            (0..n).filter(move |&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i])
+        })
+        .map(|x| (x, 3.0 * tr.step_at(x)))
+        .collect();
+    stats.carried_seeds = seeds.len();
+    stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, &mut stats);
     // Fallback seeds: only those not already covered start new chains.
-    let scan = fallback_scan_with(s, cam, march, cfg.fallback_px, &tr.chains, crease_pairs.then_some(straddle));
+    let scan = fallback_scan_part(s, cam, march, cfg.fallback_px, &tr.chains, crease_pairs.then_some(straddle), part);
     let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<(DVec3, f64)> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
+    if cfg.thin_px > 0.0 {
+        let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px);
+        stats.thin_seeds = thin.len();
+        let seeds: Vec<(DVec3, f64)> = thin.iter().map(|&x| (x, tr.step_at(x))).collect();
+        stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
+    }
     tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.link(&mut stats);
     (tr.chains, stats, scan.crease_pairs)
+}
+
+/// Seeds for the contour on the far side of thin parts: from every other point `x` of each
+/// chain, the first point where the line `x − t·n` (`n` the outward normal, `t` up to `thin_px`
+/// pixels at `x`'s depth) leaves the solid again, where the normal there faces away from `n`.
+/// In chain order (deterministic); parallel over chains.
+///
+/// Why: across a part thinner than the fallback grid — a distant axle 1.3 px thick, the tube
+/// of a distant wheel's ring — both contours lie between two grid rays, so the scan seeds at
+/// most one of them, and particles rarely land there. At a contour point `n ⊥ V`, and across a
+/// tube the far side's normal is `−n`, again perpendicular to V: the exit point lies on (or,
+/// for a part that is not a tube, near) the far contour, and the corrector takes it there.
+/// Chains that are already traced reject the seed ([`Tracer`]'s facing-aware coverage), so a
+/// thick part's far side, beyond `thin_px`, costs only the march.
+pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64) -> Vec<DVec3> {
+    const SAMPLES: usize = 16;
+    let per_chain: Vec<Vec<DVec3>> = chains
+        .par_iter()
+        .map(|c| {
+            let mut out = vec![];
+            for (i, &x) in c.points.iter().enumerate() {
+                if i % 2 == 1 && i + 1 != c.points.len() {
+                    continue;
+                }
+                let Some(n) = s.normal(x) else { continue };
+                let range = thin_px * cam.world_per_px(x);
+                let mut prev = 0.0;
+                for k in 1..=SAMPLES {
+                    let t = range * k as f64 / SAMPLES as f64;
+                    if s.phi(x - n * t) >= 0.0 {
+                        // Skip a sign change within the first sample (a point just off the
+                        // surface): the line never entered the solid.
+                        if k > 1 {
+                            let y = x - n * crate::raycast::bisect(s, x, -n, prev, t, 20);
+                            if s.normal(y).is_some_and(|m| m.dot(n) < 0.0) {
+                                out.push(y);
+                            }
+                        }
+                        break;
+                    }
+                    prev = t;
+                }
+            }
+            out
+        })
+        .collect();
+    per_chain.into_iter().flatten().collect()
 }
 
 /// A crease point's two side points, one on each piece, with whether each faces the eye.
@@ -1140,7 +1373,7 @@ pub fn junction_seeds(s: &Surface, straddle: &Straddle, cam: &Camera, features: 
                     _ => (i - 1, i + 1),
                 };
                 let d = (c.points[inx] - c.points[ip]).normalize_or_zero();
-                let nrm = s.local(x).normal()?;
+                let nrm = s.normal(x)?;
                 let u = nrm.cross(d).normalize_or_zero();
                 if u == DVec3::ZERO {
                     return None;
@@ -1153,7 +1386,7 @@ pub fn junction_seeds(s: &Surface, straddle: &Straddle, cam: &Camera, features: 
                 if !straddle.straddles(a, b) {
                     return None;
                 }
-                let facing = |p: DVec3| s.local(p).grad.dot(cam.view_vec(p)) < 0.0;
+                let facing = |p: DVec3| s.grad_local(p).1.dot(cam.view_vec(p)) < 0.0;
                 Some([(a, facing(a)), (b, facing(b))])
             };
             // On long chains sides every other point, and both between two whose signs differ

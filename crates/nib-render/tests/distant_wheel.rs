@@ -36,6 +36,11 @@ fn scene(junctions: bool) -> Scene {
     let mut config = RenderConfig::default();
     config.particles.count = 1500;
     config.silhouette.junctions = junctions;
+    // Thin-part seeds (the far side of the ring's tube) find the rim too: off with junctions,
+    // to keep the case the fixture shows.
+    if !junctions {
+        config.silhouette.thin_px = 0.0;
+    }
     let nodes = model.root().count();
     Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 3, nodes }
 }
@@ -59,6 +64,8 @@ fn wheel_recall(junctions: bool) -> (f64, usize) {
 
 /// Before junction seeding the rim silhouette was never traced: 15 of the wheel's 92 reference
 /// points were missed (84 %), all on it; with it 2 remain (98 %), a pixel from the rim's ends.
+/// (Thin-part seeds, across the ring's tube from its traced contour, now find most of the rim
+/// as well — 96.7 % with them alone — so "without" turns both off.)
 #[test]
 fn regression_distant_wheel_rim_silhouette_is_drawn() {
     let (with, chains) = wheel_recall(true);

@@ -440,6 +440,8 @@ const SCENE_KEYS: &[&str] = &[
     "seed_threshold",
     "step_px",
     "fallback_px",
+    "fallback_frames",
+    "junctions",
     "link_px",
     "width",
     "min_width",
@@ -591,6 +593,10 @@ fn scene(m: &Map) -> R<SceneSpec> {
                     return err(format!("{what}: expected ≥ 0 (0 disables the fallback), found {f}"));
                 }
                 cfg.silhouette.fallback_px = f;
+            }
+            "fallback_frames" => cfg.silhouette.fallback_frames = int(v, &what, 1, 1_000)? as usize,
+            "junctions" => {
+                cfg.silhouette.junctions = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
             }
             "link_px" => cfg.silhouette.link_px = positive(v, &what)?,
             "width" => cfg.style.width_px = positive(v, &what)?,
@@ -1151,6 +1157,21 @@ mod tests {
         assert_eq!(off.mode, StraddleMode::BlackBox);
         let e = load(&src(", feature_image_seeds: 3")).unwrap_err();
         assert!(e.message.contains("feature_image_seeds: expected true or false"), "{e}");
+    }
+
+    #[test]
+    fn silhouette_options_reach_the_renderer_config() {
+        let src = |extra: &str| format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}{extra} }})");
+        let d = load(&src("")).unwrap().config.silhouette;
+        assert_eq!(d.fallback_frames, 4);
+        assert!(d.junctions);
+        let s = load(&src(", fallback_frames: 1, junctions: false")).unwrap().config.silhouette;
+        assert_eq!(s.fallback_frames, 1);
+        assert!(!s.junctions);
+        let e = load(&src(", fallback_frames: 0")).unwrap_err();
+        assert!(e.message.contains("scene.fallback_frames"), "{e}");
+        let e = load(&src(", junctions: 2")).unwrap_err();
+        assert!(e.message.contains("junctions: expected true or false"), "{e}");
     }
 
     #[test]
