@@ -59,4 +59,8 @@ scene(#{
     camera: camera(#{ eye: [-2.6, 1.9, 4.2], target: [2.8, 0.3, 0], fov: 50, width: 1000, height: 600 }),
     lights: [light([0, 8, 6])],
     seed: 15,
+    // The far cars' wheels are a few pixels across: a 2 px completeness scan finds contours the
+    // default 4 px grid steps over (nib eval: 98.5 % recall against 97.5 %, at about the same
+    // frame time, which feature tracing dominates).
+    fallback_px: 2,
 })
