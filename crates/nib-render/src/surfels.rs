@@ -238,18 +238,11 @@ impl ZBuffer {
     /// discs in input order.
     pub fn draw(cam: &Camera, discs: &[Surfel]) -> ZBuffer {
         let (w, h) = (cam.width, cam.height);
+        // rayon's collect keeps the input order.
         let kept: Vec<(Surfel, [u32; 4])> = discs
             .par_iter()
-            .map(|d| {
-                if d.normal.dot(cam.view_dir(d.center)) > 0.0 {
-                    None
-                } else {
-                    footprint(cam, d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1]))
-                }
-            })
-            .collect::<Vec<_>>()
-            .into_iter()
-            .flatten()
+            .filter(|d| !(d.normal.dot(cam.view_dir(d.center)) > 0.0))
+            .filter_map(|d| footprint(cam, d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1])))
             .collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
         let mut tiles = vec![vec![]; tx * ty];
