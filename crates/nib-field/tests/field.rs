@@ -96,13 +96,46 @@ fn check_derivatives(name: &str, m: &Model, p: DVec3) -> Result<bool, TestCaseEr
         if (s1 - s2).abs() > 1e-3 * (1.0 + s1.abs()) {
             return Ok(false);
         }
-        let d = (fp.v - fm.v) / (2.0 * h);
-        prop_assert!((d - j.g[a]).abs() < 1e-6 * (1.0 + d.abs()), "{name}: d/d{a} fd {d} vs jet {}", j.g[a]);
-        let dh = (fp.grad() - fm.grad()) / (2.0 * h);
-        let col = j.hess().col(a);
-        prop_assert!((dh - col).length() < 1e-5 * (1.0 + dh.length()), "{name}: H col {a} fd {dh} vs jet {col}");
+        // A kink can also sit inside the stencil unseen by the filter (a mixed derivative
+        // that jumps while the one along `a` barely does, or a kink right at `p`). So the jet
+        // must agree with the differences at one of a few shrinking steps: a kink is left out
+        // of the smaller stencils unless it lies within 2e-9 of `p`, while a wrong jet
+        // disagrees at every step.
+        let mut first = None;
+        for s in [h, h / 16.0, h / 256.0, h / 4096.0] {
+            match fd_mismatch(m, p, a, s, &j) {
+                None => {
+                    first = None;
+                    break;
+                }
+                Some(msg) => {
+                    first.get_or_insert(msg);
+                }
+            }
+        }
+        if let Some(msg) = first {
+            return Err(TestCaseError::fail(format!("{name}: {msg}")));
+        }
     }
     Ok(true)
+}
+
+/// Where central differences with step `h` along axis `a` disagree with the jet at `p`, the
+/// disagreement.
+fn fd_mismatch(m: &Model, p: DVec3, a: usize, h: f64, j: &nib_field::Jet) -> Option<String> {
+    let mut e = DVec3::ZERO;
+    e[a] = h;
+    let (fp, fm) = (m.jet(p + e), m.jet(p - e));
+    let d = (m.value(p + e) - m.value(p - e)) / (2.0 * h);
+    if (d - j.g[a]).abs() >= 1e-6 * (1.0 + d.abs()) {
+        return Some(format!("d/d{a} fd {d} vs jet {} (step {h:e})", j.g[a]));
+    }
+    let dh = (fp.grad() - fm.grad()) / (2.0 * h);
+    let col = j.hess().col(a);
+    if (dh - col).length() >= 1e-5 * (1.0 + dh.length()) {
+        return Some(format!("H col {a} fd {dh} vs jet {col} (step {h:e})"));
+    }
+    None
 }
 
 /// The kink filter above must not make the derivative test vacuous: most points get checked.
