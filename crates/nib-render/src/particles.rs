@@ -113,6 +113,9 @@ impl Particles {
         // crossings are gathered in line order, so the result does not depend on threads.
         let mut r = rng(seed, 1);
         let batch = 256;
+        // Relaxation moves the crossings onto the surface anyway (Newton steps converging to
+        // 1e-12 r); a billionth of the march step keeps them there without it (init_steps 0).
+        let tol = march.step * 1e-9;
         while pos.len() < cfg.count && lines < cap {
             let ls: Vec<(DVec3, DVec3)> = (0..batch)
                 .map(|_| {
@@ -126,7 +129,9 @@ impl Particles {
                 .collect();
             let found: Vec<Vec<DVec3>> = ls
                 .par_iter()
-                .map(|&(o, d)| crossings(s, march, o, d, 0.0, 2.0 * big_r).into_iter().map(|t| o + d * t).collect())
+                .map(|&(o, d)| {
+                    crossings(s, march, o, d, 0.0, 2.0 * big_r, tol).into_iter().map(|t| o + d * t).collect()
+                })
                 .collect();
             for f in found {
                 lines += 1;
@@ -143,30 +148,57 @@ impl Particles {
         let n = pos.len().max(1) as f64;
         let radius = 2.0 * (area / (std::f64::consts::PI * n)).sqrt();
         let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap, prev: vec![] };
-        for _ in 0..cfg.init_steps {
-            p.relax(s, cam, cfg);
+        // The intermediate steps take one gradient per particle instead of three: the particle
+        // moves in the tangent plane of the gradient found by the previous step's projection,
+        // which is then a single Newton iteration (its linear model puts the particle on the
+        // surface, so the attraction term has nothing to add). The last step is a frame's full
+        // step (fresh gradient, attraction, two Newton iterations): it leaves every particle on
+        // the surface as a frame's step does.
+        let mut normals: Vec<Option<DVec3>> = vec![];
+        for k in 0..cfg.init_steps {
+            if k + 1 == cfg.init_steps {
+                p.relax_with(s, cam, cfg, None);
+            } else {
+                normals = p.relax_with(s, cam, cfg, Some(&normals));
+            }
         }
         p
     }
 
     /// One relaxation step ([F05] Eq. 8).
     pub fn relax(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
+        self.relax_with(s, cam, cfg, None);
+    }
+
+    /// A relaxation step. Without `cheap`, [`Particles::relax`]. With it, the initialisation's
+    /// cheap step: particle `i` takes `cheap[i]` (when there is one) as its gradient, with φ = 0,
+    /// and is projected by one Newton iteration, whose gradient is returned for the next step.
+    fn relax_with(
+        &mut self,
+        s: &Surface,
+        cam: &Camera,
+        cfg: &ParticleConfig,
+        cheap: Option<&[Option<DVec3>]>,
+    ) -> Vec<Option<DVec3>> {
         let r = self.radius;
         if self.pos.is_empty() || !(r > 0.0) {
-            return;
+            return vec![];
         }
         let grid = Grid::new(&self.pos, r);
         let r2 = r * r * (1.0 + 1e-9);
         let deltas = self.density_factors(s, cam, cfg.density);
         let old = &self.pos;
-        let new: Vec<DVec3> = (0..old.len())
+        let new: Vec<(DVec3, Option<DVec3>)> = (0..old.len())
             .into_par_iter()
             .map(|i| {
                 let x = old[i];
-                let (phi, grad) = s.grad_local(x);
+                let (phi, grad) = match cheap.and_then(|c| c.get(i).copied().flatten()) {
+                    Some(g) => (0.0, g),
+                    None => s.grad_local(x),
+                };
                 let g2 = grad.length_squared();
                 if !(g2 > 1e-300) || !g2.is_finite() {
-                    return x;
+                    return (x, None);
                 }
                 let attract = -phi / g2 * grad;
                 let mut rep = DVec3::ZERO;
@@ -192,14 +224,40 @@ impl Particles {
                 if sl > r {
                     step *= r / sl;
                 }
+                let y = x + step;
+                if cheap.is_some() {
+                    // Newton iterations of at most r each, one unless the step was long (a
+                    // particle far off the surface, where the linear model is poor); the last
+                    // one's gradient serves the next step.
+                    let mut y = y;
+                    for _ in 0..3 {
+                        let (phi, grad) = s.grad_local(y);
+                        let g2 = grad.length_squared();
+                        if !(g2 > 1e-300) || !g2.is_finite() {
+                            return (y, None);
+                        }
+                        let mut d = -phi / g2 * grad;
+                        let dl = d.length();
+                        if dl > r {
+                            d *= r / dl;
+                        }
+                        y += d;
+                        if dl < 0.01 * r {
+                            return (y, Some(grad));
+                        }
+                    }
+                    return (y, None);
+                }
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
                 // silhouette seeds and interior measures rely on.
                 // Relaxation keeps the point whether or not the steps converged.
-                s.newton(x + step, 1e-12 * r, 2, r).0
+                (s.newton(y, 1e-12 * r, 2, r).0, None)
             })
             .collect();
-        self.prev = std::mem::replace(&mut self.pos, new);
+        let (pos, grads): (Vec<DVec3>, Vec<Option<DVec3>>) = new.into_iter().unzip();
+        self.prev = std::mem::replace(&mut self.pos, pos);
+        grads
     }
 
     fn density_factors(&self, s: &Surface, cam: &Camera, mode: Density) -> Vec<f64> {

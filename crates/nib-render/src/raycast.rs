@@ -221,18 +221,31 @@ pub fn first_hit_tol(
             false
         }
     });
-    let (mut a, mut fa, mut b, mut fb) = hit?;
+    let (a, fa, b, fb) = hit?;
+    Some(illinois(|t| s.phi(o + d * t), (a, fa), (b, fb), tol, cfg.bisect))
+}
+
+/// The Illinois variant of regula falsi on a bracket `a < b` with `f(a) > 0 > f(b)` (see
+/// [`first_hit_tol`]): a point within `tol` of a sign change of `f`, in at most `iters`
+/// evaluations.
+fn illinois(
+    f: impl Fn(f64) -> f64,
+    (mut a, mut fa): (f64, f64),
+    (mut b, mut fb): (f64, f64),
+    tol: f64,
+    iters: u32,
+) -> f64 {
     // Which end the last two steps moved (-1: a, 1: b), for the Illinois halving.
     let mut last = 0i8;
     let mut slow = 0;
-    for _ in 0..cfg.bisect {
+    for _ in 0..iters {
         let w = b - a;
         if !(w > tol) {
             break;
         }
         let secant = if fa > 0.0 && fb < 0.0 { b - fb * w / (fb - fa) } else { f64::NAN };
         let m = if slow >= 2 || !(secant > a && secant < b) { 0.5 * (a + b) } else { secant };
-        let fm = s.phi(o + d * m);
+        let fm = f(m);
         if fm < 0.0 {
             (b, fb) = (m, fm);
             if last == 1 {
@@ -254,25 +267,29 @@ pub fn first_hit_tol(
         // need not have shrunk to tol on both sides for that).
         let slope = (fb - fa) / (b - a);
         if fm == 0.0 || (slope < 0.0 && (fm / slope).abs() < 0.25 * tol) {
-            return Some(m);
+            return m;
         }
     }
-    Some(0.5 * (a + b))
+    0.5 * (a + b)
 }
 
-/// All surface crossings along the ray inside the bounds, as ray parameters, in order.
-pub fn crossings(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Vec<f64> {
+/// All surface crossings along the ray inside the bounds, as ray parameters, in order, each
+/// within `tol` of a sign change of `φ` (refined as in [`first_hit_tol`]: a handful of values
+/// per crossing where bisection to the same width takes one per halving).
+pub fn crossings(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64, tol: f64) -> Vec<f64> {
     let mut out = vec![];
     let Some((t0, t1)) = clip(&s.bounds(), o, d, t_min, t_max) else { return out };
     let mut brackets = vec![];
     walk(s, o, d, t0, t1, cfg.step, (false, FEW_SEGMENTS), |ta, fa, tb, fb| {
         if (fa < 0.0) != (fb < 0.0) {
-            brackets.push((ta, tb));
+            brackets.push((ta, fa, tb, fb));
         }
         false
     });
-    for (a, b) in brackets {
-        out.push(bisect(s, o, d, a, b, cfg.bisect));
+    for (a, fa, b, fb) in brackets {
+        // Entering the solid φ goes from ≥ 0 to < 0; leaving it, the other way: refine −φ there.
+        let sign = if fa < 0.0 { -1.0 } else { 1.0 };
+        out.push(illinois(|t| sign * s.phi(o + d * t), (a, sign * fa), (b, sign * fb), tol, cfg.bisect));
     }
     out
 }

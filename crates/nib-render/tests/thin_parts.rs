@@ -44,6 +44,10 @@ fn gear_scene(thin_px: f64) -> Scene {
     let model = Model::new(Node::op(Op::Union, kids, Family::Blob), Family::Blob, None);
     let mut config = RenderConfig::default();
     config.silhouette.thin_px = thin_px;
+    // No particles: whether a particle lands on an axle is luck (with 3000 particles, seeds 1
+    // to 5 gave 79–97 % recall without thin-part seeds), so the contours come from the
+    // fallback scan and the thin-part seeds alone.
+    config.particles.count = 0;
     let nodes = model.root().count();
     let camera = Camera { target: DVec3::new(2.8, 0.3, 0.0), ..train_camera(DVec3::new(-2.6, 1.9, 4.2)) };
     Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 15, nodes }
@@ -69,17 +73,18 @@ fn gear_recall(thin_px: f64) -> (f64, usize) {
     (1.0 - missed as f64 / refs as f64, st.silhouette.thin_chains)
 }
 
-/// Without thin-part seeds 84.7 % of the gear's reference points were drawn: the scan's 4 px
-/// grid seeds at most one contour of an axle, and the facing-blind coverage test took the
-/// other for it; with them 91.1 % (the rest are wheel interiors no seed reaches).
+/// The scan's 4 px grid seeds at most one contour of an axle, and before the facing-aware
+/// coverage test it took the other for it: 84.7 % of the gear's reference points were drawn
+/// then (with 3000 particles). Now, without particles, 93.8 % without thin-part seeds and
+/// 98.7 % with them.
 #[test]
 fn regression_both_contours_of_thin_axles_are_drawn() {
     let (with, chains) = gear_recall(SilhouetteConfig::default().thin_px);
     let (without, _) = gear_recall(0.0);
     assert!(chains > 0, "no chain traced from a thin-part seed");
-    assert!(with >= 0.9, "gear recall {:.1} % with thin-part seeds", 100.0 * with);
-    // The fixture still shows the case: without them many axles' second contours are missed.
-    assert!(without < 0.87, "gear recall {:.1} % without thin-part seeds", 100.0 * without);
+    assert!(with >= 0.97, "gear recall {:.1} % with thin-part seeds", 100.0 * with);
+    // The fixture still shows the case: without them some axles' second contours are missed.
+    assert!(without < with - 0.03, "gear recall {:.1} % without thin-part seeds", 100.0 * without);
 }
 
 /// The locomotive's running gear: four driving wheels (a BlobTree disc, whose field depends
