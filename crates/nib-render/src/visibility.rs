@@ -27,13 +27,15 @@ pub struct VisibilityConfig {
     pub normal_offset: f64,
     /// Length of ray skipped at the start, as a fraction of the model diagonal.
     pub skip: f64,
-    /// Bisection steps for a visibility change.
+    /// Bisection steps for a visibility change. Each costs a projection and a ray; 12 place
+    /// the change within 1/4096 of a chain step (under 1e-3 px at the 2 px step), where 24 cost
+    /// the seashell a third of its visibility time for no visible difference.
     pub refine_iters: u32,
 }
 
 impl Default for VisibilityConfig {
     fn default() -> Self {
-        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 24 }
+        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 12 }
     }
 }
 
