@@ -304,7 +304,28 @@ impl Renderer {
         let zbuf = want_surfels.then(|| {
             let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
             let discs = surfels::surfels(&s, cam, &cfg.surfels, &parts.pos, parts.radius, &fpts);
-            surfels::ZBuffer::draw(cam, &discs)
+            let mut zb = surfels::ZBuffer::draw(cam, &discs);
+            if cfg.surfels.contour_ribbons {
+                // The band a sunken disc leaves is at most its sagitta (≤ a quarter of its
+                // radius, which `surfels` keeps under `0.5/κ`) plus the offset, and one pixel for
+                // the 3×3 test; capped so that a ribbon stays inside all but the thinnest parts.
+                let base = cfg.surfels.radius_scale * parts.radius;
+                let sc = &cfg.surfels;
+                let width = |x: DVec3| {
+                    let wpp = cam.world_per_px(x);
+                    ((0.25 * base / wpp + sc.offset_px + 1.0).min(6.0)) * wpp
+                };
+                let tol = |x: DVec3| sc.tolerance_px * cam.world_per_px(x);
+                let normals: Vec<Vec<Option<DVec3>>> =
+                    chains.par_iter().map(|c| c.points.iter().map(|&x| s.normal(x)).collect()).collect();
+                let with: Vec<surfels::RibbonChain> = chains
+                    .iter()
+                    .zip(normals)
+                    .map(|(c, normals)| surfels::RibbonChain { points: &c.points, normals, closed: c.closed })
+                    .collect();
+                zb.add_contour_ribbons(cam, &tol, &width, &with);
+            }
+            zb
         });
         st.surfels = zbuf.as_ref().map_or(0, |z| z.surfels);
         let t_surfels = t.elapsed().as_secs_f64();

@@ -43,11 +43,21 @@ pub struct SurfelConfig {
     pub tolerance_px: f64,
     /// Bisection steps to place a visibility change along a chain segment.
     pub refine_iters: u32,
+    /// Close the band inside visible contours that the sunken discs leave uncovered with
+    /// ribbons at the contour's depth ([`ZBuffer::add_contour_ribbons`]).
+    pub contour_ribbons: bool,
 }
 
 impl Default for SurfelConfig {
     fn default() -> Self {
-        SurfelConfig { radius_scale: 0.75, curvature_limit: 0.5, offset_px: 0.5, tolerance_px: 0.25, refine_iters: 12 }
+        SurfelConfig {
+            radius_scale: 0.75,
+            curvature_limit: 0.5,
+            offset_px: 0.5,
+            tolerance_px: 0.25,
+            refine_iters: 12,
+            contour_ribbons: true,
+        }
     }
 }
 
@@ -85,6 +95,54 @@ pub struct ZBuffer {
     /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
     tiles: Vec<Vec<u32>>,
     tiles_x: usize,
+    /// Contour ribbons ([`ZBuffer::add_contour_ribbons`]) with their pixel rectangles.
+    tris: Vec<(Tri, [u32; 4])>,
+    /// Per tile, the indices into `tris` overlapping it, increasing.
+    tri_tiles: Vec<Vec<u32>>,
+}
+
+/// A contour for [`ZBuffer::add_contour_ribbons`].
+#[derive(Clone, Debug)]
+pub struct RibbonChain<'a> {
+    /// Its points.
+    pub points: &'a [DVec3],
+    /// The outward unit normal at each point (`None` where the gradient vanishes).
+    pub normals: Vec<Option<DVec3>>,
+    /// Whether the last point joins the first.
+    pub closed: bool,
+}
+
+/// A triangle of a contour ribbon: corner `a` and edges `e1`, `e2`.
+#[derive(Clone, Copy, Debug)]
+struct Tri {
+    a: DVec3,
+    e1: DVec3,
+    e2: DVec3,
+}
+
+impl Tri {
+    /// The ray parameter at which `o + t·b` meets the triangle (Möller–Trumbore), if it does.
+    #[inline]
+    fn hit(&self, o: DVec3, b: DVec3) -> Option<f64> {
+        let p = b.cross(self.e2);
+        let det = self.e1.dot(p);
+        if det.abs() < 1e-300 {
+            return None;
+        }
+        let inv = 1.0 / det;
+        let s = o - self.a;
+        let u = s.dot(p) * inv;
+        if !(0.0..=1.0).contains(&u) {
+            return None;
+        }
+        let q = s.cross(self.e1);
+        let v = b.dot(q) * inv;
+        if !(v >= 0.0 && u + v <= 1.0) {
+            return None;
+        }
+        let t = self.e2.dot(q) * inv;
+        (t > 0.0).then_some(t)
+    }
 }
 
 /// Tile size (pixels) of the [`ZBuffer`]'s disc bins.
@@ -133,6 +191,19 @@ impl Raster {
             persp: cam.is_perspective(),
             w: cam.width,
             h: cam.height,
+        }
+    }
+
+    /// Pixel `(x, y)`'s centre ray `o + t·b`, with `b·forward = 1` (so `t` is the depth the
+    /// discs' rows give).
+    #[inline]
+    fn ray(&self, x: u32, y: u32) -> (DVec3, DVec3) {
+        let sx = (x as f64 + 0.5 - 0.5 * self.w as f64) * self.scale;
+        let sy = (0.5 * self.h as f64 - (y as f64 + 0.5)) * self.scale;
+        if self.persp {
+            (self.eye, self.fwd + self.right * sx + self.up * sy)
+        } else {
+            (self.eye + self.right * sx + self.up * sy, self.fwd)
         }
     }
 
@@ -253,7 +324,112 @@ impl ZBuffer {
                 }
             }
         }
-        ZBuffer { width: w, height: h, surfels: discs.len(), raster: Raster::new(cam), discs: kept, tiles, tiles_x: tx }
+        ZBuffer {
+            width: w,
+            height: h,
+            surfels: discs.len(),
+            raster: Raster::new(cam),
+            discs: kept,
+            tiles,
+            tiles_x: tx,
+            tris: vec![],
+            tri_tiles: vec![],
+        }
+    }
+
+    /// Close the band the sunken discs leave uncovered inside every visible contour.
+    ///
+    /// A disc is pushed back along its normal by its sagitta plus `offset_px` (so it never hides
+    /// its own surface), and next to a contour, where the normal is perpendicular to the view,
+    /// that moves its image inwards by as much: a band inside each visible outline is left
+    /// without discs, and contours and lines passing just behind the outline showed through it
+    /// (a quarter of the stalagmite's drawn ink was hidden ink). Along a visible contour the
+    /// surface's own fold covers that band, and the fold's front part lies in front of the
+    /// contour (the radial curvature is positive at a visible contour). So a ribbon at the
+    /// contour's depth, reaching `width(x)` world units inwards (along `−n`) from each visible
+    /// stretch, hides exactly what lies behind the fold there.
+    ///
+    /// A stretch of a contour counts as visible where both its ends pass the disc test (with
+    /// `tol(x)` world units of slack).
+    pub fn add_contour_ribbons(
+        &mut self,
+        cam: &Camera,
+        tol: &(dyn Fn(DVec3) -> f64 + Sync),
+        width: &(dyn Fn(DVec3) -> f64 + Sync),
+        chains: &[RibbonChain],
+    ) {
+        let mut tris = vec![];
+        for RibbonChain { points: pts, normals, closed } in chains {
+            let n = pts.len();
+            let vis: Vec<bool> = pts.iter().map(|&x| self.visible(cam, x, tol(x))).collect();
+            let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
+            for i in 0..segs {
+                let j = (i + 1) % n;
+                let (Some(na), Some(nb)) = (normals[i], normals[j]) else { continue };
+                if !(vis[i] && vis[j]) {
+                    continue;
+                }
+                let (a, b) = (pts[i], pts[j]);
+                let (ia, ib) = (a - na * width(a), b - nb * width(b));
+                tris.push(Tri { a, e1: b - a, e2: ib - a });
+                tris.push(Tri { a, e1: ib - a, e2: ia - a });
+            }
+        }
+        let (w, h) = (self.width as f64, self.height as f64);
+        let kept: Vec<(Tri, [u32; 4])> = tris
+            .into_iter()
+            .filter_map(|t| {
+                let mut lo = DVec2::splat(f64::INFINITY);
+                let mut hi = DVec2::splat(f64::NEG_INFINITY);
+                for c in [t.a, t.a + t.e1, t.a + t.e2] {
+                    let q = cam.project(c);
+                    if !(q.depth > 0.0) {
+                        return None;
+                    }
+                    lo = lo.min(q.px);
+                    hi = hi.max(q.px);
+                }
+                let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
+                let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
+                (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
+            })
+            .collect();
+        let ty = (self.height.div_ceil(TILE)) as usize;
+        let mut tiles = vec![vec![]; self.tiles_x * ty];
+        for (i, (_, [x0, x1, y0, y1])) in kept.iter().enumerate() {
+            for j in (y0 / TILE)..=((y1 - 1) / TILE) {
+                for k in (x0 / TILE)..=((x1 - 1) / TILE) {
+                    tiles[k as usize + j as usize * self.tiles_x].push(i as u32);
+                }
+            }
+        }
+        self.tris = kept;
+        self.tri_tiles = tiles;
+    }
+
+    /// Contour-ribbon triangles drawn ([`ZBuffer::add_contour_ribbons`]).
+    pub fn ribbon_triangles(&self) -> usize {
+        self.tris.len()
+    }
+
+    /// The nearest ribbon depth at pixel `(x, y)`.
+    #[inline]
+    fn ribbon_depth_at(&self, x: u32, y: u32) -> f64 {
+        let mut best = f64::INFINITY;
+        if self.tris.is_empty() {
+            return best;
+        }
+        let (o, b) = self.raster.ray(x, y);
+        for &i in &self.tri_tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
+            let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                continue;
+            }
+            if let Some(d) = t.hit(o, b) {
+                best = best.min(d);
+            }
+        }
+        best
     }
 
     /// The nearest disc depth at pixel `(x, y)` (inside the image); infinity where no disc
@@ -269,7 +445,7 @@ impl ZBuffer {
                 best = best.min(t);
             }
         }
-        best
+        best.min(self.ribbon_depth_at(x, y))
     }
 
     /// The whole buffer, row-major, disc by disc and row by row (in 16-row bands in parallel),
@@ -298,6 +474,15 @@ impl ZBuffer {
                                 }
                                 frags += 1;
                             }
+                        }
+                    }
+                }
+                for y in by0..by1 {
+                    for x in 0..w {
+                        let t = self.ribbon_depth_at(x, y);
+                        let cell = &mut rows[((y - by0) * w + x) as usize];
+                        if t < *cell {
+                            *cell = t;
                         }
                     }
                 }

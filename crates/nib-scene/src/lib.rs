@@ -457,6 +457,7 @@ const SCENE_KEYS: &[&str] = &[
     "straddle",
     "hidden",
     "surfel_scale",
+    "surfel_ribbons",
     "technique",
     "points",
 ];
@@ -636,6 +637,7 @@ fn scene(m: &Map) -> R<SceneSpec> {
                 }
             }
             "surfel_scale" => cfg.surfels.radius_scale = positive(v, &what)?,
+            "surfel_ribbons" => cfg.surfels.contour_ribbons = bool_of(v, &what)?,
             "interior" => {
                 let Some(im) = v.clone().try_cast::<Map>() else {
                     return err(format!("{what}: expected #{{ measure: …, direction: …, … }}"));
