@@ -338,6 +338,12 @@ fn cmd_eval(
         let _ = writeln!(out, "silhouette precision {:7.3} %  ({:.1} px drawn)", 100.0 * ev.precision, ev.drawn_px);
         let _ =
             writeln!(out, "hidden ink           {:7.3} %  ({:.1} px)", 100.0 * ev.hidden_ink + 0.0, ev.hidden_px + 0.0);
+        let _ = writeln!(
+            out,
+            "overdrawn ink        {:7.3} %  ({:.1} px)",
+            100.0 * ev.overdraw + 0.0,
+            ev.overdrawn_px + 0.0
+        );
         let _ = writeln!(out, "tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
     }
     Ok(())

@@ -109,6 +109,13 @@ pub struct EvalReport {
     pub drawn_px: f64,
     /// Drawn visible length the reference says is hidden, pixels.
     pub hidden_px: f64,
+    /// Fraction of drawn visible outline length (silhouettes and feature lines) lying on other
+    /// drawn ink: within [`OVERDRAW_PX`] of another stroke, or of the same stroke more than
+    /// [`OVERDRAW_ARC_PX`] along it. A contour traced twice is drawn twice (twice the pen passes
+    /// on a plotter, heavier ink in SVG), which recall and precision cannot see.
+    pub overdraw: f64,
+    /// Drawn visible outline length on other drawn ink, pixels.
+    pub overdrawn_px: f64,
     /// Distance tolerance, pixels.
     pub tol_px: f64,
     /// Reference contour points with no drawn ink near them (for diff images).
@@ -178,6 +185,76 @@ fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(D
     out
 }
 
+/// Ink within this many pixels of other ink counts as drawn twice ([`EvalReport::overdraw`]).
+pub const OVERDRAW_PX: f64 = 0.5;
+/// Along one stroke, ink this many pixels apart (in arc length) or less is the same stretch.
+pub const OVERDRAW_ARC_PX: f64 = 4.0;
+
+/// The visible outline length (pixels) of `d` that lies on other drawn ink, and the total: see
+/// [`EvalReport::overdraw`]. Samples every quarter pixel; a cusp, where a contour turns back on
+/// itself, counts for the stretch where its two branches are closer than [`OVERDRAW_PX`].
+pub fn overdraw(d: &Drawing) -> (f64, f64) {
+    // (point, stroke, arc length along the stroke, length share), and each stroke's length.
+    let mut samples: Vec<(DVec2, usize, f64, f64)> = vec![];
+    let mut lengths = vec![];
+    let classes = [StrokeClass::Silhouette, StrokeClass::Feature];
+    for (si, s) in d.strokes.iter().enumerate().filter(|(_, s)| classes.contains(&s.class())) {
+        let n = s.points.len();
+        let segs = if s.closed { n } else { n.saturating_sub(1) };
+        let mut arc = 0.0;
+        for i in 0..segs {
+            let j = (i + 1) % n;
+            let (a, b) = (s.points[i], s.points[j]);
+            let l = (b - a).length();
+            if !(l > 0.0 && l.is_finite()) {
+                continue;
+            }
+            if s.visible[i] && s.visible[j] {
+                let k = (l / 0.25).ceil().max(1.0) as usize;
+                for m in 0..k {
+                    let u = (m as f64 + 0.5) / k as f64;
+                    samples.push((a.lerp(b, u), si, arc + u * l, l / k as f64));
+                }
+            }
+            arc += l;
+        }
+        lengths.resize(si + 1, 0.0);
+        lengths[si] = if s.closed { arc } else { f64::INFINITY };
+    }
+    let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
+    let key = |p: DVec2| ((p.x / OVERDRAW_PX).floor() as i64, (p.y / OVERDRAW_PX).floor() as i64);
+    for (k, s) in samples.iter().enumerate() {
+        cells.entry(key(s.0)).or_default().push(k);
+    }
+    let on_other: Vec<bool> = samples
+        .par_iter()
+        .map(|&(p, si, arc, _)| {
+            let (cx, cy) = key(p);
+            (-1..=1).any(|dx| {
+                (-1..=1).any(|dy| {
+                    cells.get(&(cx + dx, cy + dy)).is_some_and(|v| {
+                        v.iter().any(|&k| {
+                            let (q, sj, arc_q, _) = samples[k];
+                            if (q - p).length() > OVERDRAW_PX {
+                                return false;
+                            }
+                            if sj != si {
+                                return true;
+                            }
+                            // Same stroke: far enough along it, both ways round a closed one.
+                            let da = (arc_q - arc).abs();
+                            da.min(lengths[si] - da) > OVERDRAW_ARC_PX
+                        })
+                    })
+                })
+            })
+        })
+        .collect();
+    let total: f64 = samples.iter().map(|s| s.3).sum();
+    let over: f64 = samples.iter().zip(&on_other).filter(|(_, &o)| o).map(|(s, _)| s.3).sum();
+    (over, total)
+}
+
 /// Score a drawing's visible silhouettes against the reference.
 pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     let cam = d.camera.unwrap_or_default();
@@ -214,7 +291,10 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         })
         .collect();
     let hidden: f64 = hidden_samples.iter().map(|s| s.2).sum();
+    let (over, outline_px) = overdraw(d);
     EvalReport {
+        overdraw: if outline_px > 0.0 { over / outline_px } else { 0.0 },
+        overdrawn_px: over,
         recall: if r.contours.is_empty() { 1.0 } else { covered as f64 / r.contours.len() as f64 },
         precision: if total > 0.0 { (near / total).min(1.0) } else { 1.0 },
         hidden_ink: if total > 0.0 { (hidden / total).clamp(0.0, 1.0) } else { 0.0 },
