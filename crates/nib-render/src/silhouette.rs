@@ -18,7 +18,11 @@
 //!   [`SilhouetteConfig::thin_px`] each traced contour seeds the one on the far side
 //!   ([`thin_part_seeds`]: a distant axle's two contours lie between two scan rays). Not
 //!   guaranteed: a silhouette that ends on no traced crease and is smaller than the scan grid
-//!   is still missed.
+//!   is still missed. Fallback and thin-part seeds count as covered only by a traced chain that
+//!   runs through them ([`FALLBACK_COVER`]): a distant wheel's contour a pixel from the car
+//!   body's is its own. Between two hits that both face the eye, [`depth_jump`] also looks for a
+//!   fold where their normals turn ([`FOLD_TURN`]): across a part a few rays thick, the contour
+//!   lies between two such hits (the ray-cast reference shares the test).
 //!   Rays are culled by cone marching with the field's Lipschitz bound (a beam quadtree over the
 //!   grid), which never turns a hit into a miss. Counts per seeding are reported.
 //! - Tracing: a predictor step (Eq. 13, but along the exact curve tangent `∇φ × ∇h`, see
@@ -31,8 +35,10 @@
 //!   it returns to its start heading towards it, ends when it meets another chain on a sheet
 //!   facing the same way (the far contour of a thin part is another chain), and stops at an
 //!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced both
-//!   ways. Then chain ends closer than `link_px` are linked, and chains that ended because the
-//!   corrector failed are retried from that end with a quarter of the step.
+//!   ways; a loop closes within 1.5 steps *at its own depth* (in steps at the model's centre a
+//!   near arc ending on a crease closed across its gap). Then chain ends closer than `link_px`
+//!   are linked, and chains that ended because the corrector failed are retried from that end
+//!   with a quarter of the step.
 //! - Every walk has a point cap ([`SilhouetteConfig::max_points`]); hitting it is reported.
 
 use crate::camera::{Camera, CameraFrame};
@@ -312,6 +318,49 @@ impl<'a> Tracer<'a> {
         false
     }
 
+    /// Whether a traced segment (two neighbouring points of a chain) passes within `r` of `x`
+    /// on a sheet facing the same way as `nrm` ([`Tracer::near_other`]'s facing test, at the
+    /// segment's nearer end). Points `step` or less apart are looked up within `r + step`.
+    ///
+    /// Why segments: a seed corrected onto a traced contour lies on the polyline between two
+    /// of its points, up to a pixel from either at the 2 px step, so a test on points alone
+    /// needs a reach of a step or more to recognise it — and that reach took the contours of a
+    /// distant wheel, 3 px across, for the car body's contour beside them (see
+    /// [`FALLBACK_COVER`]).
+    fn near_traced_segment(&self, x: DVec3, r: f64, step: f64, nrm: DVec3) -> bool {
+        let (kx, ky, kz) = self.key(x);
+        let reach = (((r + step) / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
+        let seg_dist = |a: DVec3, b: DVec3| {
+            let ab = b - a;
+            let l2 = ab.length_squared();
+            let t = if l2 > 0.0 { ((x - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+            (a + ab * t - x).length()
+        };
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) else { continue };
+                    for &(c, i) in v {
+                        let ch = &self.chains[c as usize];
+                        let (pts, i) = (&ch.points, i as usize);
+                        let p = pts[i];
+                        if (p - x).length() > r + step {
+                            continue;
+                        }
+                        let n = pts.len();
+                        let next = if i + 1 < n { Some(i + 1) } else { (ch.closed && n > 2).then_some(0) };
+                        let near = (p - x).length() < r
+                            || next.is_some_and(|j| (pts[j] - p).length() <= 2.0 * step && seg_dist(p, pts[j]) < r);
+                        if near && self.facing_alike(p, nrm) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+
     /// Whether the outward normal at `p` is less than 90° from `nrm` (true where either is
     /// unknown).
     fn facing_alike(&self, p: DVec3, nrm: DVec3) -> bool {
@@ -403,12 +452,18 @@ impl<'a> Tracer<'a> {
                 next_check *= 2;
             }
             travelled += step;
-            // Loop: back near the start, after leaving it, heading towards it.
+            // Loop: back near the start, after leaving it, heading towards it. The reach is in
+            // steps at this point's depth: in steps at the model's centre (`nominal`) it was five
+            // times too wide on the train's locomotive, whose hub arcs, ending on a crease at
+            // both ends with an 8 px gap, were closed across it (tests/closing_chords.rs).
             let to_start = own_start - y;
             if travelled > 4.0 * step
-                && to_start.length() < 1.5 * step.max(self.nominal * scale)
+                && to_start.length() < 1.5 * step.max(self.step_at(y) * scale)
                 && to_start.dot(y - x) > 0.0
             {
+                // Keep the last point: the closing chord is then at most the reach above,
+                // not a step more (a loop ends on its contour, not a chord short of it).
+                pts.push(y);
                 return (pts, End::Loop);
             }
             let ny = self.s.normal(y).unwrap_or(DVec3::ZERO);
@@ -424,22 +479,23 @@ impl<'a> Tracer<'a> {
     }
 
     /// Trace a whole chain from a seed already on the silhouette; `None` if it is already
-    /// covered by a traced chain.
-    fn trace_from(&mut self, seed: DVec3, seeding: Seeding, stats: &mut SilhouetteStats) -> Option<usize> {
-        self.trace_from_within(seed, 2.0, seeding, stats)
-    }
-
-    /// [`Tracer::trace_from`], the seed counting as covered by a traced point within `reach`
-    /// steps.
+    /// covered by a traced chain within `reach`.
     fn trace_from_within(
         &mut self,
         seed: DVec3,
-        reach: f64,
+        reach: Reach,
         seeding: Seeding,
         stats: &mut SilhouetteStats,
     ) -> Option<usize> {
         let n = self.s.normal(seed).unwrap_or(DVec3::ZERO);
-        if self.near_other(seed, reach * self.step_at(seed), None, n) {
+        let covered = match reach {
+            Reach::Points(k) => self.near_other(seed, k * self.step_at(seed), None, n),
+            Reach::Segments(k) => {
+                let step = self.step_at(seed);
+                self.near_traced_segment(seed, k * step, step, n)
+            }
+        };
+        if covered {
             return None;
         }
         let id = self.chains.len() as u32;
@@ -1126,7 +1182,9 @@ fn depth_jump_quick(s: &Surface, cam: &Camera, a: &Hit, b: &Hit) -> bool {
 /// (`|φ|/|∇φ| > 0.1·|b − a|` at a quarter, half or three quarters); or — for the shallow folds
 /// near the end of a visible contour, where the depth gap vanishes — the chord's points, projected
 /// onto the surface, reach a back-facing part (`n·V > 0`) between two front-facing hits. The
-/// second test runs only where one hit is nearly grazing (`|n·V| < 0.3`), where folds can be.
+/// second test runs only where folds can be: where one hit is nearly grazing (`|n·V| < 0.3`), or
+/// where the normals of the two hits differ by more than [`FOLD_TURN`] (a part only a few rays
+/// across folds between two hits that both face the eye).
 pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
     let l = (b - a).length();
     if l == 0.0 {
@@ -1141,7 +1199,15 @@ pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
         return true;
     }
     let ndv = |x: DVec3| s.normal(x).map_or(0.0, |n| n.dot(cam.view_dir(x)));
-    if ndv(a).abs() >= 0.3 && ndv(b).abs() >= 0.3 {
+    let (na, nb) = (s.normal(a), s.normal(b));
+    let nv = |n: Option<DVec3>, x: DVec3| n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
+    // Folds can be where the normal turns between the hits, not only next to a grazing hit:
+    // across a part a few rays thick (a distant wheel's tube) both hits face the eye
+    // (|n·V| ≈ 0.4–0.6) on either side of its contour, and the chord, running close to the
+    // tube, is not far enough off the surface for the gap test (the train's 2× reference
+    // lost those contours while a 4× one kept them).
+    let turned = matches!((na, nb), (Some(p), Some(q)) if p.dot(q) < FOLD_TURN);
+    if nv(na, a).abs() >= 0.3 && nv(nb, b).abs() >= 0.3 && !turned {
         return false;
     }
     (1..6).any(|k| {
@@ -1149,6 +1215,11 @@ pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
         ok && ndv(p) > 0.0
     })
 }
+
+/// [`depth_jump`] looks for a fold between two front-facing hits whose normals are more than
+/// this cosine apart (about 37°): between neighbouring rays on one smooth sheet the normal turns
+/// by a few degrees.
+pub const FOLD_TURN: f64 = 0.8;
 
 /// Bisect on the image segment from `near_px` (hits the near sheet at `near`) towards
 /// `far_px` for the last ray still on the near sheet; return its hit point.
@@ -1218,6 +1289,16 @@ pub fn trace_silhouettes_with(
 /// every 24th, against 97.5 % scanning every frame in full).
 pub const CARRY_STRIDE: usize = 2;
 
+/// A fallback or thin-part seed counts as covered by a traced chain whose polyline passes
+/// within this many steps of it (on a sheet facing the same way). A corrected seed lies on a
+/// contour, so a chain through it runs within the chords' sagitta of it (a quarter pixel on a
+/// contour 4 px across at the 2 px step): a quarter step (half a pixel) allows for that. A
+/// fallback seed was placed where no visible chain passed within [`COVER_PX`] of its ray pair;
+/// the particle seeds' reach of two steps (any traced point within 4 px) skipped the contours of
+/// the train's last cars' wheels, 3 px across, for the car body's contour beside them (train
+/// recall 98.7 → 99.6 % against the same reference; tests/far_car.rs).
+pub const FALLBACK_COVER: f64 = 0.25;
+
 /// Chains of at least this many points are carried with a seed every `3 × CARRY_STRIDE` points:
 /// on a large model the corrections of the carried seeds would otherwise cost half as much as
 /// tracing the chains.
@@ -1249,30 +1330,36 @@ pub fn trace_silhouettes_frame(
         .collect();
     stats.particle_seeds = cands.len();
     // Seeds are corrected onto the silhouette in parallel (each within its reach), then traced
-    // in order; returns how many started a new chain.
-    let trace_seeds = |tr: &mut Tracer, seeds: &[(DVec3, f64)], how, stats: &mut SilhouetteStats| {
-        let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach)| tr.correct(x, reach)).collect();
+    // in order, each counting as covered by the chains within its `Reach`; returns how many
+    // started a new chain.
+    let trace_seeds = |tr: &mut Tracer, seeds: &[(DVec3, f64, Reach)], how, stats: &mut SilhouetteStats| {
+        let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach, _)| tr.correct(x, reach)).collect();
         let mut chains = 0;
-        for c in corrected {
+        for (c, &(_, _, cover)) in corrected.into_iter().zip(seeds) {
             match c {
-                Some(x) => chains += tr.trace_from(x, how, stats).is_some() as usize,
+                Some(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
                 None => stats.seed_failures += 1,
             }
         }
         chains
     };
-    let seeds: Vec<(DVec3, f64)> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x))).collect();
+    let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
+    let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
     stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
     // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within three
     // tracing steps (a wider reach lets seeds of a small contour jump onto a neighbouring one).
-    let seeds: Vec<(DVec3, f64)> = carried
+    // They count as covered by any traced point within two steps, as particle seeds do: through
+    // them only (as fallback seeds), the short chains of the train's distant wheels started ~60 %
+    // more chains a frame, fragments where the contour had moved, for 0.3–0.8 % more recall on its
+    // orbit frames at twice the silhouette time.
+    let seeds: Vec<_> = carried
         .iter()
         .flat_map(|c| {
             let n = c.points.len();
             let stride = if n < CARRY_LONG { CARRY_STRIDE } else { 3 * CARRY_STRIDE };
             (0..n).filter(move |&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i])
         })
-        .map(|x| (x, 3.0 * tr.step_at(x)))
+        .map(|x| (x, 3.0 * tr.step_at(x), near))
         .collect();
     stats.carried_seeds = seeds.len();
     stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, &mut stats);
@@ -1282,12 +1369,12 @@ pub fn trace_silhouettes_frame(
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;
-    let seeds: Vec<(DVec3, f64)> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x))).collect();
+    let seeds: Vec<_> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x), through)).collect();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
     if cfg.thin_px > 0.0 {
         let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px);
         stats.thin_seeds = thin.len();
-        let seeds: Vec<(DVec3, f64)> = thin.iter().map(|&x| (x, tr.step_at(x))).collect();
+        let seeds: Vec<_> = thin.iter().map(|&x| (x, tr.step_at(x), through)).collect();
         stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
     }
     tr.retry_stuck(0, cfg.retries, &mut stats);
@@ -1340,6 +1427,15 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
         })
         .collect();
     per_chain.into_iter().flatten().collect()
+}
+
+/// How near a traced chain must pass for a seed to count as covered.
+#[derive(Clone, Copy, Debug)]
+enum Reach {
+    /// A traced point within this many steps.
+    Points(f64),
+    /// A traced segment within this many steps ([`Tracer::near_traced_segment`]).
+    Segments(f64),
 }
 
 /// A crease point's two side points, one on each piece, with whether each faces the eye.
@@ -1495,7 +1591,8 @@ pub fn trace_junction_silhouettes(
     for c in corrected {
         match c {
             Some(x) => {
-                stats.junction_chains += tr.trace_from_within(x, 0.5, Seeding::Fallback, stats).is_some() as usize
+                stats.junction_chains +=
+                    tr.trace_from_within(x, Reach::Points(0.5), Seeding::Fallback, stats).is_some() as usize
             }
             None => stats.seed_failures += 1,
         }

@@ -1,0 +1,91 @@
+//! Known answers for fallback seeds on a detailed distant part: the last car of the [F05]
+//! Table 1 train (a blended body with window dents cut by difference, wheels as unions of rings
+//! and discs, a few pixels across) under the train's camera, beside a large blob that takes
+//! nearly all the particles, as the train's other cars do. The scan seeds the wheels' contours
+//! a pixel or two from the car body's contour, which faces the same way; a seed counted as
+//! covered by any traced point within two steps (4 px) was skipped, and those contours were
+//! never drawn.
+
+use glam::DVec3;
+use nib_field::model::*;
+use nib_render::raycast::MarchConfig;
+use nib_render::{reference, Camera, Projection, RenderConfig, Renderer, Scene};
+use std::sync::Arc;
+
+fn blob(skeleton: Skeleton, radius: f64) -> Node {
+    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
+}
+
+/// `car(x, long)` of examples/paper/train.rhai.
+fn car(x: f64, long: f64) -> Node {
+    let seg = |a: DVec3, b: DVec3, r: f64| blob(Skeleton::Segment(a, b), r);
+    let mut parts = vec![];
+    for s in 0..4 {
+        let y = 0.15 + s as f64 * 0.09;
+        for z in [-0.18, 0.18] {
+            parts.push(seg(DVec3::new(x - long, y, z), DVec3::new(x + long, y, z), 0.16));
+        }
+    }
+    let mut cuts = vec![Node::op(Op::Blend, parts, Family::Blob)];
+    for w in 0..3 {
+        let wx = x - long * 0.6 + w as f64 * long * 0.6;
+        for z in [0.3, -0.3] {
+            let scale = DVec3::new(0.7, 0.5, 0.6);
+            cuts.push(blob(Skeleton::Ellipsoid { center: DVec3::new(wx, 0.42, z), scale }, 0.16));
+        }
+    }
+    let shell = Node::op(Op::Difference, cuts, Family::Blob);
+    let mut gear = vec![];
+    for wi in 0..4 {
+        let wx = x - long * 0.8 + wi as f64 * long * 0.53;
+        for side in [-0.24, 0.24] {
+            let c = DVec3::new(wx, 0.08, side);
+            let ring = blob(Skeleton::Ring { center: c, normal: DVec3::Z, radius: 0.09 }, 0.06);
+            let disc = blob(Skeleton::Disc { center: c, normal: DVec3::Z, radius: 0.05 }, 0.05);
+            gear.push(Node::op(Op::Union, vec![ring, disc], Family::Blob));
+        }
+        gear.push(seg(DVec3::new(wx, 0.08, -0.24), DVec3::new(wx, 0.08, 0.24), 0.04));
+    }
+    Node::op(Op::Union, vec![shell, Node::op(Op::Union, gear, Family::Blob)], Family::Blob)
+}
+
+fn scene() -> Scene {
+    // The train's last car, and a blob in place of the cars before it.
+    let last = car(0.8 + 13.0 * 1.25, 0.55);
+    let big = blob(Skeleton::Point(DVec3::new(3.0, 0.3, 0.0)), 2.0);
+    let model = Model::new(Node::op(Op::Union, vec![big, last], Family::Blob), Family::Blob, None);
+    let camera = Camera {
+        eye: DVec3::new(-2.6, 1.9, 4.2),
+        target: DVec3::new(2.8, 0.3, 0.0),
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 50.0 },
+        width: 1000,
+        height: 600,
+    };
+    let mut config = RenderConfig::default();
+    config.particles.count = 1500;
+    config.silhouette.fallback_px = 2.0;
+    let nodes = model.root().count();
+    Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 3, nodes }
+}
+
+/// Recall of the reference contour points on the last car (1 px tolerance, reference at 2×):
+/// 95.3 % (26 of 555 missed) when fallback seeds counted as covered by any traced point within
+/// two steps, 99.5 % with a traced segment within a quarter step
+/// ([`nib_render::silhouette::FALLBACK_COVER`]).
+#[test]
+fn regression_far_car_wheel_contours_are_seeded() {
+    let sc = scene();
+    let (cam, model) = (sc.camera, sc.model.clone());
+    let (d, _) = Renderer::new(sc).frame(&cam);
+    let s = nib_field::Surface::new(&*model);
+    let r = reference::reference(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), 2);
+    let e = reference::evaluate(&r, &d, 1.0);
+    // The car's image: right of the blob's, which ends well before x = 760 px.
+    let on_car = |p: &&glam::DVec2| p.x > 790.0;
+    let refs = r.contours.iter().filter(on_car).count();
+    let missed = e.missed.iter().filter(on_car).count();
+    let recall = 1.0 - missed as f64 / refs as f64;
+    assert!(refs > 200, "{refs} reference points on the car");
+    assert!(recall > 0.98, "far car recall {:.1} %", 100.0 * recall);
+}
