@@ -19,6 +19,7 @@ pub mod camera;
 pub mod drawing;
 pub mod feature_lines;
 pub mod interior;
+pub mod overdraw;
 pub mod particles;
 pub mod raycast;
 pub mod reference;
@@ -77,6 +78,8 @@ pub struct RenderConfig {
     pub feature_style: Option<StrokeStyle>,
     /// Ray-marching step; `None` = 1/400 of the model's diagonal.
     pub march_step: Option<f64>,
+    /// Outline ink drawn on top of other ink is cut out ([`overdraw`]).
+    pub overdraw: overdraw::OverdrawConfig,
 }
 
 /// Hidden-line removal method ([F05] §9).
@@ -377,7 +380,7 @@ impl Renderer {
             .iter()
             .map(|c| (StrokeClass::Silhouette, c))
             .chain(features.iter().map(|c| (StrokeClass::Feature, c)));
-        let mut strokes: Vec<Stroke> = classed
+        let strokes: Vec<Stroke> = classed
             .map(|(class, c)| {
                 let (pts, vis) = match &zbuf {
                     Some(zb) if cfg.hidden == HiddenLines::Surfel => {
@@ -417,6 +420,7 @@ impl Renderer {
         st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
 
         let t = Instant::now();
+        let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw);
         for stroke in &mut strokes {
             let style = match stroke.class() {
                 StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),

@@ -111,7 +111,8 @@ pub struct EvalReport {
     pub hidden_px: f64,
     /// Fraction of drawn visible outline length (silhouettes and feature lines) lying on other
     /// drawn ink: within [`OVERDRAW_PX`] of another stroke, or of the same stroke more than
-    /// [`OVERDRAW_ARC_PX`] along it. A contour traced twice is drawn twice (twice the pen passes
+    /// [`OVERDRAW_ARC_PX`] along it, in runs of at least [`OVERDRAW_RUN_PX`] (shorter runs are
+    /// where strokes cross or meet). A contour traced twice is drawn twice (twice the pen passes
     /// on a plotter, heavier ink in SVG), which recall and precision cannot see.
     pub overdraw: f64,
     /// Drawn visible outline length on other drawn ink, pixels.
@@ -189,10 +190,14 @@ fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(D
 pub const OVERDRAW_PX: f64 = 0.5;
 /// Along one stroke, ink this many pixels apart (in arc length) or less is the same stretch.
 pub const OVERDRAW_ARC_PX: f64 = 4.0;
+/// Overdrawn ink counts in runs along a stroke at least this long; shorter ones are crossings
+/// and junctions (on the train, after overdraw removal, 720 px of ink lay within half a pixel
+/// of other ink, all in runs under 5 px, 600 px of it under 2 px).
+pub const OVERDRAW_RUN_PX: f64 = 3.0;
 
 /// The visible outline length (pixels) of `d` that lies on other drawn ink, and the total: see
 /// [`EvalReport::overdraw`]. Samples every quarter pixel; a cusp, where a contour turns back on
-/// itself, counts for the stretch where its two branches are closer than [`OVERDRAW_PX`].
+/// itself, counts where its two branches stay closer than [`OVERDRAW_PX`] for a run.
 pub fn overdraw(d: &Drawing) -> (f64, f64) {
     // (point, stroke, arc length along the stroke, length share), and each stroke's length.
     let mut samples: Vec<(DVec2, usize, f64, f64)> = vec![];
@@ -251,7 +256,26 @@ pub fn overdraw(d: &Drawing) -> (f64, f64) {
         })
         .collect();
     let total: f64 = samples.iter().map(|s| s.3).sum();
-    let over: f64 = samples.iter().zip(&on_other).filter(|(_, &o)| o).map(|(s, _)| s.3).sum();
+    // Sum the runs: consecutive samples of one stroke, each a sample's length from the last.
+    let mut over = 0.0;
+    let mut run = 0.0;
+    let mut flush = |run: &mut f64| {
+        if *run >= OVERDRAW_RUN_PX {
+            over += *run;
+        }
+        *run = 0.0;
+    };
+    for k in 0..samples.len() {
+        let (_, si, arc, l) = samples[k];
+        let joined = k > 0 && samples[k - 1].1 == si && arc - samples[k - 1].2 <= 1.01 * l.max(samples[k - 1].3);
+        if !(on_other[k] && joined && on_other[k - 1]) {
+            flush(&mut run);
+        }
+        if on_other[k] {
+            run += l;
+        }
+    }
+    flush(&mut run);
     (over, total)
 }
 

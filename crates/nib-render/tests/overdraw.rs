@@ -39,12 +39,10 @@ fn fraction(strokes: Vec<Stroke>) -> f64 {
 #[test]
 fn a_circle_drawn_once_has_no_overdraw() {
     assert_eq!(fraction(vec![stroke(circle(157, 1.0), true)]), 0.0);
-    // Also open and split in two at a shared point: only ink within half a pixel of the joint.
+    // Also open and split in two at a shared point: the joints are too short to count.
     let c = circle(158, 1.0);
     let (a, b) = (c[..80].to_vec(), c[79..].iter().chain(&c[..1]).copied().collect());
-    let f = fraction(vec![stroke(a, false), stroke(b, false)]);
-    let joint = 2.0 * 2.0 * 0.5 / (std::f64::consts::TAU * 50.0);
-    assert!(f <= joint * 1.01, "split circle: {f}");
+    assert_eq!(fraction(vec![stroke(a, false), stroke(b, false)]), 0.0);
 }
 
 #[test]
@@ -54,4 +52,45 @@ fn a_circle_drawn_twice_is_all_overdraw() {
     // One closed stroke going round twice.
     let f = fraction(vec![stroke(circle(314, 2.0), true)]);
     assert!(f > 0.999, "one stroke, two turns: {f}");
+}
+
+/// Strokes that cross, or end on one another, are not drawn twice.
+#[test]
+fn crossings_and_junctions_are_not_overdraw() {
+    let line = |a: DVec2, b: DVec2| stroke((0..=40).map(|i| a.lerp(b, i as f64 / 40.0)).collect(), false);
+    let c = DVec2::new(100.0, 100.0);
+    let strokes = vec![
+        line(c - DVec2::new(50.0, 0.0), c + DVec2::new(50.0, 0.0)),
+        line(c - DVec2::new(0.0, 50.0), c + DVec2::new(0.0, 50.0)),
+        line(c + DVec2::new(20.0, 0.0), c + DVec2::new(20.0, 40.0)),
+    ];
+    assert_eq!(fraction(strokes), 0.0);
+}
+
+/// Overdraw removal keeps one copy of ink drawn twice and leaves crossings whole.
+#[test]
+fn removal_keeps_one_copy() {
+    use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
+    let cfg = OverdrawConfig::default();
+    let twice = vec![stroke(circle(157, 1.0), true), stroke(circle(157, 1.0), true)];
+    let kept = remove_overdraw(twice, &cfg);
+    let (over, total) = overdraw(&Drawing { camera: None, strokes: kept.clone() });
+    assert_eq!(over, 0.0);
+    let circumference = std::f64::consts::TAU * 50.0;
+    assert!((total - circumference).abs() < 0.01 * circumference, "kept {total} px of a {circumference} px circle");
+    // A stroke going round twice keeps one turn, with a short overlap at most where it is cut.
+    let kept = remove_overdraw(vec![stroke(circle(314, 2.0), true)], &cfg);
+    let (over, total) = overdraw(&Drawing { camera: None, strokes: kept });
+    assert_eq!(over, 0.0);
+    assert!(total < 1.05 * circumference && total > 0.99 * circumference, "kept {total} px");
+    // Crossing lines stay whole.
+    let line = |a: DVec2, b: DVec2| stroke((0..=40).map(|i| a.lerp(b, i as f64 / 40.0)).collect(), false);
+    let cross = vec![
+        line(DVec2::new(0.0, 50.0), DVec2::new(100.0, 50.0)),
+        line(DVec2::new(50.0, 0.0), DVec2::new(50.0, 100.0)),
+    ];
+    let kept = remove_overdraw(cross.clone(), &cfg);
+    assert_eq!(kept.len(), 2);
+    assert_eq!(kept[0].points, cross[0].points);
+    assert_eq!(kept[1].points, cross[1].points);
 }
