@@ -160,8 +160,12 @@ impl Hash2 {
 }
 
 /// Resample the visible segments of the drawing's silhouette strokes every `spacing` pixels:
-/// (image point, world point, segment length share).
+/// (image point, world point, segment length share). Only samples inside the image count: the
+/// reference has no contours outside it, so ink there (a model partly out of frame on an orbit)
+/// would read as stray.
 fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(DVec2, DVec3, f64)> {
+    let (w, h) = d.size();
+    let inside = |p: DVec2| w == 0 || (p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 && p.y <= h as f64);
     let mut out = vec![];
     for s in d.strokes.iter().filter(|s| classes.contains(&s.class())) {
         let n = s.points.len();
@@ -179,7 +183,10 @@ fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(D
             let k = (l / spacing).ceil().max(1.0) as usize;
             for m in 0..k {
                 let u = (m as f64 + 0.5) / k as f64;
-                out.push((a.lerp(b, u), s.points3[i].lerp(s.points3[j], u), l / k as f64));
+                let p = a.lerp(b, u);
+                if inside(p) {
+                    out.push((p, s.points3[i].lerp(s.points3[j], u), l / k as f64));
+                }
             }
         }
     }
