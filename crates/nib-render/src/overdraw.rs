@@ -15,8 +15,8 @@
 //! touched.
 
 use crate::drawing::{Stroke, StrokeClass};
+use crate::particles::CellMap;
 use glam::DVec2;
-use std::collections::HashMap;
 
 /// Overdraw removal settings.
 #[derive(Clone, Copy, Debug)]
@@ -39,7 +39,7 @@ type Segment = (DVec2, DVec2, usize, f64);
 /// Kept ink: image segments in a uniform grid.
 struct Ink {
     cell: f64,
-    cells: HashMap<(i64, i64), Vec<Segment>>,
+    cells: CellMap<(i64, i64), Vec<Segment>>,
 }
 
 impl Ink {
@@ -107,7 +107,7 @@ pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<Stroke
         let rank = |i: usize| u8::from(strokes[i].class() != StrokeClass::Feature);
         rank(a).cmp(&rank(b)).then(lens[b].total_cmp(&lens[a])).then(a.cmp(&b))
     });
-    let mut ink = Ink { cell: 4.0 * r, cells: HashMap::new() };
+    let mut ink = Ink { cell: 4.0 * r, cells: CellMap::default() };
     // Per stroke, which vertices are cut out.
     let mut cut: Vec<Vec<bool>> = strokes.iter().map(|s| vec![false; s.points.len()]).collect();
     for &si in &order {
