@@ -118,6 +118,9 @@ struct Tri {
     a: DVec3,
     e1: DVec3,
     e2: DVec3,
+    /// The least depth of its corners (no pixel ray meets it nearer): a pixel whose discs are
+    /// already nearer needs no test.
+    zmin: f64,
 }
 
 impl Tri {
@@ -371,8 +374,9 @@ impl ZBuffer {
                 }
                 let (a, b) = (pts[i], pts[j]);
                 let (ia, ib) = (a - na * width(a), b - nb * width(b));
-                tris.push(Tri { a, e1: b - a, e2: ib - a });
-                tris.push(Tri { a, e1: ib - a, e2: ia - a });
+                let z = |p: DVec3| cam.project(p).depth;
+                tris.push(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) });
+                tris.push(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) });
             }
         }
         let (w, h) = (self.width as f64, self.height as f64);
@@ -412,17 +416,16 @@ impl ZBuffer {
         self.tris.len()
     }
 
-    /// The nearest ribbon depth at pixel `(x, y)`.
+    /// The nearest ribbon depth at pixel `(x, y)` if nearer than `best`, else `best`.
     #[inline]
-    fn ribbon_depth_at(&self, x: u32, y: u32) -> f64 {
-        let mut best = f64::INFINITY;
+    fn ribbon_depth_at(&self, x: u32, y: u32, mut best: f64) -> f64 {
         if self.tris.is_empty() {
             return best;
         }
         let (o, b) = self.raster.ray(x, y);
         for &i in &self.tri_tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
             let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 || !(t.zmin < best) {
                 continue;
             }
             if let Some(d) = t.hit(o, b) {
@@ -445,7 +448,7 @@ impl ZBuffer {
                 best = best.min(t);
             }
         }
-        best.min(self.ribbon_depth_at(x, y))
+        self.ribbon_depth_at(x, y, best)
     }
 
     /// The whole buffer, row-major, disc by disc and row by row (in 16-row bands in parallel),
@@ -479,11 +482,8 @@ impl ZBuffer {
                 }
                 for y in by0..by1 {
                     for x in 0..w {
-                        let t = self.ribbon_depth_at(x, y);
                         let cell = &mut rows[((y - by0) * w + x) as usize];
-                        if t < *cell {
-                            *cell = t;
-                        }
+                        *cell = self.ribbon_depth_at(x, y, *cell);
                     }
                 }
                 frags
