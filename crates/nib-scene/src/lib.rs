@@ -458,6 +458,7 @@ const SCENE_KEYS: &[&str] = &[
     "hidden",
     "surfel_scale",
     "surfel_ribbons",
+    "overdraw_px",
     "technique",
     "points",
 ];
@@ -638,6 +639,13 @@ fn scene(m: &Map) -> R<SceneSpec> {
             }
             "surfel_scale" => cfg.surfels.radius_scale = positive(v, &what)?,
             "surfel_ribbons" => cfg.surfels.contour_ribbons = bool_of(v, &what)?,
+            "overdraw_px" => {
+                let px = num(v, &what)?;
+                if !(px >= 0.0) {
+                    return err(format!("{what}: expected 0 (off) or a positive number of pixels, found {px}"));
+                }
+                cfg.overdraw.within_px = px;
+            }
             "interior" => {
                 let Some(im) = v.clone().try_cast::<Map>() else {
                     return err(format!("{what}: expected #{{ measure: …, direction: …, … }}"));
@@ -1174,6 +1182,21 @@ mod tests {
         assert!(e.message.contains("scene.fallback_frames"), "{e}");
         let e = load(&src(", junctions: 2")).unwrap_err();
         assert!(e.message.contains("junctions: expected true or false"), "{e}");
+    }
+
+    #[test]
+    fn surfel_and_overdraw_options_reach_the_renderer_config() {
+        let src = |extra: &str| format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}{extra} }})");
+        let d = load(&src("")).unwrap().config;
+        assert!(d.surfels.contour_ribbons);
+        assert_eq!(d.overdraw.within_px, 0.75);
+        let s = load(&src(", surfel_ribbons: false, overdraw_px: 0")).unwrap().config;
+        assert!(!s.surfels.contour_ribbons);
+        assert_eq!(s.overdraw.within_px, 0.0);
+        let e = load(&src(", overdraw_px: -1")).unwrap_err();
+        assert!(e.message.contains("scene.overdraw_px: expected 0 (off) or a positive number"), "{e}");
+        let e = load(&src(", surfel_ribbons: 1")).unwrap_err();
+        assert!(e.message.contains("surfel_ribbons: expected true or false"), "{e}");
     }
 
     #[test]
