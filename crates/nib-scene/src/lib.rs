@@ -641,7 +641,7 @@ fn scene(m: &Map) -> R<SceneSpec> {
             "surfel_ribbons" => cfg.surfels.contour_ribbons = bool_of(v, &what)?,
             "overdraw_px" => {
                 let px = num(v, &what)?;
-                if !(px >= 0.0) {
+                if px < 0.0 {
                     return err(format!("{what}: expected 0 (off) or a positive number of pixels, found {px}"));
                 }
                 cfg.overdraw.within_px = px;
