@@ -465,9 +465,16 @@ fn cmd_bench(
     scene.config.particles.count = init_particles;
     let s = nib_field::Surface::new(&*scene.model);
     let march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
-    let t = Instant::now();
-    let p = nib_render::particles::Particles::init(&s, &scene.camera, &scene.config.particles, &march, scene.seed);
-    let init_s = t.elapsed().as_secs_f64();
+    // The median of three runs: one initialisation is under a second and the machine is shared.
+    let mut runs = vec![];
+    let mut p = nib_render::particles::Particles::default();
+    for _ in 0..3 {
+        let t = Instant::now();
+        p = nib_render::particles::Particles::init(&s, &scene.camera, &scene.config.particles, &march, scene.seed);
+        runs.push(t.elapsed().as_secs_f64());
+    }
+    runs.sort_by(f64::total_cmp);
+    let init_s = runs[1];
     let mut out = std::io::stdout().lock();
     if json {
         let v = serde_json::json!({
@@ -507,8 +514,13 @@ fn cmd_bench(
                 st("stylize")
             );
         }
-        let _ =
-            writeln!(out, "\ninitialisation: {} particles on {} in {:.2} s", p.pos.len(), init_path.display(), init_s);
+        let _ = writeln!(
+            out,
+            "\ninitialisation: {} particles on {} in {:.2} s (median of 3)",
+            p.pos.len(),
+            init_path.display(),
+            init_s
+        );
     }
     Ok(())
 }
