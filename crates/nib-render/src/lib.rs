@@ -318,7 +318,6 @@ impl Renderer {
                     let wpp = cam.world_per_px(x);
                     ((0.25 * base / wpp + sc.offset_px + 1.0).min(6.0)) * wpp
                 };
-                let tol = |x: DVec3| sc.tolerance_px * cam.world_per_px(x);
                 let normals: Vec<Vec<Option<DVec3>>> =
                     chains.par_iter().map(|c| c.points.iter().map(|&x| s.normal(x)).collect()).collect();
                 let with: Vec<surfels::RibbonChain> = chains
@@ -326,7 +325,7 @@ impl Renderer {
                     .zip(normals)
                     .map(|(c, normals)| surfels::RibbonChain { points: &c.points, normals, closed: c.closed })
                     .collect();
-                zb.add_contour_ribbons(cam, &tol, &width, &with);
+                zb.add_contour_ribbons(cam, &width, &with);
             }
             zb
         });

@@ -43,7 +43,7 @@ pub struct SurfelConfig {
     pub tolerance_px: f64,
     /// Bisection steps to place a visibility change along a chain segment.
     pub refine_iters: u32,
-    /// Close the band inside visible contours that the sunken discs leave uncovered with
+    /// Close the band inside contours that the sunken discs leave uncovered with
     /// ribbons at the contour's depth ([`ZBuffer::add_contour_ribbons`]).
     pub contour_ribbons: bool,
 }
@@ -340,38 +340,30 @@ impl ZBuffer {
         }
     }
 
-    /// Close the band the sunken discs leave uncovered inside every visible contour.
+    /// Close the band the sunken discs leave uncovered inside every contour.
     ///
     /// A disc is pushed back along its normal by its sagitta plus `offset_px` (so it never hides
     /// its own surface), and next to a contour, where the normal is perpendicular to the view,
-    /// that moves its image inwards by as much: a band inside each visible outline is left
-    /// without discs, and contours and lines passing just behind the outline showed through it
-    /// (a quarter of the stalagmite's drawn ink was hidden ink). Along a visible contour the
-    /// surface's own fold covers that band, and the fold's front part lies in front of the
-    /// contour (the radial curvature is positive at a visible contour). So a ribbon at the
-    /// contour's depth, reaching `width(x)` world units inwards (along `−n`) from each visible
-    /// stretch, hides exactly what lies behind the fold there.
+    /// that moves its image inwards by as much: a band inside each outline is left without
+    /// discs, and contours and lines passing just behind the outline showed through it (a
+    /// quarter of the stalagmite's drawn ink was hidden ink). On the inner side of a contour
+    /// (along `−n`) the surface's own fold covers that band, nearer than the contour where the
+    /// radial curvature is positive (a visible-type contour), and where it is negative the sheet
+    /// hiding the contour is nearer still. So a ribbon at the contour's depth, reaching
+    /// `width(x)` world units inwards from each stretch, hides only what lies behind the fold
+    /// there. Hidden contours get ribbons too: they sit behind what hides them, and testing
+    /// which stretches are visible first doubled the cost of surfel visibility.
     ///
-    /// A stretch of a contour counts as visible where both its ends pass the disc test (with
-    /// `tol(x)` world units of slack).
-    pub fn add_contour_ribbons(
-        &mut self,
-        cam: &Camera,
-        tol: &(dyn Fn(DVec3) -> f64 + Sync),
-        width: &(dyn Fn(DVec3) -> f64 + Sync),
-        chains: &[RibbonChain],
-    ) {
+    /// `width` should stay under the narrowest part's image width: a ribbon wider than the part
+    /// reaches past its far outline.
+    pub fn add_contour_ribbons(&mut self, cam: &Camera, width: &(dyn Fn(DVec3) -> f64 + Sync), chains: &[RibbonChain]) {
         let mut tris = vec![];
         for RibbonChain { points: pts, normals, closed } in chains {
             let n = pts.len();
-            let vis: Vec<bool> = pts.iter().map(|&x| self.visible(cam, x, tol(x))).collect();
             let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
             for i in 0..segs {
                 let j = (i + 1) % n;
                 let (Some(na), Some(nb)) = (normals[i], normals[j]) else { continue };
-                if !(vis[i] && vis[j]) {
-                    continue;
-                }
                 let (a, b) = (pts[i], pts[j]);
                 let (ia, ib) = (a - na * width(a), b - nb * width(b));
                 let z = |p: DVec3| cam.project(p).depth;
