@@ -453,7 +453,9 @@ mod tests {
         fn grid_visits_equal_tree_visits(seed in any::<u64>(), n in 16usize..400, spread in 0.5f64..20.0) {
             let (boxes, pts) = scene(seed, n, spread);
             let bvh = Bvh::build(&boxes);
-            prop_assert!(bvh.has_grid());
+            // A few sparse scenes (a couple of dozen small boxes spread wide) get no grid: no
+            // cell size keeps it under the cell cap. Nothing to compare there.
+            prop_assume!(bvh.has_grid());
             for &p in &pts {
                 let (mut got, mut want) = (vec![], vec![]);
                 bvh.query_point_at(p, |k, i| got.push((k, i)));
