@@ -159,35 +159,47 @@ impl Hash2 {
     }
 }
 
-/// Resample the visible segments of the drawing's silhouette strokes every `spacing` pixels:
-/// (image point, world point, segment length share). Only samples inside the image count: the
-/// reference has no contours outside it, so ink there (a model partly out of frame on an orbit)
-/// would read as stray.
-fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<(DVec2, DVec3, f64)> {
+/// One resampled point of a drawn stroke: image point, world point, its share of the stroke's
+/// length, the stroke's index and the arc length (pixels) along it.
+#[derive(Clone, Copy, Debug)]
+struct Sample {
+    p: DVec2,
+    x: DVec3,
+    len: f64,
+    stroke: usize,
+    arc: f64,
+}
+
+/// Resample the visible segments of the drawing's strokes of `classes` every `spacing` pixels.
+/// Only samples inside the image count: the reference has no contours outside it, so ink there
+/// (a model partly out of frame on an orbit) would read as stray.
+fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<Sample> {
     let (w, h) = d.size();
     let inside = |p: DVec2| w == 0 || (p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 && p.y <= h as f64);
     let mut out = vec![];
-    for s in d.strokes.iter().filter(|s| classes.contains(&s.class())) {
+    for (si, s) in d.strokes.iter().enumerate().filter(|(_, s)| classes.contains(&s.class())) {
         let n = s.points.len();
         let segs = if s.closed { n } else { n.saturating_sub(1) };
+        let mut arc = 0.0;
         for i in 0..segs {
             let j = (i + 1) % n;
-            if !(s.visible[i] && s.visible[j]) {
-                continue;
-            }
             let (a, b) = (s.points[i], s.points[j]);
             let l = (b - a).length();
-            if l == 0.0 {
+            if !(l > 0.0 && l.is_finite()) {
                 continue;
             }
-            let k = (l / spacing).ceil().max(1.0) as usize;
-            for m in 0..k {
-                let u = (m as f64 + 0.5) / k as f64;
-                let p = a.lerp(b, u);
-                if inside(p) {
-                    out.push((p, s.points3[i].lerp(s.points3[j], u), l / k as f64));
+            if s.visible[i] && s.visible[j] {
+                let k = (l / spacing).ceil().max(1.0) as usize;
+                for m in 0..k {
+                    let u = (m as f64 + 0.5) / k as f64;
+                    let p = a.lerp(b, u);
+                    if inside(p) {
+                        let x = s.points3[i].lerp(s.points3[j], u);
+                        out.push(Sample { p, x, len: l / k as f64, stroke: si, arc: arc + u * l });
+                    }
                 }
             }
+            arc += l;
         }
     }
     out
@@ -203,50 +215,36 @@ pub const OVERDRAW_ARC_PX: f64 = 4.0;
 pub const OVERDRAW_RUN_PX: f64 = 3.0;
 
 /// The visible outline length (pixels) of `d` that lies on other drawn ink, and the total: see
-/// [`EvalReport::overdraw`]. Samples every quarter pixel; a cusp, where a contour turns back on
+/// [`EvalReport::overdraw`], inside the image. Samples every quarter pixel; a cusp, where a contour turns back on
 /// itself, counts where its two branches stay closer than [`OVERDRAW_PX`] for a run.
 pub fn overdraw(d: &Drawing) -> (f64, f64) {
-    // (point, stroke, arc length along the stroke, length share), and each stroke's length.
-    let mut samples: Vec<(DVec2, usize, f64, f64)> = vec![];
-    let mut lengths = vec![];
-    let classes = [StrokeClass::Silhouette, StrokeClass::Feature];
-    for (si, s) in d.strokes.iter().enumerate().filter(|(_, s)| classes.contains(&s.class())) {
-        let n = s.points.len();
-        let segs = if s.closed { n } else { n.saturating_sub(1) };
-        let mut arc = 0.0;
-        for i in 0..segs {
-            let j = (i + 1) % n;
-            let (a, b) = (s.points[i], s.points[j]);
-            let l = (b - a).length();
-            if !(l > 0.0 && l.is_finite()) {
-                continue;
+    let samples = visible_samples(d, 0.25, &[StrokeClass::Silhouette, StrokeClass::Feature]);
+    // Each closed stroke's length, for arc distances both ways round it.
+    let lengths: Vec<f64> = d
+        .strokes
+        .iter()
+        .map(|s| {
+            let n = s.points.len();
+            if !(s.closed && n > 2) {
+                return f64::INFINITY;
             }
-            if s.visible[i] && s.visible[j] {
-                let k = (l / 0.25).ceil().max(1.0) as usize;
-                for m in 0..k {
-                    let u = (m as f64 + 0.5) / k as f64;
-                    samples.push((a.lerp(b, u), si, arc + u * l, l / k as f64));
-                }
-            }
-            arc += l;
-        }
-        lengths.resize(si + 1, 0.0);
-        lengths[si] = if s.closed { arc } else { f64::INFINITY };
-    }
+            (0..n).map(|i| (s.points[(i + 1) % n] - s.points[i]).length()).filter(|l| l.is_finite()).sum()
+        })
+        .collect();
     let mut cells: HashMap<(i64, i64), Vec<usize>> = HashMap::new();
     let key = |p: DVec2| ((p.x / OVERDRAW_PX).floor() as i64, (p.y / OVERDRAW_PX).floor() as i64);
     for (k, s) in samples.iter().enumerate() {
-        cells.entry(key(s.0)).or_default().push(k);
+        cells.entry(key(s.p)).or_default().push(k);
     }
     let on_other: Vec<bool> = samples
         .par_iter()
-        .map(|&(p, si, arc, _)| {
+        .map(|&Sample { p, stroke: si, arc, .. }| {
             let (cx, cy) = key(p);
             (-1..=1).any(|dx| {
                 (-1..=1).any(|dy| {
                     cells.get(&(cx + dx, cy + dy)).is_some_and(|v| {
                         v.iter().any(|&k| {
-                            let (q, sj, arc_q, _) = samples[k];
+                            let Sample { p: q, stroke: sj, arc: arc_q, .. } = samples[k];
                             if (q - p).length() > OVERDRAW_PX {
                                 return false;
                             }
@@ -262,7 +260,7 @@ pub fn overdraw(d: &Drawing) -> (f64, f64) {
             })
         })
         .collect();
-    let total: f64 = samples.iter().map(|s| s.3).sum();
+    let total: f64 = samples.iter().map(|s| s.len).sum();
     // Sum the runs: consecutive samples of one stroke, each a sample's length from the last.
     let mut over = 0.0;
     let mut run = 0.0;
@@ -273,8 +271,11 @@ pub fn overdraw(d: &Drawing) -> (f64, f64) {
         *run = 0.0;
     };
     for k in 0..samples.len() {
-        let (_, si, arc, l) = samples[k];
-        let joined = k > 0 && samples[k - 1].1 == si && arc - samples[k - 1].2 <= 1.01 * l.max(samples[k - 1].3);
+        let Sample { stroke: si, arc, len: l, .. } = samples[k];
+        let joined = k > 0 && {
+            let q = &samples[k - 1];
+            q.stroke == si && arc - q.arc <= 1.01 * l.max(q.len)
+        };
         if !(on_other[k] && joined && on_other[k - 1]) {
             flush(&mut run);
         }
@@ -293,21 +294,21 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     // precision and hidden ink are measured on the silhouettes, since interior creases are
     // rightly drawn where the reference has no contour.
     let outline: Vec<DVec2> =
-        visible_samples(d, 0.25, &[StrokeClass::Silhouette, StrokeClass::Feature]).into_iter().map(|s| s.0).collect();
+        visible_samples(d, 0.25, &[StrokeClass::Silhouette, StrokeClass::Feature]).into_iter().map(|s| s.p).collect();
     let samples = visible_samples(d, 0.25, &[StrokeClass::Silhouette]);
     let drawn = Hash2::new(&outline, 1.0);
     let refs = Hash2::new(&r.contours, 1.0);
     let missed: Vec<DVec2> = r.contours.par_iter().copied().filter(|&p| !drawn.any_within(p, tol_px)).collect();
     let covered = r.contours.len() - missed.len();
-    let near_flags: Vec<bool> = samples.par_iter().map(|s| refs.any_within(s.0, tol_px)).collect();
-    let near: f64 = samples.iter().zip(&near_flags).filter(|(_, &f)| f).map(|(s, _)| s.2).sum();
-    let stray: Vec<DVec2> = samples.iter().zip(&near_flags).filter(|(_, &f)| !f).map(|(s, _)| s.0).collect();
-    let total: f64 = samples.iter().map(|s| s.2).sum();
+    let near_flags: Vec<bool> = samples.par_iter().map(|s| refs.any_within(s.p, tol_px)).collect();
+    let near: f64 = samples.iter().zip(&near_flags).filter(|(_, &f)| f).map(|(s, _)| s.len).sum();
+    let stray: Vec<DVec2> = samples.iter().zip(&near_flags).filter(|(_, &f)| !f).map(|(s, _)| s.p).collect();
+    let total: f64 = samples.iter().map(|s| s.len).sum();
     let tol_depth = 0.01 * r.size;
-    let hidden_samples: Vec<&(DVec2, DVec3, f64)> = samples
+    let hidden_samples: Vec<&Sample> = samples
         .par_iter()
-        .filter(|(p, x, _)| {
-            let depth = cam.project(*x).depth;
+        .filter(|&&Sample { p, x, .. }| {
+            let depth = cam.project(x).depth;
             let ci = (p.x * r.ss as f64).floor() as i64;
             let cj = (p.y * r.ss as f64).floor() as i64;
             (-1..=1).all(|dj| {
@@ -321,7 +322,7 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
             })
         })
         .collect();
-    let hidden: f64 = hidden_samples.iter().map(|s| s.2).sum();
+    let hidden: f64 = hidden_samples.iter().map(|s| s.len).sum();
     let (over, outline_px) = overdraw(d);
     EvalReport {
         overdraw: if outline_px > 0.0 { over / outline_px } else { 0.0 },
@@ -333,7 +334,7 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         drawn_px: total,
         hidden_px: hidden.max(0.0),
         tol_px,
-        hidden: hidden_samples.iter().map(|s| s.0).collect(),
+        hidden: hidden_samples.iter().map(|s| s.p).collect(),
         missed,
         stray,
     }
