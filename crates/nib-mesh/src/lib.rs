@@ -49,6 +49,7 @@ use measures::EdgeMeasures;
 use nib_field::Curvature;
 use nib_render::camera::Camera;
 use nib_render::drawing::{Drawing, Stroke, StrokeClass};
+use nib_render::overdraw::{remove_overdraw_indexed, OverdrawConfig};
 use nib_render::stylize::{self, StrokeStyle, WidthMode};
 use rayon::prelude::*;
 use std::time::Instant;
@@ -106,6 +107,9 @@ pub struct MeshRenderConfig {
     pub boundary_style: Option<StrokeStyle>,
     /// Crease style; `None` = the silhouette style, thinner.
     pub crease_style: Option<StrokeStyle>,
+    /// Overdrawn ink removal (a crease that is also a silhouette, a thin part's two
+    /// contours): the same pass as the implicit pipeline's.
+    pub overdraw: OverdrawConfig,
 }
 
 impl Default for MeshRenderConfig {
@@ -125,6 +129,7 @@ impl Default for MeshRenderConfig {
             silhouette_style: StrokeStyle::default(),
             boundary_style: None,
             crease_style: None,
+            overdraw: OverdrawConfig::default(),
         }
     }
 }
@@ -273,7 +278,7 @@ pub fn render(model: &MeshModel, cam: &Camera, cfg: &MeshRenderConfig) -> (Drawi
     st.seconds.visibility = t.elapsed().as_secs_f64();
 
     let t = Instant::now();
-    let mut strokes: Vec<Stroke> = lines
+    let strokes: Vec<Stroke> = lines
         .par_iter()
         .zip(&runs)
         .map(|(l, (r, _))| {
@@ -303,8 +308,11 @@ pub fn render(model: &MeshModel, cam: &Camera, cfg: &MeshRenderConfig) -> (Drawi
         .crease_style
         .unwrap_or(StrokeStyle { width_px: 0.7 * cfg.silhouette_style.width_px, ..cfg.silhouette_style });
     let styles = [cfg.silhouette_style, cfg.boundary_style.unwrap_or(cfg.silhouette_style), crease_style];
-    strokes.par_iter_mut().zip(&lines).for_each(|(s, l)| {
-        let style = &styles[l.style];
+    // Cut overdrawn ink first (it splits strokes), carrying each piece's line for its style.
+    let (mut strokes, from): (Vec<Stroke>, Vec<usize>) =
+        remove_overdraw_indexed(strokes, &cfg.overdraw).into_iter().unzip();
+    strokes.par_iter_mut().zip(&from).for_each(|(s, &li)| {
+        let style = &styles[lines[li].style];
         let w: Vec<f64> = match style.mode {
             WidthMode::Constant => vec![1.0; s.points3.len()],
             // Curvature mode falls back to depth on meshes (no smooth radial curvature here).

@@ -303,3 +303,40 @@ fn hatching_follows_principal_directions_on_a_cylinder() {
         }
     }
 }
+
+/// A mesh whose shell is stored twice (as exported models sometimes are): every line is found
+/// twice, both copies visible. Overdraw removal inks each once: the visible ink is the single
+/// cube's, and nothing drawn twice is left.
+#[test]
+fn a_doubled_shell_is_inked_once() {
+    use nib_render::overdraw::OverdrawConfig;
+    use nib_render::reference::overdraw;
+    let cam = Camera { eye: DVec3::new(4.0, 5.0, 6.0), ..cam_persp() };
+    let ink = |d: &nib_render::drawing::Drawing| d.strokes.iter().map(|s| s.length_px(true)).sum::<f64>();
+    let single = MeshModel::new(cube(), &MeshRenderConfig::default());
+    let (d1, _) = render(&single, &cam, &MeshRenderConfig::default());
+    let once = ink(&d1);
+    // Seen from a corner: the 9 edges of the three faces turned to the eye.
+    let v = |i: usize| cam.project(single.mesh.positions[i]).px;
+    // Cube vertex i has coordinates ±1 by bits 0, 1, 2; an edge joins vertices differing in
+    // one bit and is seen when a face on x = 1, y = 1 or z = 1 holds it (a bit both ends set).
+    let nine: f64 = (0..8usize)
+        .flat_map(|a| (0..8usize).map(move |b| (a, b)))
+        .filter(|&(a, b)| a < b && (a ^ b).count_ones() == 1 && (a & b) != 0)
+        .map(|(a, b)| (v(a) - v(b)).length())
+        .sum();
+    assert!((once - nine).abs() < 0.01 * nine, "single cube {once:.1} px, its 9 seen edges {nine:.1} px");
+    let doubled = MeshModel::new(merge(&cube(), &cube()), &MeshRenderConfig::default());
+    let off = MeshRenderConfig {
+        overdraw: OverdrawConfig { within_px: 0.0, ..OverdrawConfig::default() },
+        ..MeshRenderConfig::default()
+    };
+    let (d_off, _) = render(&doubled, &cam, &off);
+    let (over_off, total_off) = overdraw(&d_off);
+    assert!(over_off > 0.98 * total_off, "without removal all is drawn twice: {over_off:.1} of {total_off:.1} px");
+    assert!((ink(&d_off) - 2.0 * once).abs() < 0.02 * once);
+    let (d_on, _) = render(&doubled, &cam, &MeshRenderConfig::default());
+    let (over_on, total_on) = overdraw(&d_on);
+    assert!(over_on < 0.01 * total_on, "after removal: {over_on:.1} of {total_on:.1} px");
+    assert!((ink(&d_on) - once).abs() < 0.02 * once, "after removal {:.1} px, once {once:.1} px", ink(&d_on));
+}

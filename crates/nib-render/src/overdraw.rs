@@ -7,8 +7,9 @@
 //! one line; a silhouette of one CSG piece can run along a crease that is also drawn as a
 //! feature line. `nib eval` measures what is left ([`crate::reference::overdraw`]).
 //!
-//! What it guarantees: every removed point lies within `within_px` of ink that is kept, so the
-//! drawing covers the same image to that distance; only runs of at least `min_run_px` are cut,
+//! What it guarantees: a segment is cut only where points along it no more than `within_px`
+//! apart all lie within `within_px` of ink that is kept, so every removed point is within 1.5 ×
+//! `within_px` of kept ink and the drawing covers the same image to that distance; only runs of at least `min_run_px` are cut,
 //! so strokes that merely cross or meet (at a junction, a T) stay whole. Strokes are kept in a
 //! fixed order — feature lines first (exact creases), then silhouettes, longer strokes before
 //! shorter, ties by drawing order — so the result is deterministic. Hidden stretches are not
@@ -56,8 +57,10 @@ impl Ink {
         }
     }
 
-    /// Whether kept ink passes within `r` of `p` (ink of stroke `own` only if more than `gap`
-    /// along it from arc length `arc`; `len` is that stroke's length if closed).
+    /// Whether kept ink passes within `r` of `p`, which lies at arc length `arc` along stroke
+    /// `own`. That stroke's own ink counts only where its nearest point is more than `gap`
+    /// along the stroke from `arc` (either way round if it is closed, of length `len`): the ink
+    /// just before `p` is not a second pass, a hairpin turning back along itself is.
     fn near(&self, p: DVec2, r: f64, own: usize, arc: f64, gap: f64, len: f64) -> bool {
         let (cx, cy) = self.key(p);
         let reach = (r / self.cell).ceil() as i64;
@@ -65,18 +68,19 @@ impl Ink {
             for y in cy - reach..=cy + reach {
                 let Some(v) = self.cells.get(&(x, y)) else { continue };
                 for &(a, b, s, at) in v {
-                    if s == own {
-                        let d = (at - arc).abs();
-                        if d.min(len - d) <= gap + (b - a).length() {
-                            continue;
-                        }
-                    }
                     let ab = b - a;
                     let l2 = ab.length_squared();
                     let t = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-                    if (a + ab * t - p).length() <= r {
-                        return true;
+                    if (a + ab * t - p).length() > r {
+                        continue;
                     }
+                    if s == own {
+                        let d = (at + t * l2.sqrt() - arc).abs();
+                        if d.min(len - d) <= gap {
+                            continue;
+                        }
+                    }
+                    return true;
                 }
             }
         }
@@ -87,9 +91,15 @@ impl Ink {
 /// Remove overdrawn visible ink from the silhouette and feature strokes (other classes pass
 /// through unchanged). A stroke with a stretch cut out becomes open pieces, in order.
 pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<Stroke> {
+    remove_overdraw_indexed(strokes, cfg).into_iter().map(|(s, _)| s).collect()
+}
+
+/// [`remove_overdraw`], each kept stroke or piece paired with the index of the input stroke it
+/// came from (in input order), so a caller can carry per-stroke data (a style) across the cut.
+pub fn remove_overdraw_indexed(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<(Stroke, usize)> {
     let r = cfg.within_px;
     if !(r > 0.0) {
-        return strokes;
+        return strokes.into_iter().enumerate().map(|(i, s)| (s, i)).collect();
     }
     let outline = |s: &Stroke| matches!(s.class(), StrokeClass::Silhouette | StrokeClass::Feature);
     let visible_len = |s: &Stroke| {
@@ -108,12 +118,12 @@ pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<Stroke
         rank(a).cmp(&rank(b)).then(lens[b].total_cmp(&lens[a])).then(a.cmp(&b))
     });
     let mut ink = Ink { cell: 4.0 * r, cells: CellMap::default() };
-    // Per stroke, which vertices are cut out.
-    let mut cut: Vec<Vec<bool>> = strokes.iter().map(|s| vec![false; s.points.len()]).collect();
+    // Per stroke, its segments' parts (see below) and which of them are cut out.
+    let mut plans: Vec<Option<Parts>> = (0..strokes.len()).map(|_| None).collect();
     for &si in &order {
         let s = &strokes[si];
         let n = s.points.len();
-        if n == 0 {
+        if n < 2 {
             continue;
         }
         let mut arc = vec![0.0; n];
@@ -123,77 +133,170 @@ pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<Stroke
         }
         let len = if s.closed { arc[n - 1] + (s.points[0] - s.points[n - 1]).length() } else { f64::INFINITY };
         let gap = cfg.min_run_px.max(2.0 * r);
-        // A vertex is on kept ink when it is visible and near ink kept before it (other strokes,
-        // or this one further back along it); its own ink is added as it goes.
-        let mut on = vec![false; n];
         let segs = if s.closed { n } else { n - 1 };
-        for i in 0..n {
-            on[i] = s.visible[i] && s.points[i].is_finite() && ink.near(s.points[i], r, si, arc[i], gap, len);
-            if i < segs && i + 1 < n && s.visible[i] && s.visible[i + 1] {
-                ink.add(s.points[i], s.points[i + 1], si, arc[i]);
+        let ok = |i: usize| s.visible[i] && s.points[i].is_finite();
+        // Each segment is split into equal parts at most `r` long (one for most traced strokes'
+        // segments, many for a long straight mesh edge). A part is on kept ink when its segment
+        // is visible and its midpoint is near ink kept before it: other strokes, or this one
+        // further back along it. A segment's own ink is added after its parts are judged.
+        let mut plan = Parts { first: Vec::with_capacity(segs + 1), cut: vec![] };
+        let mut part_len = vec![];
+        for k in 0..segs {
+            let (a, b) = (k, (k + 1) % n);
+            let (pa, pb) = (s.points[a], s.points[b]);
+            let l = (pb - pa).length();
+            let visible = ok(a) && ok(b);
+            let m = if visible { ((l / r).ceil() as usize).max(1) } else { 1 };
+            plan.first.push(plan.cut.len());
+            for t in 0..m {
+                let f = (t as f64 + 0.5) / m as f64;
+                plan.cut.push(visible && ink.near(pa.lerp(pb, f), r, si, arc[a] + f * l, gap, len));
+                part_len.push(if visible { l / m as f64 } else { 0.0 });
+            }
+            if visible {
+                ink.add(pa, pb, si, arc[a]);
             }
         }
-        if s.closed && n > 1 && s.visible[n - 1] && s.visible[0] {
-            ink.add(s.points[n - 1], s.points[0], si, arc[n - 1]);
+        plan.first.push(plan.cut.len());
+        // Keep only runs of such parts at least `min_run_px` long as cut (a run may wrap round
+        // a closed stroke). Each cut run's two ends stay in the pieces beside it: they lie
+        // within r / 2 of an on-ink midpoint, so each piece reaches the kept ink.
+        let on = std::mem::take(&mut plan.cut);
+        let np = on.len();
+        plan.cut = vec![false; np];
+        let start = if s.closed { on.iter().position(|&o| !o) } else { Some(0) };
+        match start {
+            None => {
+                if part_len.iter().sum::<f64>() >= cfg.min_run_px {
+                    plan.cut.iter_mut().for_each(|c| *c = true);
+                }
+            }
+            Some(start) => {
+                let mut q = 0;
+                while q < np {
+                    let p = (start + q) % np;
+                    if !on[p] {
+                        q += 1;
+                        continue;
+                    }
+                    let mut e = q;
+                    let mut run = 0.0;
+                    while e < np && on[(start + e) % np] {
+                        run += part_len[(start + e) % np];
+                        e += 1;
+                    }
+                    if run >= cfg.min_run_px {
+                        (q..e).for_each(|x| plan.cut[(start + x) % np] = true);
+                    }
+                    q = e;
+                }
+            }
         }
-        // Cut runs of such vertices at least `min_run_px` long, keeping the run's two end
-        // vertices in the pieces beside it: they lie on kept ink, so each piece reaches it.
-        let mut i = 0;
-        while i < n {
-            if !on[i] {
-                i += 1;
-                continue;
-            }
-            let mut j = i;
-            while j + 1 < n && on[j + 1] {
-                j += 1;
-            }
-            if j >= i + 2 && arc[j] - arc[i] >= cfg.min_run_px {
-                cut[si][i + 1..j].iter_mut().for_each(|c| *c = true);
-            }
-            i = j + 1;
+        if plan.cut.iter().any(|&c| c) {
+            plans[si] = Some(plan);
         }
     }
     let mut out = Vec::with_capacity(strokes.len());
-    for (s, cut) in strokes.into_iter().zip(cut) {
-        if !cut.iter().any(|&c| c) {
-            out.push(s);
+    for (si, (s, plan)) in strokes.into_iter().zip(plans).enumerate() {
+        let Some(plan) = plan else {
+            out.push((s, si));
             continue;
-        }
-        // The kept pieces, open; a closed stroke's piece that wraps round joins its two ends.
-        let n = s.points.len();
-        let mut pieces: Vec<Vec<usize>> = vec![];
-        let mut cur: Vec<usize> = vec![];
-        for (i, &c) in cut.iter().enumerate() {
-            if c {
-                if !cur.is_empty() {
-                    pieces.push(std::mem::take(&mut cur));
-                }
-            } else {
-                cur.push(i);
-            }
-        }
-        if !cur.is_empty() {
-            if s.closed && !cut[0] && !pieces.is_empty() && pieces[0][0] == 0 {
-                let first = pieces.remove(0);
-                cur.extend(first);
-                pieces.insert(0, cur);
-            } else {
-                pieces.push(cur);
-            }
-        }
-        for idx in pieces.into_iter().filter(|p| p.len() >= 2 || (p.len() == 1 && n == 1)) {
-            out.push(Stroke {
-                class: s.class,
-                points: idx.iter().map(|&i| s.points[i]).collect(),
-                points3: idx.iter().map(|&i| s.points3[i]).collect(),
-                width: if s.width.len() == n { idx.iter().map(|&i| s.width[i]).collect() } else { vec![] },
-                visible: idx.iter().map(|&i| s.visible[i]).collect(),
-                closed: false,
-                fills: vec![],
-                hidden_fills: vec![],
-            });
+        };
+        for piece in plan.pieces(&s) {
+            out.push((piece, si));
         }
     }
     out
+}
+
+/// A stroke's segments split into parts: segment `k` is parts `first[k]..first[k + 1]`, equal in
+/// length; `cut[p]` says part `p` is cut out.
+struct Parts {
+    first: Vec<usize>,
+    cut: Vec<bool>,
+}
+
+impl Parts {
+    /// The kept pieces of `s`, open, in order along it. A closed stroke is walked from just
+    /// after a cut part so that no piece wraps round. Cut boundaries inside a segment become
+    /// new vertices, interpolated.
+    fn pieces(&self, s: &Stroke) -> Vec<Stroke> {
+        let n = s.points.len();
+        let np = self.cut.len();
+        let seg_of = |p: usize| self.first.partition_point(|&f| f <= p) - 1;
+        // Where part p starts (`at_end` false) or ends, as (segment, fraction along it).
+        let point = |p: usize, at_end: bool| {
+            let k = seg_of(p);
+            let m = self.first[k + 1] - self.first[k];
+            let j = p - self.first[k] + usize::from(at_end);
+            (k, j as f64 / m as f64)
+        };
+        let with_width = s.width.len() == n;
+        let mut out = vec![];
+        let mut cur = Stroke {
+            class: s.class,
+            points: vec![],
+            points3: vec![],
+            width: vec![],
+            visible: vec![],
+            closed: false,
+            fills: vec![],
+            hidden_fills: vec![],
+        };
+        let push = |cur: &mut Stroke, (k, f): (usize, f64)| {
+            let (a, b) = (k, (k + 1) % n);
+            // At a segment's end, its vertex exactly (a vertex's flags, no interpolation).
+            let (i, f) = if f <= 0.0 {
+                (a, None)
+            } else if f >= 1.0 {
+                (b, None)
+            } else {
+                (a, Some(f))
+            };
+            match f {
+                None => {
+                    cur.points.push(s.points[i]);
+                    cur.points3.push(s.points3[i]);
+                    cur.visible.push(s.visible[i]);
+                    if with_width {
+                        cur.width.push(s.width[i]);
+                    }
+                }
+                Some(f) => {
+                    cur.points.push(s.points[a].lerp(s.points[b], f));
+                    cur.points3.push(s.points3[a].lerp(s.points3[b], f));
+                    cur.visible.push(s.visible[a] && s.visible[b]);
+                    if with_width {
+                        cur.width.push(s.width[a] + f * (s.width[b] - s.width[a]));
+                    }
+                }
+            }
+        };
+        let start = if s.closed { (self.cut.iter().position(|&c| c).unwrap_or(0) + 1) % np } else { 0 };
+        for q in 0..np {
+            let p = (start + q) % np;
+            if self.cut[p] {
+                if cur.points.len() >= 2 {
+                    out.push(cur.clone());
+                }
+                cur.points.clear();
+                cur.points3.clear();
+                cur.visible.clear();
+                cur.width.clear();
+                continue;
+            }
+            if cur.points.is_empty() {
+                push(&mut cur, point(p, false));
+            }
+            let (k, f) = point(p, true);
+            let next_cut = q + 1 < np && self.cut[(p + 1) % np];
+            if f >= 1.0 || next_cut || q + 1 == np {
+                push(&mut cur, (k, f));
+            }
+        }
+        if cur.points.len() >= 2 {
+            out.push(cur);
+        }
+        out
+    }
 }

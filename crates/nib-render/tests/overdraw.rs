@@ -94,3 +94,28 @@ fn removal_keeps_one_copy() {
     assert_eq!(kept[0].points, cross[0].points);
     assert_eq!(kept[1].points, cross[1].points);
 }
+
+/// Strokes with long straight segments (a mesh's edges: two vertices 100 px apart) are judged
+/// along their length, not only at their vertices: a line drawn twice keeps one copy, and a
+/// hairpin that turns back along itself keeps the outward leg and the few pixels at the fold
+/// (where the two legs are one pass of the pen), cutting the return leg beyond them.
+#[test]
+fn long_segments_are_judged_along_their_length() {
+    use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
+    let cfg = OverdrawConfig::default();
+    let (a, b) = (DVec2::new(10.0, 20.0), DVec2::new(110.0, 20.0));
+    let kept = remove_overdraw(vec![stroke(vec![a, b], false), stroke(vec![a, b], false)], &cfg);
+    assert_eq!(kept.len(), 1, "one copy of the line: {kept:?}");
+    assert_eq!(kept[0].points, vec![a, b]);
+    // Out and back, each leg one segment; closed, so the closing segment is the return leg.
+    let kept = remove_overdraw(vec![stroke(vec![a, b], true)], &cfg);
+    let (over, total) = overdraw(&Drawing { camera: None, strokes: kept.clone() });
+    assert_eq!(over, 0.0, "{kept:?}");
+    assert!(total > 100.0 && total < 100.0 + 2.0 * cfg.min_run_px.max(2.0 * cfg.within_px), "kept {total} px");
+    // A cut end in a segment's middle is a new vertex on it.
+    for s in &kept {
+        for p in &s.points {
+            assert!((p.y - 20.0).abs() < 1e-12 && p.x >= 10.0 - 1e-12 && p.x <= 110.0 + 1e-12, "{p}");
+        }
+    }
+}

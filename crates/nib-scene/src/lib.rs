@@ -1084,6 +1084,7 @@ fn finish(p: Pending, file: &str) -> Result<Loaded, SceneError> {
             let mesh = sources::load_mesh(&m, &path, &mut warnings).map_err(|msg| at(m.pos, msg))?;
             let mut config = m.config;
             config.silhouette_style = p.config.style;
+            config.overdraw = p.config.overdraw;
             if let Some(fs) = p.config.feature_style {
                 config.crease_style = Some(fs);
             }
