@@ -519,14 +519,25 @@ impl<'a> Tracer<'a> {
             }
         }
         self.chains[id as usize] = chain;
-        self.reindex(id);
+        // Only the seed was indexed while walking.
+        self.unindex(id, &[seed]);
+        self.index(id);
         Some(id as usize)
     }
 
-    fn reindex(&mut self, id: u32) {
-        for v in self.grid.values_mut() {
-            v.retain(|&(c, _)| c != id);
+    /// Remove chain `id`'s entries from the grid, visiting only the cells of `old`, the
+    /// points it was indexed at (a pass over the whole grid per chain was a quarter of the
+    /// train's silhouette time).
+    fn unindex(&mut self, id: u32, old: &[DVec3]) {
+        for &p in old {
+            let k = self.key(p);
+            if let Some(v) = self.grid.get_mut(&k) {
+                v.retain(|&(c, _)| c != id);
+            }
         }
+    }
+
+    fn index(&mut self, id: u32) {
         for i in 0..self.chains[id as usize].points.len() {
             self.insert(id, i as u32);
         }
@@ -567,19 +578,26 @@ impl<'a> Tracer<'a> {
         let (more, e) = self.walk(x, dir, id as u32, start, 0.25, stats);
         stats.retries += 1;
         let c = &mut self.chains[id];
+        let old = c.points.len();
+        if e == End::Loop {
+            c.closed = true;
+        }
         if end == 1 {
             c.points.extend(more);
             c.ends[1] = e;
+            // Appending keeps the indexed points' places: index only the new ones.
+            for i in old..self.chains[id].points.len() {
+                self.insert(id as u32, i as u32);
+            }
         } else {
             let mut pts: Vec<DVec3> = more.into_iter().rev().collect();
             pts.append(&mut c.points);
             c.points = pts;
             c.ends[0] = e;
+            let moved = self.chains[id].points[self.chains[id].points.len() - old..].to_vec();
+            self.unindex(id as u32, &moved);
+            self.index(id as u32);
         }
-        if e == End::Loop {
-            c.closed = true;
-        }
-        self.reindex(id as u32);
     }
 
     /// Link open chain ends closer than `link_px` (greedy, closest pairs first).
@@ -589,66 +607,124 @@ impl<'a> Tracer<'a> {
 
     /// [`Tracer::link`] over the pairs with at least one chain from `first` on (chains added
     /// after the others were linked).
+    ///
+    /// Greedy, closest pairs first: the candidate pairs (ends closer than the link distance)
+    /// are found once by a sweep along x and sorted, then taken in order while both ends are
+    /// free. Linking never moves an end, so this is the same as picking the closest free pair
+    /// round by round, without the rounds' quadratic scans (the train has hundreds of open
+    /// chains a frame). Pairs with both chains before `first` were linked before.
     fn link_from(&mut self, first: usize, stats: &mut SilhouetteStats) {
-        loop {
-            let open: Vec<usize> = (0..self.chains.len())
-                .filter(|&i| !self.chains[i].closed && !self.chains[i].points.is_empty())
-                .collect();
-            // Each end's point and link distance once per round (not once per pair).
-            let ends: Vec<[(DVec3, f64); 2]> = open
-                .iter()
-                .map(|&a| {
-                    [0, 1].map(|e| {
-                        let p = end_point(&self.chains[a], e);
-                        (p, self.cfg.link_px * self.cam.world_per_px(p))
-                    })
+        let open: Vec<usize> =
+            (0..self.chains.len()).filter(|&i| !self.chains[i].closed && !self.chains[i].points.is_empty()).collect();
+        // End 2·k + e is end e of chain open[k]: its point and link distance.
+        let ends: Vec<(DVec3, f64)> = open
+            .iter()
+            .flat_map(|&a| {
+                [0, 1].map(|e| {
+                    let p = end_point(&self.chains[a], e);
+                    (p, self.cfg.link_px * self.cam.world_per_px(p))
                 })
-                .collect();
-            let mut best: Option<(f64, usize, usize, usize, usize)> = None;
-            for (ai, &a) in open.iter().enumerate() {
-                for (bi, &b) in open.iter().enumerate().skip(ai) {
-                    if a < first && b < first {
-                        continue;
-                    }
-                    for ea in 0..2 {
-                        for eb in 0..2 {
-                            if a == b && ea >= eb {
-                                continue;
-                            }
-                            let (pa, lim) = ends[ai][ea];
-                            let pb = ends[bi][eb].0;
-                            let d = (pa - pb).length();
-                            if a == b && self.chains[a].points.len() < 4 {
-                                continue;
-                            }
-                            if d < lim && best.is_none_or(|bb| d < bb.0) {
-                                best = Some((d, a, ea, b, eb));
-                            }
-                        }
-                    }
+            })
+            .collect();
+        let reach = ends.iter().map(|e| e.1).filter(|l| l.is_finite()).fold(0.0, f64::max);
+        let mut by_x: Vec<usize> = (0..ends.len()).collect();
+        by_x.sort_by(|&a, &b| ends[a].0.x.total_cmp(&ends[b].0.x).then(a.cmp(&b)));
+        // (distance, first end, second end), the first end of the lower chain (or end 0).
+        let mut pairs: Vec<(f64, usize, usize)> = vec![];
+        for (i, &u) in by_x.iter().enumerate() {
+            for &v in &by_x[i + 1..] {
+                if ends[v].0.x - ends[u].0.x > reach {
+                    break;
+                }
+                let (ka, kb) = (u.min(v), u.max(v));
+                let (a, b) = (open[ka / 2], open[kb / 2]);
+                if (a < first && b < first) || (a == b && self.chains[a].points.len() < 4) {
+                    continue;
+                }
+                let d = (ends[ka].0 - ends[kb].0).length();
+                if d < ends[ka].1 {
+                    pairs.push((d, ka, kb));
                 }
             }
-            let Some((_, a, ea, b, eb)) = best else { break };
-            stats.links += 1;
-            if a == b {
-                self.chains[a].closed = true;
+        }
+        pairs.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)).then(x.2.cmp(&y.2)));
+        // Union-find over open chains: root, points in the linked run, closed.
+        let mut root: Vec<usize> = (0..open.len()).collect();
+        fn find(root: &mut [usize], mut k: usize) -> usize {
+            while root[k] != k {
+                root[k] = root[root[k]];
+                k = root[k];
+            }
+            k
+        }
+        let mut count: Vec<usize> = open.iter().map(|&a| self.chains[a].points.len()).collect();
+        let mut closed = vec![false; open.len()];
+        let mut partner: Vec<Option<usize>> = vec![None; ends.len()];
+        for (_, ka, kb) in pairs {
+            if partner[ka].is_some() || partner[kb].is_some() {
                 continue;
             }
-            let mut cb = std::mem::take(&mut self.chains[b].points);
-            let ends_b = self.chains[b].ends;
-            let ca = &mut self.chains[a];
-            if ea == 0 {
-                ca.points.reverse();
-                ca.ends.swap(0, 1);
+            let (ra, rb) = (find(&mut root, ka / 2), find(&mut root, kb / 2));
+            if ra == rb {
+                // The run's two free ends: it closes, if long enough to be a loop.
+                if count[ra] < 4 {
+                    continue;
+                }
+                closed[ra] = true;
+            } else {
+                let (lo, hi) = (ra.min(rb), ra.max(rb));
+                root[hi] = lo;
+                count[lo] += count[hi];
             }
-            let mut far_end_b = ends_b[1];
-            if eb == 1 {
-                cb.reverse();
-                far_end_b = ends_b[0];
+            partner[ka] = Some(kb);
+            partner[kb] = Some(ka);
+            stats.links += 1;
+        }
+        // Assemble each linked run into its lowest chain, walking from a free end (the lower
+        // one) or, for a loop, from end 0 of that chain.
+        let mut free: Vec<Option<usize>> = vec![None; open.len()];
+        for (e, p) in partner.iter().enumerate() {
+            let r = find(&mut root, e / 2);
+            if p.is_none() && free[r].is_none() {
+                free[r] = Some(e);
             }
-            ca.points.extend(cb);
-            ca.ends[1] = far_end_b;
-            self.chains[b].ends = [End::Joined; 2];
+        }
+        for k in 0..open.len() {
+            if find(&mut root, k) != k || (partner[2 * k].is_none() && partner[2 * k + 1].is_none()) {
+                continue;
+            }
+            let r = k;
+            let start = if closed[r] {
+                2 * k
+            } else {
+                match free[r] {
+                    Some(e) => e,
+                    None => continue,
+                }
+            };
+            let mut points = vec![];
+            let first_end = self.chains[open[start / 2]].ends[start % 2];
+            let mut last_end = first_end;
+            let mut at = start;
+            for _ in 0..open.len() {
+                let c = &mut self.chains[open[at / 2]];
+                let mut pts = std::mem::take(&mut c.points);
+                if at % 2 == 1 {
+                    pts.reverse();
+                }
+                points.append(&mut pts);
+                let exit = at ^ 1;
+                last_end = c.ends[exit % 2];
+                c.ends = [End::Joined; 2];
+                match partner[exit] {
+                    Some(next) if next != start => at = next,
+                    _ => break,
+                }
+            }
+            let c = &mut self.chains[open[r]];
+            c.points = points;
+            c.closed = closed[r];
+            c.ends = [first_end, last_end];
         }
         self.chains.retain(|c| !c.points.is_empty());
     }
