@@ -119,8 +119,9 @@ pub enum PieceKey {
 }
 
 /// The surface point on the line `p + t·dir`, `|t| ≤ range`, nearest to `p`: a sign change of
-/// `φ` found by sampling outwards from `t = 0`, then bisected. Unlike Newton's method this never
-/// ping-pongs between the two pieces of a sharp crease, whose gradients disagree.
+/// `φ` found by sampling outwards from `t = 0`, then refined to `1e-9·range` in `t`
+/// ([`crate::raycast::refine_sign_change`]). Unlike Newton's method this never ping-pongs
+/// between the two pieces of a sharp crease, whose gradients disagree.
 pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
     let f0 = s.phi(p);
     if f0 == 0.0 {
@@ -133,7 +134,8 @@ pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DV
         let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
         for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.2, prev.3, -t, fm)] {
             if (f0 < 0.0) != (f1 < 0.0) {
-                return Some(p + dir * crate::raycast::bisect(s, p, dir, t0, t1, 48));
+                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), 1e-9 * range);
+                return Some(p + dir * t);
             }
         }
         prev = (t, fp, t, fm);

@@ -225,6 +225,22 @@ pub fn first_hit_tol(
     Some(illinois(|t| s.phi(o + d * t), (a, fa), (b, fb), tol, cfg.bisect))
 }
 
+/// A sign change of `φ` on the line `o + t·d` between `t0` and `t1` (either order, `φ` there
+/// `f0` and `f1` of opposite signs), within `tol` in `t`: the Illinois refinement below, a
+/// handful of evaluations where halving the bracket to full precision took 48.
+pub fn refine_sign_change(
+    s: &Surface,
+    o: DVec3,
+    d: DVec3,
+    (t0, f0): (f64, f64),
+    (t1, f1): (f64, f64),
+    tol: f64,
+) -> f64 {
+    let ((a, fa), (b, fb)) = if t0 <= t1 { ((t0, f0), (t1, f1)) } else { ((t1, f1), (t0, f0)) };
+    let sign = if fa > 0.0 || (fa == 0.0 && fb < 0.0) { 1.0 } else { -1.0 };
+    illinois(|t| sign * s.phi(o + d * t), (a, sign * fa), (b, sign * fb), tol, 60)
+}
+
 /// The Illinois variant of regula falsi on a bracket `a < b` with `f(a) > 0 > f(b)` (see
 /// [`first_hit_tol`]): a point within `tol` of a sign change of `f`, in at most `iters`
 /// evaluations.
