@@ -62,10 +62,10 @@ impl Ink {
     /// along the stroke from `arc` (either way round if it is closed, of length `len`): the ink
     /// just before `p` is not a second pass, a hairpin turning back along itself is.
     fn near(&self, p: DVec2, r: f64, own: usize, arc: f64, gap: f64, len: f64) -> bool {
-        let (cx, cy) = self.key(p);
-        let reach = (r / self.cell).ceil() as i64;
-        for x in cx - reach..=cx + reach {
-            for y in cy - reach..=cy + reach {
+        // Only the cells the square of half-side r around p overlaps (one to four of them).
+        let (lo, hi) = (self.key(p - DVec2::splat(r)), self.key(p + DVec2::splat(r)));
+        for x in lo.0..=hi.0 {
+            for y in lo.1..=hi.1 {
                 let Some(v) = self.cells.get(&(x, y)) else { continue };
                 for &(a, b, s, at) in v {
                     let ab = b - a;

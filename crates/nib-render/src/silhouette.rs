@@ -416,13 +416,21 @@ impl<'a> Tracer<'a> {
             };
             let mut s = self.step_at(x) * scale;
             let mut next = None;
-            for _ in 0..6 {
+            for h in 0..6 {
                 if let Some(y) = self.correct(x + t * s, s) {
                     let chord = y - x;
                     if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
                         next = Some(y);
                         break;
                     }
+                }
+                // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06
+                // px away at the 2 px step): finish here. Halving the step further and then
+                // retrying the "stuck" end at a quarter step only failed again, a corrector
+                // run of up to 12 Hessians each time: on the train such ends cost four fifths
+                // of the corrector's work.
+                if h == 0 && self.straddle.straddles(x, x + t * (s / 32.0)) {
+                    return (pts, End::Junction);
                 }
                 s *= 0.5;
             }

@@ -149,3 +149,39 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
     let (_, st) = r.frame(&close);
     assert_eq!(st.features.known, 0);
 }
+
+/// Each sphere's silhouette in a union of two ends where it enters the other sphere: on the
+/// junction circle. The walks end there as junctions, on the circle within a tenth of a pixel,
+/// and no end is left "stuck" to be retried (a walk whose next step crosses the crease within
+/// 1/32 of a step ends at once instead of failing its corrector at ever smaller steps).
+#[test]
+fn silhouettes_of_a_union_end_on_the_junction_circle() {
+    use nib_render::feature_lines::Straddle;
+    use nib_render::silhouette::{trace_silhouettes, End, SilhouetteConfig};
+    let n = Node::op(
+        Op::Union,
+        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
+        Family::Sdf,
+    );
+    let m = Model::new(n, Family::Sdf, None);
+    let s = Surface::new(&m);
+    let c = cam();
+    let march = MarchConfig::for_bounds(&m.bounds());
+    let st = Straddle::new(&s, StraddleMode::Tree, 30.0);
+    let cfg = SilhouetteConfig { junctions: false, ..SilhouetteConfig::default() };
+    let (chains, stats) = trace_silhouettes(&s, &st, &c, &cfg, &march, &[]);
+    assert_eq!(stats.retries, 0, "{stats:?}");
+    let (x0, rho) = (0.18, (1.0f64 - 0.68 * 0.68).sqrt());
+    let mut junction_ends = 0;
+    for ch in chains.iter().filter(|ch| !ch.closed) {
+        for (e, p) in [(ch.ends[0], ch.points[0]), (ch.ends[1], *ch.points.last().unwrap())] {
+            assert_eq!(e, End::Junction, "an open silhouette ends on the crease: {:?} at {p}", ch.ends);
+            // Distance to the circle, in pixels at the point's depth.
+            let r = (p.y * p.y + p.z * p.z).sqrt();
+            let d = ((p.x - x0).powi(2) + (r - rho).powi(2)).sqrt();
+            assert!(d < 0.1 * c.world_per_px(p), "end {p} is {:.3} px from the circle", d / c.world_per_px(p));
+            junction_ends += 1;
+        }
+    }
+    assert!(junction_ends >= 2, "{} chains, {junction_ends} junction ends", chains.len());
+}
