@@ -223,7 +223,15 @@ impl<'a> Tracer<'a> {
     }
 
     /// Newton projection onto `φ = 0, ∇φ·w = 0` (minimum-norm step). `None` if it fails.
-    pub fn correct(&self, mut x: DVec3, max_move: f64) -> Option<DVec3> {
+    pub fn correct(&self, x: DVec3, max_move: f64) -> Option<DVec3> {
+        self.correct_local(x, max_move).map(|(y, _)| y)
+    }
+
+    /// [`Tracer::correct`], with the jet of its last iteration: taken where the final step
+    /// was shorter than the tolerance (`1e-11` of the model's size), so it serves as the jet at
+    /// the corrected point. The walk takes the next tangent and the facing normal from it
+    /// instead of two more evaluations per step.
+    fn correct_local(&self, mut x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
         let persp = self.cam.is_perspective();
         let start = x;
         for _ in 0..self.cfg.newton_iters {
@@ -255,7 +263,7 @@ impl<'a> Tracer<'a> {
                 // (the locomotive's wheel face drew a "silhouette" straight across its hub).
                 // The silhouette residual before this step is the one after, up to `dl`.
                 let ok = c2.abs() <= 1e-6 * j1.length() * w.length();
-                return ok.then_some(x);
+                return ok.then_some((x, l));
             }
         }
         // Accept if the residuals are tiny even without a tiny last step.
@@ -263,7 +271,7 @@ impl<'a> Tracer<'a> {
         let g = l.grad.length();
         let w = self.cam.view_vec(x);
         let ok = l.phi.abs() < 1e-9 * self.diag * g && l.grad.dot(w).abs() < 1e-9 * g * w.length();
-        ok.then_some(x)
+        ok.then_some((x, l))
     }
 
     /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
@@ -377,13 +385,19 @@ impl<'a> Tracer<'a> {
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
     /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops).
+    ///
+    /// The step starts at `scale` times the nominal one (a retry's quarter step) and doubles
+    /// back towards the nominal step after each step taken at the first attempt: a retry is
+    /// for getting past one hard spot, and walking the rest of the contour at a quarter step
+    /// cost four times the points and correctors (a few retried chains were a twentieth of
+    /// the seashell's silhouette time).
     fn walk(
         &self,
         x0: DVec3,
         dir: f64,
         own: u32,
         own_start: DVec3,
-        scale: f64,
+        mut scale: f64,
         stats: &mut SilhouetteStats,
     ) -> (Vec<DVec3>, End) {
         let mut pts = vec![];
@@ -392,8 +406,10 @@ impl<'a> Tracer<'a> {
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let mut travelled = 0.0;
         let (mut check, mut next_check) = ((x0, 0usize), 1usize);
+        // The jet at `x` when the corrector that found it already evaluated it.
+        let mut at_x: Option<nib_field::Local> = None;
         for _ in 0..self.cfg.max_points {
-            let l = self.s.local(x);
+            let l = at_x.take().unwrap_or_else(|| self.s.local(x));
             let n = match l.normal() {
                 Some(n) => n,
                 None => return (pts, End::Stuck),
@@ -417,10 +433,14 @@ impl<'a> Tracer<'a> {
             let mut s = self.step_at(x) * scale;
             let mut next = None;
             for h in 0..6 {
-                if let Some(y) = self.correct(x + t * s, s) {
+                if let Some((y, ly)) = self.correct_local(x + t * s, s) {
                     let chord = y - x;
                     if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
                         next = Some(y);
+                        at_x = Some(ly);
+                        if h == 0 {
+                            scale = (2.0 * scale).min(1.0);
+                        }
                         break;
                     }
                 }
@@ -474,7 +494,7 @@ impl<'a> Tracer<'a> {
                 pts.push(y);
                 return (pts, End::Loop);
             }
-            let ny = self.s.normal(y).unwrap_or(DVec3::ZERO);
+            let ny = at_x.as_ref().and_then(|l| l.normal()).unwrap_or(DVec3::ZERO);
             if self.near_other(y, 0.75 * step, Some(own), ny) {
                 return (pts, End::Joined);
             }
