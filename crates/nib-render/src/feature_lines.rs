@@ -202,6 +202,15 @@ impl<'a> Straddle<'a> {
         }
     }
 
+    /// [`Straddle::on_side_of`] from the three points' keys (the same answer).
+    pub fn side_of_keys(&self, m: PieceKey, a: PieceKey, b: PieceKey) -> bool {
+        match (m, a, b) {
+            (PieceKey::Region(r), PieceKey::Region(ra), PieceKey::Region(rb)) => r == ra || r != rb,
+            (PieceKey::Normal(n), PieceKey::Normal(n0), PieceKey::Normal(n1)) => n.dot(n0) >= n.dot(n1),
+            _ => true,
+        }
+    }
+
     /// Shrinkwrap-like bisection ([F05] §6.1): tighten a straddling pair `(a, b)` until the
     /// points are closer than `tol`, keeping each on its own piece. Returns the tightened pair.
     ///
@@ -209,8 +218,20 @@ impl<'a> Straddle<'a> {
     /// side test, are kept from step to step instead of evaluated again (the same values: a
     /// pair that does not converge runs all `iters` steps, and on the train most of a frame's
     /// tightened pairs do).
-    pub fn tighten(&self, mut a: DVec3, mut b: DVec3, tol: f64, iters: usize) -> (DVec3, DVec3) {
-        let (ka, kb) = (self.key(a), self.key(b));
+    pub fn tighten(&self, a: DVec3, b: DVec3, tol: f64, iters: usize) -> (DVec3, DVec3) {
+        self.tighten_keyed(a, b, (self.key(a), self.key(b)), tol, iters)
+    }
+
+    /// [`Straddle::tighten`] given the pair's keys (a caller that has them saves two
+    /// evaluations).
+    pub fn tighten_keyed(
+        &self,
+        mut a: DVec3,
+        mut b: DVec3,
+        (ka, kb): (PieceKey, PieceKey),
+        tol: f64,
+        iters: usize,
+    ) -> (DVec3, DVec3) {
         let diag = self.s.bounds().diagonal();
         let (mut na, mut nb) = (self.normal(a), self.normal(b));
         for _ in 0..iters {
@@ -221,12 +242,12 @@ impl<'a> Straddle<'a> {
             let n = (na + nb).normalize_or(na);
             let Some(m) = project_along(self.s, 0.5 * (a + b), n, 2.0 * l + 1e-9 * diag) else { break };
             // `on_side_of(m, a0, b0)` from the start points' keys.
-            let (on_a, nm) = match (self.key(m), ka, kb) {
-                (PieceKey::Region(r), PieceKey::Region(ra), PieceKey::Region(rb)) => (r == ra || r != rb, None),
-                (PieceKey::Normal(n), PieceKey::Normal(n0), PieceKey::Normal(n1)) => (n.dot(n0) >= n.dot(n1), Some(n)),
-                _ => unreachable!("one straddle mode"),
+            let km = self.key(m);
+            let on_a = self.side_of_keys(km, ka, kb);
+            let nm = match km {
+                PieceKey::Normal(n) => n,
+                PieceKey::Region(_) => self.normal(m),
             };
-            let nm = nm.unwrap_or_else(|| self.normal(m));
             if on_a {
                 (a, na) = (m, nm);
             } else {
@@ -318,25 +339,37 @@ impl Tracker<'_> {
     /// other), and the point then lands under the other piece, inside the solid, and the walk
     /// lost the crease. So when the guessed side is not on the right piece the other side is
     /// tried.
-    fn side_point(&self, xf: DVec3, d: DVec3, old: DVec3, dist: f64, on_piece: impl Fn(DVec3) -> bool) -> DVec3 {
-        let n = self.s.normal(old).unwrap_or(DVec3::Z);
+    ///
+    /// `n` is the unit normal at `old`; the piece test is [`Straddle::on_side_of`] against the
+    /// pair with keys `keys` (`want_a`: on the first's piece), and the point's key is returned
+    /// with it, so that a walk step evaluates each point's piece once.
+    fn side_point(
+        &self,
+        (xf, d): (DVec3, DVec3),
+        (old, n): (DVec3, DVec3),
+        dist: f64,
+        want_a: bool,
+        (ka, kb): (PieceKey, PieceKey),
+    ) -> (DVec3, PieceKey) {
         let mut u = n.cross(d).normalize_or_zero();
         if u.dot(old - xf) < 0.0 {
             u = -u;
         }
         let place = |u: DVec3| {
             let p = xf + u * dist;
-            project_along(self.s, p, n, 2.0 * dist).unwrap_or(p)
+            let p = project_along(self.s, p, n, 2.0 * dist).unwrap_or(p);
+            let k = self.st.key(p);
+            (p, k, self.st.side_of_keys(k, ka, kb) == want_a)
         };
-        let p = place(u);
-        if on_piece(p) {
-            return p;
+        let (p, kp, ok) = place(u);
+        if ok {
+            return (p, kp);
         }
-        let q = place(-u);
-        if on_piece(q) {
-            q
+        let (q, kq, ok) = place(-u);
+        if ok {
+            (q, kq)
         } else {
-            p
+            (p, kp)
         }
     }
 
@@ -359,6 +392,18 @@ impl Tracker<'_> {
         let (mut check, mut next_check) = ((xf0, 0usize), 1usize);
         for _ in 0..self.cfg.max_points {
             let (ga, gb) = (self.s.grad_local(a).1, self.s.grad_local(b).1);
+            // Each side's normal and piece, once a step (the side points' tests use them).
+            // (`Surface::normal`'s arithmetic, so the same bits as evaluating it again.)
+            let unit = |g: DVec3| {
+                let l = g.length();
+                if l > 1e-300 && l.is_finite() {
+                    g / l
+                } else {
+                    DVec3::Z
+                }
+            };
+            let (na, nb) = (unit(ga), unit(gb));
+            let keys = (self.st.key(a), self.st.key(b));
             let mut d = ga.cross(gb).normalize_or_zero();
             if d == DVec3::ZERO {
                 return (pts, norms, End::Stuck);
@@ -375,10 +420,13 @@ impl Tracker<'_> {
                 // predictor's error), checked, then tightened to δ for an accurate crease point.
                 let target = xf + d * s;
                 let wide = (0.5 * s).max(2.0 * self.delta);
-                let a2 = self.side_point(target, d, a, wide, |p| self.st.on_side_of(p, a, b));
-                let b2 = self.side_point(target, d, b, wide, |p| !self.st.on_side_of(p, a, b));
-                if self.st.straddles(a2, b2) && self.st.on_side_of(a2, a, b) && !self.st.on_side_of(b2, a, b) {
-                    let (a3, b3) = self.st.tighten(a2, b2, 2.0 * self.delta, 24);
+                let (a2, ka2) = self.side_point((target, d), (a, na), wide, true, keys);
+                let (b2, kb2) = self.side_point((target, d), (b, nb), wide, false, keys);
+                if self.st.keys_straddle(ka2, kb2)
+                    && self.st.side_of_keys(ka2, keys.0, keys.1)
+                    && !self.st.side_of_keys(kb2, keys.0, keys.1)
+                {
+                    let (a3, b3) = self.st.tighten_keyed(a2, b2, (ka2, kb2), 2.0 * self.delta, 24);
                     if let Some(x2) = self.st.crease_point(a3, b3) {
                         let chord = x2 - xf;
                         if chord.dot(d) > 0.25 * s && chord.length() < 2.0 * s {
