@@ -310,7 +310,7 @@ pub fn render(model: &MeshModel, cam: &Camera, cfg: &MeshRenderConfig) -> (Drawi
     let styles = [cfg.silhouette_style, cfg.boundary_style.unwrap_or(cfg.silhouette_style), crease_style];
     // Cut overdrawn ink first (it splits strokes), carrying each piece's line for its style.
     let (mut strokes, from): (Vec<Stroke>, Vec<usize>) =
-        remove_overdraw_indexed(strokes, &cfg.overdraw).into_iter().unzip();
+        remove_overdraw_indexed(strokes, &cfg.overdraw, Some((cam.width, cam.height))).into_iter().unzip();
     strokes.par_iter_mut().zip(&from).for_each(|(s, &li)| {
         let style = &styles[lines[li].style];
         let w: Vec<f64> = match style.mode {

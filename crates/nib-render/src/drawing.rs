@@ -176,3 +176,34 @@ mod tests {
         assert!((s.length_px(true) - 1.0).abs() < 1e-12);
     }
 }
+
+/// The part of the segment `a → b` inside the rectangle `[lo, hi]`, as the parameter range
+/// `t0 ≤ t1` within `[0, 1]` (Liang–Barsky); `None` if it misses the rectangle or is not
+/// finite.
+///
+/// Why: a contour point close to the eye's plane projects thousands of pixels, or 1e12 pixels,
+/// off the image, and anything that samples a segment per pixel (the overdraw grid, `nib
+/// eval`) must first clip it to the image, or its work is unbounded (the train seen from its
+/// tail, with the camera beside the last cars, took 24 GB).
+pub fn clip_segment(a: DVec2, b: DVec2, lo: DVec2, hi: DVec2) -> Option<(f64, f64)> {
+    if !(a.is_finite() && b.is_finite()) {
+        return None;
+    }
+    let d = b - a;
+    let (mut t0, mut t1) = (0.0f64, 1.0f64);
+    for (p, q) in [(-d.x, a.x - lo.x), (d.x, hi.x - a.x), (-d.y, a.y - lo.y), (d.y, hi.y - a.y)] {
+        if p == 0.0 {
+            if q < 0.0 {
+                return None;
+            }
+        } else {
+            let r = q / p;
+            if p < 0.0 {
+                t0 = t0.max(r);
+            } else {
+                t1 = t1.min(r);
+            }
+        }
+    }
+    (t0 <= t1).then_some((t0, t1))
+}

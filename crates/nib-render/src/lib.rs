@@ -419,7 +419,7 @@ impl Renderer {
         st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
 
         let t = Instant::now();
-        let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw);
+        let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw, Some((cam.width, cam.height)));
         for stroke in &mut strokes {
             let style = match stroke.class() {
                 StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),

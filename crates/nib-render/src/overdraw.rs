@@ -15,7 +15,7 @@
 //! shorter, ties by drawing order — so the result is deterministic. Hidden stretches are not
 //! touched.
 
-use crate::drawing::{Stroke, StrokeClass};
+use crate::drawing::{clip_segment, Stroke, StrokeClass};
 use crate::particles::CellMap;
 use glam::DVec2;
 
@@ -37,10 +37,12 @@ impl Default for OverdrawConfig {
 /// A kept segment: its ends, its stroke and the arc length of its start along that stroke.
 type Segment = (DVec2, DVec2, usize, f64);
 
-/// Kept ink: image segments in a uniform grid.
+/// Kept ink: image segments in a uniform grid, over a window (the image with a margin).
 struct Ink {
     cell: f64,
     cells: CellMap<(i64, i64), Vec<Segment>>,
+    lo: DVec2,
+    hi: DVec2,
 }
 
 impl Ink {
@@ -48,11 +50,31 @@ impl Ink {
         ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64)
     }
 
+    fn inside(&self, p: DVec2) -> bool {
+        p.cmpge(self.lo).all() && p.cmple(self.hi).all()
+    }
+
+    /// File segment `a → b` (its part inside the window) in the cells it passes through: the
+    /// cells under each piece of it at most a cell long, so a long segment costs cells in
+    /// proportion to its length, not to its bounding box.
     fn add(&mut self, a: DVec2, b: DVec2, stroke: usize, arc: f64) {
-        let (lo, hi) = (self.key(a.min(b)), self.key(a.max(b)));
-        for x in lo.0..=hi.0 {
-            for y in lo.1..=hi.1 {
-                self.cells.entry((x, y)).or_default().push((a, b, stroke, arc));
+        let Some((t0, t1)) = clip_segment(a, b, self.lo, self.hi) else { return };
+        let l = (b - a).length() * (t1 - t0);
+        let k = ((l / self.cell).ceil() as usize).max(1);
+        for j in 0..k {
+            let (p, q) = (
+                a.lerp(b, t0 + (t1 - t0) * j as f64 / k as f64),
+                a.lerp(b, t0 + (t1 - t0) * (j + 1) as f64 / k as f64),
+            );
+            let (lo, hi) = (self.key(p.min(q)), self.key(p.max(q)));
+            for x in lo.0..=hi.0 {
+                for y in lo.1..=hi.1 {
+                    // Neighbouring pieces share cells: file the segment once per cell.
+                    let v = self.cells.entry((x, y)).or_default();
+                    if v.last().is_none_or(|e| (e.2, e.3, e.0, e.1) != (stroke, arc, a, b)) {
+                        v.push((a, b, stroke, arc));
+                    }
+                }
             }
         }
     }
@@ -90,13 +112,19 @@ impl Ink {
 
 /// Remove overdrawn visible ink from the silhouette and feature strokes (other classes pass
 /// through unchanged). A stroke with a stretch cut out becomes open pieces, in order.
-pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<Stroke> {
-    remove_overdraw_indexed(strokes, cfg).into_iter().map(|(s, _)| s).collect()
+/// Only ink inside the image of size `frame` (pixels; `None`: within a million pixels of
+/// the origin) is judged and cut: strokes may leave the image, and ink off it is not seen.
+pub fn remove_overdraw(strokes: Vec<Stroke>, cfg: &OverdrawConfig, frame: Option<(u32, u32)>) -> Vec<Stroke> {
+    remove_overdraw_indexed(strokes, cfg, frame).into_iter().map(|(s, _)| s).collect()
 }
 
 /// [`remove_overdraw`], each kept stroke or piece paired with the index of the input stroke it
 /// came from (in input order), so a caller can carry per-stroke data (a style) across the cut.
-pub fn remove_overdraw_indexed(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Vec<(Stroke, usize)> {
+pub fn remove_overdraw_indexed(
+    strokes: Vec<Stroke>,
+    cfg: &OverdrawConfig,
+    frame: Option<(u32, u32)>,
+) -> Vec<(Stroke, usize)> {
     let r = cfg.within_px;
     if !(r > 0.0) {
         return strokes.into_iter().enumerate().map(|(i, s)| (s, i)).collect();
@@ -117,7 +145,16 @@ pub fn remove_overdraw_indexed(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Ve
         let rank = |i: usize| u8::from(strokes[i].class() != StrokeClass::Feature);
         rank(a).cmp(&rank(b)).then(lens[b].total_cmp(&lens[a])).then(a.cmp(&b))
     });
-    let mut ink = Ink { cell: 4.0 * r, cells: CellMap::default() };
+    // The window: the image and a margin (ink just off it can lie on ink just inside it).
+    let cell = 4.0 * r;
+    let (lo, hi) = match frame {
+        Some((w, h)) if w > 0 && h > 0 => {
+            let pad = DVec2::splat(2.0 * r + cell);
+            (-pad, DVec2::new(w as f64, h as f64) + pad)
+        }
+        _ => (DVec2::splat(-1e6), DVec2::splat(1e6)),
+    };
+    let mut ink = Ink { cell, cells: CellMap::default(), lo, hi };
     // Per stroke, its segments' parts (see below) and which of them are cut out.
     let mut plans: Vec<Option<Parts>> = (0..strokes.len()).map(|_| None).collect();
     for &si in &order {
@@ -145,7 +182,8 @@ pub fn remove_overdraw_indexed(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Ve
             let (a, b) = (k, (k + 1) % n);
             let (pa, pb) = (s.points[a], s.points[b]);
             let l = (pb - pa).length();
-            let visible = ok(a) && ok(b);
+            // Segments leaving the window are not judged (one part, never cut).
+            let visible = ok(a) && ok(b) && ink.inside(s.points[a]) && ink.inside(s.points[b]);
             let m = if visible { ((l / r).ceil() as usize).max(1) } else { 1 };
             plan.first.push(plan.cut.len());
             for t in 0..m {
@@ -153,7 +191,7 @@ pub fn remove_overdraw_indexed(strokes: Vec<Stroke>, cfg: &OverdrawConfig) -> Ve
                 plan.cut.push(visible && ink.near(pa.lerp(pb, f), r, si, arc[a] + f * l, gap, len));
                 part_len.push(if visible { l / m as f64 } else { 0.0 });
             }
-            if visible {
+            if ok(a) && ok(b) {
                 ink.add(pa, pb, si, arc[a]);
             }
         }

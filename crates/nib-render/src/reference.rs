@@ -17,7 +17,7 @@
 //!   all its neighbours).
 
 use crate::camera::Camera;
-use crate::drawing::{Drawing, StrokeClass};
+use crate::drawing::{clip_segment, Drawing, StrokeClass};
 use crate::raycast::{first_hit, MarchConfig};
 use crate::silhouette::depth_jump;
 use glam::{DVec2, DVec3};
@@ -175,7 +175,10 @@ struct Sample {
 /// (a model partly out of frame on an orbit) would read as stray.
 fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<Sample> {
     let (w, h) = d.size();
-    let inside = |p: DVec2| w == 0 || (p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 && p.y <= h as f64);
+    // Segments are clipped to the image before sampling (a point near the eye's plane
+    // projects far off it: see `clip_segment`); without a camera, to a large window.
+    let (lo, hi) =
+        if w == 0 { (DVec2::splat(-1e6), DVec2::splat(1e6)) } else { (DVec2::ZERO, DVec2::new(w as f64, h as f64)) };
     let mut out = vec![];
     for (si, s) in d.strokes.iter().enumerate().filter(|(_, s)| classes.contains(&s.class())) {
         let n = s.points.len();
@@ -188,15 +191,13 @@ fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<Sa
             if !(l > 0.0 && l.is_finite()) {
                 continue;
             }
-            if s.visible[i] && s.visible[j] {
-                let k = (l / spacing).ceil().max(1.0) as usize;
+            if let Some((t0, t1)) = (s.visible[i] && s.visible[j]).then(|| clip_segment(a, b, lo, hi)).flatten() {
+                let k = (l * (t1 - t0) / spacing).ceil().max(1.0) as usize;
                 for m in 0..k {
-                    let u = (m as f64 + 0.5) / k as f64;
+                    let u = t0 + (t1 - t0) * (m as f64 + 0.5) / k as f64;
                     let p = a.lerp(b, u);
-                    if inside(p) {
-                        let x = s.points3[i].lerp(s.points3[j], u);
-                        out.push(Sample { p, x, len: l / k as f64, stroke: si, arc: arc + u * l });
-                    }
+                    let x = s.points3[i].lerp(s.points3[j], u);
+                    out.push(Sample { p, x, len: l * (t1 - t0) / k as f64, stroke: si, arc: arc + u * l });
                 }
             }
             arc += l;

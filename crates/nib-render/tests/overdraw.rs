@@ -73,13 +73,13 @@ fn removal_keeps_one_copy() {
     use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
     let cfg = OverdrawConfig::default();
     let twice = vec![stroke(circle(157, 1.0), true), stroke(circle(157, 1.0), true)];
-    let kept = remove_overdraw(twice, &cfg);
+    let kept = remove_overdraw(twice, &cfg, None);
     let (over, total) = overdraw(&Drawing { camera: None, strokes: kept.clone() });
     assert_eq!(over, 0.0);
     let circumference = std::f64::consts::TAU * 50.0;
     assert!((total - circumference).abs() < 0.01 * circumference, "kept {total} px of a {circumference} px circle");
     // A stroke going round twice keeps one turn, with a short overlap at most where it is cut.
-    let kept = remove_overdraw(vec![stroke(circle(314, 2.0), true)], &cfg);
+    let kept = remove_overdraw(vec![stroke(circle(314, 2.0), true)], &cfg, None);
     let (over, total) = overdraw(&Drawing { camera: None, strokes: kept });
     assert_eq!(over, 0.0);
     assert!(total < 1.05 * circumference && total > 0.99 * circumference, "kept {total} px");
@@ -89,7 +89,7 @@ fn removal_keeps_one_copy() {
         line(DVec2::new(0.0, 50.0), DVec2::new(100.0, 50.0)),
         line(DVec2::new(50.0, 0.0), DVec2::new(50.0, 100.0)),
     ];
-    let kept = remove_overdraw(cross.clone(), &cfg);
+    let kept = remove_overdraw(cross.clone(), &cfg, None);
     assert_eq!(kept.len(), 2);
     assert_eq!(kept[0].points, cross[0].points);
     assert_eq!(kept[1].points, cross[1].points);
@@ -104,11 +104,11 @@ fn long_segments_are_judged_along_their_length() {
     use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
     let cfg = OverdrawConfig::default();
     let (a, b) = (DVec2::new(10.0, 20.0), DVec2::new(110.0, 20.0));
-    let kept = remove_overdraw(vec![stroke(vec![a, b], false), stroke(vec![a, b], false)], &cfg);
+    let kept = remove_overdraw(vec![stroke(vec![a, b], false), stroke(vec![a, b], false)], &cfg, None);
     assert_eq!(kept.len(), 1, "one copy of the line: {kept:?}");
     assert_eq!(kept[0].points, vec![a, b]);
     // Out and back, each leg one segment; closed, so the closing segment is the return leg.
-    let kept = remove_overdraw(vec![stroke(vec![a, b], true)], &cfg);
+    let kept = remove_overdraw(vec![stroke(vec![a, b], true)], &cfg, None);
     let (over, total) = overdraw(&Drawing { camera: None, strokes: kept.clone() });
     assert_eq!(over, 0.0, "{kept:?}");
     assert!(total > 100.0 && total < 100.0 + 2.0 * cfg.min_run_px.max(2.0 * cfg.within_px), "kept {total} px");
@@ -118,4 +118,26 @@ fn long_segments_are_judged_along_their_length() {
             assert!((p.y - 20.0).abs() < 1e-12 && p.x >= 10.0 - 1e-12 && p.x <= 110.0 + 1e-12, "{p}");
         }
     }
+}
+
+/// A contour point next to the eye's plane projects a trillion pixels off the image. Overdraw
+/// removal and `nib eval`'s sampling clip such segments to the image first, so they finish at
+/// once (they took 24 GB and never finished on the train seen from its tail) and measure only
+/// the part in the image.
+#[test]
+fn segments_reaching_far_off_the_image_are_clipped() {
+    use nib_render::camera::Camera;
+    use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
+    let (a, far) = (DVec2::new(100.0, 100.0), DVec2::new(1e12, 5e11));
+    let twice = vec![stroke(vec![a, far], false), stroke(vec![a, far], false)];
+    let kept = remove_overdraw(twice.clone(), &OverdrawConfig::default(), Some((200, 200)));
+    // The segment leaves the image, so it is not judged: both copies stay whole.
+    assert_eq!(kept.len(), 2);
+    assert_eq!(remove_overdraw(twice.clone(), &OverdrawConfig::default(), None).len(), 2);
+    let cam = Camera { width: 200, height: 200, ..Camera::default() };
+    let (over, total) = overdraw(&Drawing { camera: Some(cam), strokes: twice });
+    // In the image each copy runs from (100, 100) to where it leaves at x = 200: 111.8 px.
+    let inside = (100.0f64 * 100.0 + 50.0 * 50.0).sqrt();
+    assert!((total - 2.0 * inside).abs() < 0.5, "{total} px in the image, expected {}", 2.0 * inside);
+    assert!(over > 0.99 * total, "both copies are drawn twice in the image: {over} of {total}");
 }
