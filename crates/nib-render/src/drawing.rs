@@ -147,36 +147,6 @@ impl Drawing {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn stroke(vis: &[bool], closed: bool) -> Stroke {
-        let n = vis.len();
-        Stroke {
-            class: Some(StrokeClass::Silhouette),
-            points: (0..n).map(|i| DVec2::new(i as f64, 0.0)).collect(),
-            points3: vec![DVec3::ZERO; n],
-            width: vec![1.0; n],
-            visible: vis.to_vec(),
-            closed,
-            fills: vec![],
-            hidden_fills: vec![],
-        }
-    }
-
-    #[test]
-    fn runs_split_and_wrap() {
-        let s = stroke(&[true, true, false, false, true], false);
-        assert_eq!(s.runs(true), vec![(0, 1), (4, 4)]);
-        assert_eq!(s.runs(false), vec![(2, 3)]);
-        let c = stroke(&[true, true, false, false, true], true);
-        assert_eq!(c.runs(true), vec![(4, 1)]);
-        assert_eq!(c.run_indices((4, 1)), vec![4, 0, 1]);
-        assert!((s.length_px(true) - 1.0).abs() < 1e-12);
-    }
-}
-
 /// The part of the segment `a → b` inside the rectangle `[lo, hi]`, as the parameter range
 /// `t0 ≤ t1` within `[0, 1]` (Liang–Barsky); `None` if it misses the rectangle or is not
 /// finite.
@@ -206,4 +176,34 @@ pub fn clip_segment(a: DVec2, b: DVec2, lo: DVec2, hi: DVec2) -> Option<(f64, f6
         }
     }
     (t0 <= t1).then_some((t0, t1))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn stroke(vis: &[bool], closed: bool) -> Stroke {
+        let n = vis.len();
+        Stroke {
+            class: Some(StrokeClass::Silhouette),
+            points: (0..n).map(|i| DVec2::new(i as f64, 0.0)).collect(),
+            points3: vec![DVec3::ZERO; n],
+            width: vec![1.0; n],
+            visible: vis.to_vec(),
+            closed,
+            fills: vec![],
+            hidden_fills: vec![],
+        }
+    }
+
+    #[test]
+    fn runs_split_and_wrap() {
+        let s = stroke(&[true, true, false, false, true], false);
+        assert_eq!(s.runs(true), vec![(0, 1), (4, 4)]);
+        assert_eq!(s.runs(false), vec![(2, 3)]);
+        let c = stroke(&[true, true, false, false, true], true);
+        assert_eq!(c.runs(true), vec![(4, 1)]);
+        assert_eq!(c.run_indices((4, 1)), vec![4, 0, 1]);
+        assert!((s.length_px(true) - 1.0).abs() < 1e-12);
+    }
 }
