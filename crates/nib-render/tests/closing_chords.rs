@@ -8,15 +8,13 @@
 //! gap; the loop test once measured "near the start" in steps at the model's centre, so the arc
 //! was closed across the gap (a phantom chord of the wheel's hub).
 
+mod common;
+
+use common::blob;
 use glam::DVec3;
 use nib_field::model::*;
 use nib_render::drawing::StrokeClass;
-use nib_render::{Camera, Projection, RenderConfig, Renderer, Scene};
-use std::sync::Arc;
-
-fn blob(skeleton: Skeleton, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
-}
+use nib_render::{RenderConfig, Renderer, Scene};
 
 fn scene() -> Scene {
     let c = DVec3::new(-0.4, 0.16, 0.3);
@@ -26,20 +24,10 @@ fn scene() -> Scene {
     let hub = blob(Skeleton::Point(DVec3::new(-0.4, 0.16, 0.336)), 0.07);
     let wheel = Node::op(Op::Union, vec![Node::op(Op::Union, vec![ring, disc], Family::Blob), hub], Family::Blob);
     let far = blob(Skeleton::Point(DVec3::new(14.0, 0.3, 0.0)), 0.5);
-    let model = Model::new(Node::op(Op::Union, vec![wheel, far], Family::Blob), Family::Blob, None);
-    let camera = Camera {
-        eye: DVec3::new(-2.6, 1.9, 4.2),
-        target: DVec3::new(2.8, 0.3, 0.0),
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 50.0 },
-        width: 1000,
-        height: 600,
-    };
     let mut config = RenderConfig::default();
     config.particles.count = 1500;
     config.silhouette.fallback_px = 2.0;
-    let nodes = model.root().count();
-    Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 3, nodes }
+    common::scene(Node::op(Op::Union, vec![wheel, far], Family::Blob), common::train_view(), config, 3)
 }
 
 /// Every closed silhouette stroke's closing chord (last point to first) is at most the loop

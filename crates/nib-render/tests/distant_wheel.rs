@@ -5,17 +5,15 @@
 //! side, so the visible outline inside the wheel is a rim silhouette a few pixels long that ends
 //! on that crease at both ends; no particle or fallback ray lands on it.
 
+mod common;
+
+use common::blob;
 use glam::{DVec2, DVec3};
 use nib_field::model::*;
 use nib_render::feature_lines::{self, Straddle};
 use nib_render::raycast::MarchConfig;
 use nib_render::silhouette::{self, Chain};
-use nib_render::{reference, Camera, Projection, RenderConfig, Renderer, Scene};
-use std::sync::Arc;
-
-fn blob(skeleton: Skeleton, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
-}
+use nib_render::{reference, RenderConfig, Renderer, Scene};
 
 fn scene(junctions: bool) -> Scene {
     let (c, z) = (DVec3::ZERO, DVec3::Z);
@@ -23,16 +21,8 @@ fn scene(junctions: bool) -> Scene {
     let disc = blob(Skeleton::Disc { center: c, normal: z, radius: 0.05 }, 0.05);
     let wheel = Node::op(Op::Union, vec![ring, disc], Family::Blob);
     let big = blob(Skeleton::Point(DVec3::new(3.0, 0.0, -3.0)), 2.0);
-    let model = Model::new(Node::op(Op::Union, vec![big, wheel], Family::Blob), Family::Blob, None);
     // The train camera's direction to a wheel of its eighth car.
-    let camera = Camera {
-        eye: DVec3::new(-12.6, 1.82, 3.96),
-        target: DVec3::ZERO,
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 50.0 },
-        width: 1000,
-        height: 600,
-    };
+    let camera = common::train_camera(DVec3::new(-12.6, 1.82, 3.96), DVec3::ZERO);
     let mut config = RenderConfig::default();
     config.particles.count = 1500;
     config.silhouette.junctions = junctions;
@@ -41,8 +31,7 @@ fn scene(junctions: bool) -> Scene {
     if !junctions {
         config.silhouette.thin_px = 0.0;
     }
-    let nodes = model.root().count();
-    Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 3, nodes }
+    common::scene(Node::op(Op::Union, vec![big, wheel], Family::Blob), camera, config, 3)
 }
 
 /// Recall of the reference contour points within 12 px of the wheel's centre (1 px tolerance,

@@ -6,15 +6,13 @@
 //! covered by any traced point within two steps (4 px) was skipped, and those contours were
 //! never drawn.
 
+mod common;
+
+use common::blob;
 use glam::DVec3;
 use nib_field::model::*;
 use nib_render::raycast::MarchConfig;
-use nib_render::{reference, Camera, Projection, RenderConfig, Renderer, Scene};
-use std::sync::Arc;
-
-fn blob(skeleton: Skeleton, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
-}
+use nib_render::{reference, RenderConfig, Renderer, Scene};
 
 /// `car(x, long)` of examples/paper/train.rhai.
 fn car(x: f64, long: f64) -> Node {
@@ -53,20 +51,10 @@ fn scene() -> Scene {
     // The train's last car, and a blob in place of the cars before it.
     let last = car(0.8 + 13.0 * 1.25, 0.55);
     let big = blob(Skeleton::Point(DVec3::new(3.0, 0.3, 0.0)), 2.0);
-    let model = Model::new(Node::op(Op::Union, vec![big, last], Family::Blob), Family::Blob, None);
-    let camera = Camera {
-        eye: DVec3::new(-2.6, 1.9, 4.2),
-        target: DVec3::new(2.8, 0.3, 0.0),
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 50.0 },
-        width: 1000,
-        height: 600,
-    };
     let mut config = RenderConfig::default();
     config.particles.count = 1500;
     config.silhouette.fallback_px = 2.0;
-    let nodes = model.root().count();
-    Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 3, nodes }
+    common::scene(Node::op(Op::Union, vec![big, last], Family::Blob), common::train_view(), config, 3)
 }
 
 /// Recall of the reference contour points on the last car (1 px tolerance, reference at 2×):

@@ -9,16 +9,15 @@
 //! The known answer is the same test at a finer ray spacing, where the hits next to the contour
 //! graze it: the 2× reference must find every contour point the 8× one finds.
 
+mod common;
+
+use common::blob;
 use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Surface;
 use nib_render::raycast::MarchConfig;
 use nib_render::reference;
 use nib_render::{Camera, Projection};
-
-fn blob(skeleton: Skeleton, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
-}
 
 fn wheel() -> Model {
     let (c, z) = (DVec3::ZERO, DVec3::Z);

@@ -2,28 +2,15 @@
 //! wheel faces): both contours of a part thinner than the fallback grid are drawn, and the
 //! corrector never takes a point of a planar face for a silhouette point.
 
+mod common;
+
+use common::blob;
 use glam::{DVec2, DVec3};
 use nib_field::model::*;
 use nib_render::feature_lines::{Straddle, StraddleMode};
 use nib_render::raycast::MarchConfig;
 use nib_render::silhouette::{self, End, SilhouetteConfig};
-use nib_render::{reference, Camera, Projection, RenderConfig, Renderer, Scene};
-use std::sync::Arc;
-
-fn blob(skeleton: Skeleton, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton, radius, strength: 1.0, falloff: Falloff::Wyvill })
-}
-
-fn train_camera(eye: DVec3) -> Camera {
-    Camera {
-        eye,
-        target: DVec3::ZERO,
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 50.0 },
-        width: 1000,
-        height: 600,
-    }
-}
+use nib_render::{reference, RenderConfig, Renderer, Scene};
 
 /// The running gear of the train's twelfth car (four axles, BlobTree segments of iso radius
 /// 0.04·k ≈ 0.018 with k = √(1 − 0.5^⅓), each between two wheels, a ring unioned with a disc)
@@ -41,16 +28,13 @@ fn gear_scene(thin_px: f64) -> Scene {
         }
         kids.push(blob(Skeleton::Segment(DVec3::new(wx, 0.08, -0.24), DVec3::new(wx, 0.08, 0.24)), 0.04));
     }
-    let model = Model::new(Node::op(Op::Union, kids, Family::Blob), Family::Blob, None);
     let mut config = RenderConfig::default();
     config.silhouette.thin_px = thin_px;
     // No particles: whether a particle lands on an axle is luck (with 3000 particles, seeds 1
     // to 5 gave 79–97 % recall without thin-part seeds), so the contours come from the
     // fallback scan and the thin-part seeds alone.
     config.particles.count = 0;
-    let nodes = model.root().count();
-    let camera = Camera { target: DVec3::new(2.8, 0.3, 0.0), ..train_camera(DVec3::new(-2.6, 1.9, 4.2)) };
-    Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 15, nodes }
+    common::scene(Node::op(Op::Union, kids, Family::Blob), common::train_view(), config, 15)
 }
 
 /// The twelfth car's centre, x.
@@ -112,7 +96,7 @@ fn regression_no_silhouette_on_a_planar_face() {
     }
     let model = Model::new(Node::op(Op::Union, kids, Family::Blob), Family::Blob, None);
     let s = nib_field::Surface::new(&model);
-    let cam = Camera { target: v(2.8, 0.3, 0.0), ..train_camera(v(-2.6, 1.9, 4.2)) };
+    let cam = common::train_view();
     let cfg = RenderConfig::default();
     let march = MarchConfig::for_bounds(&s.bounds());
     let parts = nib_render::particles::Particles::init(&s, &cam, &cfg.particles, &march, 15);
