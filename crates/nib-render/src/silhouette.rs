@@ -385,19 +385,13 @@ impl<'a> Tracer<'a> {
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
     /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops).
-    ///
-    /// The step starts at `scale` times the nominal one (a retry's quarter step) and doubles
-    /// back towards the nominal step after each step taken at the first attempt: a retry is
-    /// for getting past one hard spot, and walking the rest of the contour at a quarter step
-    /// cost four times the points and correctors (a few retried chains were a twentieth of
-    /// the seashell's silhouette time).
     fn walk(
         &self,
         x0: DVec3,
         dir: f64,
         own: u32,
         own_start: DVec3,
-        mut scale: f64,
+        scale: f64,
         stats: &mut SilhouetteStats,
     ) -> (Vec<DVec3>, End) {
         let mut pts = vec![];
@@ -438,9 +432,6 @@ impl<'a> Tracer<'a> {
                     if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
                         next = Some(y);
                         at_x = Some(ly);
-                        if h == 0 {
-                            scale = (2.0 * scale).min(1.0);
-                        }
                         break;
                     }
                 }
