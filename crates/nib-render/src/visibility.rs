@@ -27,15 +27,19 @@ pub struct VisibilityConfig {
     pub normal_offset: f64,
     /// Length of ray skipped at the start, as a fraction of the model diagonal.
     pub skip: f64,
-    /// Bisection steps for a visibility change. Each costs a projection and a ray; 12 place
-    /// the change within 1/4096 of a chain step (under 1e-3 px at the 2 px step), where 24 cost
-    /// the seashell a third of its visibility time for no visible difference.
+    /// Most bisection steps for a visibility change. Each costs a projection and a ray; 24
+    /// cost the seashell a third of its visibility time for no visible difference.
     pub refine_iters: u32,
+    /// Bisection stops once the bracket spans less than this many pixels in the image. At
+    /// 1/32 px a change on a 2 px chain step takes 6 steps instead of the 12 that placed it
+    /// within 1e-3 px: the refinement rays were half of all visibility rays on the seashell
+    /// and the train, and a thirtieth of a pixel is below what any output resolves.
+    pub refine_px: f64,
 }
 
 impl Default for VisibilityConfig {
     fn default() -> Self {
-        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 12 }
+        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 12, refine_px: 1.0 / 32.0 }
     }
 }
 
@@ -100,6 +104,9 @@ pub fn chain_visibility(
             let (mut a, mut b) = (pts[i], pts[(i + 1) % n]);
             let va = vis[i];
             for _ in 0..cfg.refine_iters {
+                if !(cam.project(a).px.distance(cam.project(b).px) >= cfg.refine_px) {
+                    break;
+                }
                 let m = s.project(0.5 * (a + b), 1e-12 * s.bounds().diagonal(), 8, (b - a).length()).0;
                 if point_visible(s, cam, march, cfg, m) == va {
                     a = m;
