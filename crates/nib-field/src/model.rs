@@ -525,18 +525,27 @@ impl BlobPrim {
         if d2.val() >= r2 {
             return T::cst(0.0);
         }
-        let s = d2 * (1.0 / r2);
-        let f = match self.falloff {
+        // The falloff is a polynomial in s = d²/R²: its value and first two derivatives in s
+        // are applied to the jet of d² in one chain-rule step, where jet arithmetic on s (a
+        // scale, two or three jet products, the sums) cost several times as much. The value is
+        // the same scalar arithmetic as before, bit for bit.
+        let s = d2.val() * (1.0 / r2);
+        let (w, dw, ddw) = match self.falloff {
             Falloff::Wyvill => {
                 let t = -s + 1.0;
-                t * t * t
+                (t * t * t, -3.0 * t * t, 6.0 * t)
             }
             Falloff::Soft => {
                 let s2 = s * s;
-                -(s2 * s) * (4.0 / 9.0) + s2 * (17.0 / 9.0) - s * (22.0 / 9.0) + 1.0
+                (
+                    -(s2 * s) * (4.0 / 9.0) + s2 * (17.0 / 9.0) - s * (22.0 / 9.0) + 1.0,
+                    -s2 * (4.0 / 3.0) + s * (34.0 / 9.0) - 22.0 / 9.0,
+                    -s * (8.0 / 3.0) + 34.0 / 9.0,
+                )
             }
         };
-        f * self.strength
+        let k = self.strength;
+        d2.chain(w * k, dw * (k / r2), ddw * (k / (r2 * r2)))
     }
 
     /// The bound of the gradient norm anywhere (what [`Node::lipschitz`] returns for a box that
