@@ -699,6 +699,9 @@ impl Node {
     }
 }
 
+/// Children a Lipschitz query gathers without allocating (see [`Node::lipschitz`]).
+const NEAR_MAX: usize = 256;
+
 /// Frobenius norm of a matrix (an upper bound of its spectral norm).
 fn frob(m: &DMat3) -> f64 {
     (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt()
@@ -735,30 +738,45 @@ impl Node {
                 // A primitive child the BVH finds meets the box (its leaf box is its bounds), so
                 // its bound is its constant, kept by child index in the BVH: the same number
                 // `kids[i].lipschitz` computes, without recomputing the bounds.
-                let near: Option<(&Bvh, Vec<u32>)> = match bvh {
+                // Up to `NEAR_MAX` children are gathered on the stack: a heap list per call was a
+                // twenty-fifth of the seashell's frame (ray marching asks a bound per segment).
+                let mut on_stack = [0u32; NEAR_MAX];
+                let mut on_heap = vec![];
+                let near: Option<(&Bvh, &[u32])> = match bvh {
                     Some(bvh) if blob && b.is_finite() => {
-                        let mut v = vec![];
-                        bvh.query_box(b, |i| v.push(i as u32));
+                        let mut n = 0;
+                        bvh.query_box(b, |i| {
+                            if n < NEAR_MAX {
+                                on_stack[n] = i as u32;
+                            } else {
+                                if n == NEAR_MAX {
+                                    on_heap.extend_from_slice(&on_stack);
+                                }
+                                on_heap.push(i as u32);
+                            }
+                            n += 1;
+                        });
+                        let v = if n <= NEAR_MAX { &mut on_stack[..n] } else { &mut on_heap[..] };
                         v.sort_unstable();
-                        Some((bvh, v))
+                        Some((bvh, &*v))
                     }
                     _ => None,
                 };
                 let all = || kids.iter().zip(boxes).filter(|(_, kb)| !blob || kb.overlaps(b)).map(|(k, _)| k);
-                let ls: Box<dyn Iterator<Item = f64>> = match &near {
-                    Some((bvh, v)) => Box::new(v.iter().map(|&i| {
-                        let i = i as usize;
-                        bvh.blob_lipschitz(i).unwrap_or_else(|| kids[i].lipschitz(family, b))
-                    })),
-                    None => Box::new(all().map(|k| k.lipschitz(family, b))),
-                };
-                match op {
+                let combine = |ls: &mut dyn Iterator<Item = f64>| match op {
                     Op::Blend
                     | Op::Ricci(_)
                     | Op::SmoothUnion(_)
                     | Op::SmoothIntersection(_)
                     | Op::SmoothDifference(_) => ls.sum(),
                     Op::Union | Op::Intersection | Op::Difference => ls.fold(0.0, f64::max),
+                };
+                match near {
+                    Some((bvh, v)) => combine(&mut v.iter().map(|&i| {
+                        let i = i as usize;
+                        bvh.blob_lipschitz(i).unwrap_or_else(|| kids[i].lipschitz(family, b))
+                    })),
+                    None => combine(&mut all().map(|k| k.lipschitz(family, b))),
                 }
             }
             Node::Warp(w, c) => {
