@@ -337,10 +337,11 @@ impl Node {
 
     /// Evaluate at up to [`LANES`] points at once; operators with a BVH query it once for the
     /// whole chunk's box.
-    pub fn eval_chunk<T: Num>(&self, family: Family, iso: f64, pts: &[P3<T>], out: &mut [T]) {
+    pub fn eval_chunk<T: Lanes>(&self, family: Family, iso: f64, pts: &[P3<T>], out: &mut [T]) {
         debug_assert!(pts.len() <= LANES && out.len() == pts.len());
         match self {
-            Node::Blob(_) | Node::Sdf(_) => {
+            Node::Blob(b) => T::blob_lanes(b, pts, out),
+            Node::Sdf(_) => {
                 for (o, p) in out.iter_mut().zip(pts) {
                     *o = self.eval(family, iso, *p);
                 }
@@ -356,7 +357,7 @@ impl Node {
                         pv.iter_mut().zip(pts).for_each(|(v, p)| *v = pval(p));
                         bvh.query_points_at(&pv[..n], |k, i| {
                             match bvh.blob_at(k) {
-                                Some(b) => tmp.iter_mut().zip(pts).for_each(|(t, p)| *t = b.eval(p)),
+                                Some(b) => T::blob_lanes(b, pts, &mut tmp[..n]),
                                 None => kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]),
                             }
                             for l in 0..n {
@@ -392,6 +393,69 @@ impl Node {
                 child.eval_chunk(family, iso, &q[..pts.len()], out);
             }
         }
+    }
+}
+
+/// The number types of the batch path ([`Node::eval_chunk`]): how a primitive is evaluated at
+/// a chunk's points. Jets take the points one by one; `f64` has a straight-line kernel per
+/// skeleton that the compiler turns into vector code.
+pub trait Lanes: Num {
+    /// `out[l] = b.eval(pts[l])` for every lane.
+    #[inline(always)]
+    fn blob_lanes(b: &BlobPrim, pts: &[P3<Self>], out: &mut [Self]) {
+        for (o, p) in out.iter_mut().zip(pts) {
+            *o = b.eval(p);
+        }
+    }
+}
+
+impl Lanes for Jet {}
+impl Lanes for Jet1 {}
+
+impl Lanes for f64 {
+    /// Point skeletons (the tubes and blobs of large blends, ~40 overlapping a surface point on
+    /// the seashell) run as one loop over all [`LANES`] lanes with the support test as a
+    /// select, the same operations in the same order as [`BlobPrim::eval`], so the same bits.
+    /// Other skeletons take the general path.
+    #[inline(always)]
+    fn blob_lanes(b: &BlobPrim, pts: &[P3<f64>], out: &mut [f64]) {
+        let Skeleton::Point(c) = b.skeleton else {
+            for (o, p) in out.iter_mut().zip(pts) {
+                *o = b.eval(p);
+            }
+            return;
+        };
+        let n = pts.len().min(LANES);
+        let (mut x, mut y, mut z) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        for l in 0..n {
+            [x[l], y[l], z[l]] = pts[l];
+        }
+        let r2 = b.radius * b.radius;
+        let inv = 1.0 / r2;
+        let k = b.strength;
+        let mut v = [0.0; LANES];
+        match b.falloff {
+            Falloff::Wyvill => {
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (x[l] - c.x, y[l] - c.y, z[l] - c.z);
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    let t = -(d2 * inv) + 1.0;
+                    let w = t * t * t * k;
+                    v[l] = if d2 >= r2 { 0.0 } else { w };
+                }
+            }
+            Falloff::Soft => {
+                for l in 0..LANES {
+                    let (dx, dy, dz) = (x[l] - c.x, y[l] - c.y, z[l] - c.z);
+                    let d2 = dx * dx + dy * dy + dz * dz;
+                    let s = d2 * inv;
+                    let s2 = s * s;
+                    let w = (-(s2 * s) * (4.0 / 9.0) + s2 * (17.0 / 9.0) - s * (22.0 / 9.0) + 1.0) * k;
+                    v[l] = if d2 >= r2 { 0.0 } else { w };
+                }
+            }
+        }
+        out[..n].copy_from_slice(&v[..n]);
     }
 }
 
