@@ -299,20 +299,21 @@ impl Node {
     }
 
     /// Evaluate at one point.
-    pub fn eval<T: Num>(&self, family: Family, iso: f64, p: P3<T>) -> T {
+    pub fn eval<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> T {
         match self {
-            Node::Blob(prim) => prim.eval(&p),
+            Node::Blob(prim) => prim.eval_at(&p, T::is_coords(&p)),
             Node::Sdf(prim) => prim.eval(&p),
             Node::Op { op, kids, boxes, bvh } => {
                 let mut acc = Acc::new(*op, family, iso);
                 match bvh {
                     Some(bvh) => {
                         let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
+                        let coords = T::is_coords(&p);
                         // A primitive child's copy by leaf position is the same computation as
                         // `kids[i].eval`, read from memory laid out in visiting order.
                         bvh.query_point_at(pv, |k, i| {
                             acc.push(match bvh.blob_at(k) {
-                                Some(b) => b.eval(&p),
+                                Some(b) => b.eval_at(&p, coords),
                                 None => kids[i].eval(family, iso, p),
                             })
                         });
@@ -340,7 +341,7 @@ impl Node {
     pub fn eval_chunk<T: Lanes>(&self, family: Family, iso: f64, pts: &[P3<T>], out: &mut [T]) {
         debug_assert!(pts.len() <= LANES && out.len() == pts.len());
         match self {
-            Node::Blob(b) => T::blob_lanes(b, pts, out),
+            Node::Blob(b) => T::blob_lanes(b, pts, out, pts.iter().all(T::is_coords)),
             Node::Sdf(_) => {
                 for (o, p) in out.iter_mut().zip(pts) {
                     *o = self.eval(family, iso, *p);
@@ -355,9 +356,10 @@ impl Node {
                         // The children whose box holds at least one of the points, in tree order.
                         let mut pv = [DVec3::ZERO; LANES];
                         pv.iter_mut().zip(pts).for_each(|(v, p)| *v = pval(p));
+                        let coords = pts.iter().all(T::is_coords);
                         bvh.query_points_at(&pv[..n], |k, i| {
                             match bvh.blob_at(k) {
-                                Some(b) => T::blob_lanes(b, pts, &mut tmp[..n]),
+                                Some(b) => T::blob_lanes(b, pts, &mut tmp[..n], coords),
                                 None => kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]),
                             }
                             for l in 0..n {
@@ -400,17 +402,52 @@ impl Node {
 /// a chunk's points. Jets take the points one by one; `f64` has a straight-line kernel per
 /// skeleton that the compiler turns into vector code.
 pub trait Lanes: Num {
-    /// `out[l] = b.eval(pts[l])` for every lane.
+    /// Whether `p` is the point's own coordinates (each coordinate's gradient a unit vector,
+    /// its Hessian zero), as at a tree's root or under nothing but blends and CSG.
     #[inline(always)]
-    fn blob_lanes(b: &BlobPrim, pts: &[P3<Self>], out: &mut [Self]) {
+    fn is_coords(_p: &P3<Self>) -> bool {
+        true
+    }
+    /// `|p − c|²` for `p` that [`Lanes::is_coords`]. For jets it is built directly — value
+    /// `|q|²`, gradient `2q`, Hessian `2I` — which is what the product rule gives, without
+    /// three jet products and two jet sums per primitive: most of a primitive's jet cost.
+    #[inline(always)]
+    fn coords_d2(p: &P3<Self>, c: DVec3) -> Self {
+        len2(&sub_c(p, c))
+    }
+    /// `out[l] = b.eval(pts[l])` for every lane; `coords` when every point
+    /// [`Lanes::is_coords`].
+    #[inline(always)]
+    fn blob_lanes(b: &BlobPrim, pts: &[P3<Self>], out: &mut [Self], coords: bool) {
         for (o, p) in out.iter_mut().zip(pts) {
-            *o = b.eval(p);
+            *o = b.eval_at(p, coords);
         }
     }
 }
 
-impl Lanes for Jet {}
-impl Lanes for Jet1 {}
+impl Lanes for Jet {
+    #[inline(always)]
+    fn is_coords(p: &P3<Jet>) -> bool {
+        (0..3).all(|a| p[a].h == [0.0; 6] && (0..3).all(|b| p[a].g[b] == if a == b { 1.0 } else { 0.0 }))
+    }
+    #[inline(always)]
+    fn coords_d2(p: &P3<Jet>, c: DVec3) -> Jet {
+        let q = [p[0].v - c.x, p[1].v - c.y, p[2].v - c.z];
+        Jet { v: q[0] * q[0] + q[1] * q[1] + q[2] * q[2], g: q.map(|x| 2.0 * x), h: [2.0, 0.0, 0.0, 2.0, 0.0, 2.0] }
+    }
+}
+
+impl Lanes for Jet1 {
+    #[inline(always)]
+    fn is_coords(p: &P3<Jet1>) -> bool {
+        (0..3).all(|a| (0..3).all(|b| p[a].g[b] == if a == b { 1.0 } else { 0.0 }))
+    }
+    #[inline(always)]
+    fn coords_d2(p: &P3<Jet1>, c: DVec3) -> Jet1 {
+        let q = [p[0].v - c.x, p[1].v - c.y, p[2].v - c.z];
+        Jet1 { v: q[0] * q[0] + q[1] * q[1] + q[2] * q[2], g: q.map(|x| 2.0 * x) }
+    }
+}
 
 impl Lanes for f64 {
     /// Point skeletons (the tubes and blobs of large blends, ~40 overlapping a surface point on
@@ -418,7 +455,7 @@ impl Lanes for f64 {
     /// select, the same operations in the same order as [`BlobPrim::eval`], so the same bits.
     /// Other skeletons take the general path.
     #[inline(always)]
-    fn blob_lanes(b: &BlobPrim, pts: &[P3<f64>], out: &mut [f64]) {
+    fn blob_lanes(b: &BlobPrim, pts: &[P3<f64>], out: &mut [f64], _coords: bool) {
         let Skeleton::Point(c) = b.skeleton else {
             for (o, p) in out.iter_mut().zip(pts) {
                 *o = b.eval(p);
@@ -582,10 +619,25 @@ impl BlobPrim {
         }
     }
 
+    /// [`BlobPrim::eval`], with `coords` when `p` [`Lanes::is_coords`] (a point skeleton's
+    /// distance is then built directly).
+    #[inline]
+    fn eval_at<T: Lanes>(&self, p: &P3<T>, coords: bool) -> T {
+        match self.skeleton {
+            Skeleton::Point(c) if coords => self.falloff(T::coords_d2(p, c)),
+            _ => self.eval(p),
+        }
+    }
+
     #[inline]
     fn eval<T: Num>(&self, p: &P3<T>) -> T {
+        self.falloff(self.d2(p))
+    }
+
+    /// The field at squared skeleton distance `d2`.
+    #[inline(always)]
+    fn falloff<T: Num>(&self, d2: T) -> T {
         let r2 = self.radius * self.radius;
-        let d2 = self.d2(p);
         if d2.val() >= r2 {
             return T::cst(0.0);
         }
