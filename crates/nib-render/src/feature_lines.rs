@@ -316,6 +316,39 @@ impl Tracker<'_> {
         }
         false
     }
+    /// [`Tracker::near`] for the segment `pq` of a start pair: whether a traced point facing
+    /// the same way lies within `r` of the segment.
+    ///
+    /// Why the segment: a known crease the pair straddles crosses it, so its points come within
+    /// half a step of it, while a second crease a few pixels off the segment does not. The test
+    /// on the pair's midpoint needed a reach of two steps to catch the first case, and with it
+    /// took a wheel's disc-to-ring crease, 3 px from the axle's crease at the hub, for that one:
+    /// the ring crease was never traced (train orbit frame 1, 98.3 % recall).
+    fn near_segment(&self, p: DVec3, q: DVec3, r: f64, nrm: DVec3) -> bool {
+        let m = 0.5 * (p + q);
+        let reach_len = 0.5 * (q - p).length() + r;
+        let (kx, ky, kz) = self.key(m);
+        let reach = ((reach_len / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
+        let pq = q - p;
+        let l2 = pq.length_squared();
+        let dist = |x: DVec3| {
+            let t = if l2 > 0.0 { ((x - p).dot(pq) / l2).clamp(0.0, 1.0) } else { 0.0 };
+            (p + pq * t - x).length()
+        };
+        for dx in -reach..=reach {
+            for dy in -reach..=reach {
+                for dz in -reach..=reach {
+                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
+                        if v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)) {
+                            return true;
+                        }
+                    }
+                }
+            }
+        }
+        false
+    }
+
     fn insert_all(&mut self, pts: &[DVec3], norms: Option<&[DVec3]>) {
         for (i, &p) in pts.iter().enumerate() {
             let k = self.key(p);
@@ -486,7 +519,7 @@ impl Tracker<'_> {
     fn trace_pair(&mut self, p: DVec3, q: DVec3, seeding: Seeding, stats: &mut FeatureStats) -> Option<Chain> {
         // Quick rejection before tightening, on creases facing the pair's way.
         let pq = self.bisector(p, q);
-        if self.near(0.5 * (p + q), 2.0 * self.step_at(p), pq) {
+        if self.near_segment(p, q, 0.75 * self.step_at(p), pq) {
             return None;
         }
         let (a, b) = self.st.tighten(p, q, 2.0 * self.delta, 60);
@@ -495,7 +528,11 @@ impl Tracker<'_> {
         }
         let xf = self.st.crease_point(a, b)?;
         let nf = self.bisector(a, b);
-        if self.near(xf, 2.0 * self.step_at(xf), nf) {
+        // A re-found known crease puts `xf` within half a step of its polyline; 1.5 steps
+        // (3 px) leaves a crease 3 px beside another its own line, where two steps did not
+        // (tests/concentric_creases.rs), and one step re-traced a distant car's wheel creases
+        // beside their own lines, costing its contours (tests/far_car.rs).
+        if self.near(xf, 1.5 * self.step_at(xf), nf) {
             return None;
         }
         let (fwd, nfwd, end_f) = self.walk(a, b, xf, 1.0, xf, stats);
