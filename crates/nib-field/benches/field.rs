@@ -6,7 +6,8 @@ use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Field;
 
-fn blob_field(n: usize) -> Model {
+/// `n` random point primitives, or (with `segments`) random short segments.
+fn blob_field_of(n: usize, segments: bool) -> Model {
     let mut s = 0x2545F4914F6CDD1Du64;
     let mut r = move || {
         s ^= s << 13;
@@ -17,20 +18,22 @@ fn blob_field(n: usize) -> Model {
     let side = (n as f64).cbrt() * 0.5;
     let kids = (0..n)
         .map(|_| {
-            Node::Blob(BlobPrim {
-                skeleton: Skeleton::Point(DVec3::new(r(), r(), r()) * side),
-                radius: 0.6,
-                strength: 1.0,
-                falloff: Falloff::Wyvill,
-            })
+            let c = DVec3::new(r(), r(), r()) * side;
+            let skeleton = if segments {
+                Skeleton::Segment(c, c + DVec3::new(r() - 0.5, r() - 0.5, r() - 0.5) * 0.6)
+            } else {
+                Skeleton::Point(c)
+            };
+            Node::Blob(BlobPrim { skeleton, radius: 0.6, strength: 1.0, falloff: Falloff::Wyvill })
         })
         .collect();
     Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
 }
 
 fn bench(c: &mut Criterion) {
-    for n in [3usize, 200, 13_000] {
-        let m = blob_field(n);
+    for (n, segments) in [(3usize, false), (200, false), (13_000, false), (200, true)] {
+        let m = blob_field_of(n, segments);
+        let n = if segments { format!("{n} segments") } else { n.to_string() };
         let b = m.bounds();
         let pts: Vec<DVec3> = (0..1024)
             .map(|i| {

@@ -398,6 +398,53 @@ impl Node {
     }
 }
 
+/// Squared distance from `p` to the segment `ab`.
+#[inline(always)]
+fn segment_d2<T: Num>(p: &P3<T>, a: DVec3, b: DVec3) -> T {
+    let ab = b - a;
+    let l2 = ab.length_squared();
+    let q = sub_c(p, a);
+    if l2 <= 0.0 {
+        return len2(&q);
+    }
+    let t = (dot_c(&q, ab) * (1.0 / l2)).clamp(0.0, 1.0);
+    let r = [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z];
+    len2(&r)
+}
+
+/// For jets at [`Lanes::is_coords`] points: the value of [`segment_d2`] by the same scalar
+/// operations, with `r = q − t·ab` the offset from the nearest skeleton point, the gradient `2r`
+/// and the Hessian `2(I − ab abᵀ/|ab|²)` inside the segment's span (`2I` beyond its ends,
+/// where `t` is clamped): what the product rule gives, up to rounding, in a fraction of the work.
+#[inline(always)]
+fn segment_d2_coords(x: DVec3, a: DVec3, b: DVec3) -> (f64, [f64; 3], [f64; 6]) {
+    let ab = b - a;
+    let l2 = ab.length_squared();
+    let q = [x.x - a.x, x.y - a.y, x.z - a.z];
+    let (r, span) = if l2 <= 0.0 {
+        (q, false)
+    } else {
+        let t = (q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * (1.0 / l2);
+        let span = !(t < 0.0) && !(t > 1.0);
+        let t = t.clamp(0.0, 1.0);
+        ([q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z], span)
+    };
+    let v = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
+    let mut h = [2.0, 0.0, 0.0, 2.0, 0.0, 2.0];
+    if span {
+        let k = 2.0 / l2;
+        let u = [ab.x, ab.y, ab.z];
+        let mut i = 0;
+        for m in 0..3 {
+            for n in m..3 {
+                h[i] -= k * u[m] * u[n];
+                i += 1;
+            }
+        }
+    }
+    (v, r.map(|c| 2.0 * c), h)
+}
+
 /// The number types of the batch path ([`Node::eval_chunk`]): how a primitive is evaluated at
 /// a chunk's points. Jets take the points one by one; `f64` has a straight-line kernel per
 /// skeleton that the compiler turns into vector code.
@@ -414,6 +461,11 @@ pub trait Lanes: Num {
     #[inline(always)]
     fn coords_d2(p: &P3<Self>, c: DVec3) -> Self {
         len2(&sub_c(p, c))
+    }
+    /// [`segment_d2`] for `p` that [`Lanes::is_coords`] (jets: [`segment_d2_coords`]).
+    #[inline(always)]
+    fn coords_segment_d2(p: &P3<Self>, a: DVec3, b: DVec3) -> Self {
+        segment_d2(p, a, b)
     }
     /// `out[l] = b.eval(pts[l])` for every lane; `coords` when every point
     /// [`Lanes::is_coords`].
@@ -435,6 +487,11 @@ impl Lanes for Jet {
         let q = [p[0].v - c.x, p[1].v - c.y, p[2].v - c.z];
         Jet { v: q[0] * q[0] + q[1] * q[1] + q[2] * q[2], g: q.map(|x| 2.0 * x), h: [2.0, 0.0, 0.0, 2.0, 0.0, 2.0] }
     }
+    #[inline(always)]
+    fn coords_segment_d2(p: &P3<Jet>, a: DVec3, b: DVec3) -> Jet {
+        let (v, g, h) = segment_d2_coords(DVec3::new(p[0].v, p[1].v, p[2].v), a, b);
+        Jet { v, g, h }
+    }
 }
 
 impl Lanes for Jet1 {
@@ -446,6 +503,11 @@ impl Lanes for Jet1 {
     fn coords_d2(p: &P3<Jet1>, c: DVec3) -> Jet1 {
         let q = [p[0].v - c.x, p[1].v - c.y, p[2].v - c.z];
         Jet1 { v: q[0] * q[0] + q[1] * q[1] + q[2] * q[2], g: q.map(|x| 2.0 * x) }
+    }
+    #[inline(always)]
+    fn coords_segment_d2(p: &P3<Jet1>, a: DVec3, b: DVec3) -> Jet1 {
+        let (v, g, _) = segment_d2_coords(DVec3::new(p[0].v, p[1].v, p[2].v), a, b);
+        Jet1 { v, g }
     }
 }
 
@@ -591,17 +653,7 @@ impl BlobPrim {
                 let c = q[2] * (1.0 / scale.z);
                 a * a + b * b + c * c
             }
-            Skeleton::Segment(a, b) => {
-                let ab = *b - *a;
-                let l2 = ab.length_squared();
-                let q = sub_c(p, *a);
-                if l2 <= 0.0 {
-                    return len2(&q);
-                }
-                let t = (dot_c(&q, ab) * (1.0 / l2)).clamp(0.0, 1.0);
-                let r = [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z];
-                len2(&r)
-            }
+            Skeleton::Segment(a, b) => segment_d2(p, *a, *b),
             Skeleton::Ring { center, normal, radius } => {
                 let q = sub_c(p, *center);
                 let z = dot_c(&q, *normal);
@@ -625,6 +677,7 @@ impl BlobPrim {
     fn eval_at<T: Lanes>(&self, p: &P3<T>, coords: bool) -> T {
         match self.skeleton {
             Skeleton::Point(c) if coords => self.falloff(T::coords_d2(p, c)),
+            Skeleton::Segment(a, b) if coords => self.falloff(T::coords_segment_d2(p, a, b)),
             _ => self.eval(p),
         }
     }
