@@ -50,9 +50,6 @@ pub struct Bvh {
     /// position (`None` for others), so that evaluating the children a query finds reads memory
     /// in the order the grid and the tree visit it instead of chasing the child array.
     blobs: Vec<Option<BlobPrim>>,
-    /// By child index: a primitive child's gradient bound where its support meets a box
-    /// (`BlobPrim::lipschitz_const`), NaN for other children; empty when not attached.
-    blob_lips: Vec<f64>,
 }
 
 impl Bvh {
@@ -67,7 +64,7 @@ impl Bvh {
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
         let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
         let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
-        Bvh { nodes, order, boxes, grid, blobs: vec![], blob_lips: vec![] }
+        Bvh { nodes, order, boxes, grid, blobs: vec![] }
     }
 
     /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
@@ -81,19 +78,6 @@ impl Bvh {
                 _ => None,
             })
             .collect();
-        self.blob_lips = kids
-            .iter()
-            .map(|k| match k {
-                Node::Blob(b) => b.lipschitz_const(),
-                _ => f64::NAN,
-            })
-            .collect();
-    }
-
-    /// The gradient bound of primitive child `i` for a box its support meets, if attached.
-    #[inline]
-    pub(crate) fn blob_lipschitz(&self, i: usize) -> Option<f64> {
-        self.blob_lips.get(i).copied().filter(|l| !l.is_nan())
     }
 
     /// The primitive child at leaf position `k`, if it is one and was attached.

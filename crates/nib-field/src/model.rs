@@ -732,6 +732,47 @@ impl BlobPrim {
         self.strength.abs() * c / r
     }
 
+    /// A bound of the gradient norm over the box `b`, which must meet the support.
+    ///
+    /// Why not the constant: in a large blend a box meets dozens of supports (about 40 on the
+    /// seashell's tube), mostly their outer parts where the falloff is nearly flat, and the sum
+    /// of their peak slopes made ray marching and cone marching creep. For point, segment, ring
+    /// and disc skeletons the field depends on the distance `d` to the skeleton only, with
+    /// `|∇d| = 1`, and `|df/dd|` rises from 0 at the skeleton to its peak at `d*` (`R/√5` for
+    /// Wyvill, `0.50347·R` for soft) and falls to 0 at `R`. The distance from `b` to the
+    /// skeleton's box is a lower bound `d₀` of `d` over `b`, so the slope there is at most its
+    /// value at `d₀` when `d₀` is past the peak, and the peak otherwise.
+    pub(crate) fn lipschitz_over(&self, b: &Aabb) -> f64 {
+        let sk = match &self.skeleton {
+            Skeleton::Point(c) => Aabb::around(*c, DVec3::ZERO),
+            Skeleton::Segment(a, b) => Aabb::of_points([*a, *b]),
+            Skeleton::Ring { center, normal, radius } | Skeleton::Disc { center, normal, radius } => {
+                let e = (DVec3::ONE - *normal * *normal).max(DVec3::ZERO);
+                Aabb::around(*center, DVec3::new(e.x.sqrt(), e.y.sqrt(), e.z.sqrt()) * *radius)
+            }
+            Skeleton::Ellipsoid { .. } => return self.lipschitz_const(),
+        };
+        let gap = (sk.min - b.max).max(b.min - sk.max).max(DVec3::ZERO);
+        let u = gap.length() / self.radius;
+        // Past the peak (rounded up), the slope in units of strength/R, with a relative margin
+        // far above its rounding error.
+        let slope = match self.falloff {
+            Falloff::Wyvill if u > 0.4473 => {
+                let t = 1.0 - u * u;
+                6.0 * t * t * u
+            }
+            Falloff::Soft if u > 0.5036 => {
+                let s = u * u;
+                2.0 * u * (s * s * (4.0 / 3.0) - s * (34.0 / 9.0) + 22.0 / 9.0)
+            }
+            _ => return self.lipschitz_const(),
+        };
+        if !(u < 1.0) {
+            return 0.0;
+        }
+        self.strength.abs() * slope.max(0.0) * (1.0 + 1e-9) / self.radius
+    }
+
     /// Box of the support (where the field is non-zero).
     pub fn bounds(&self) -> Aabb {
         let r = self.radius;
@@ -895,7 +936,7 @@ impl Node {
                 if !p.bounds().overlaps(b) {
                     return 0.0;
                 }
-                p.lipschitz_const()
+                p.lipschitz_over(b)
             }
             // Every SDF primitive here is an exact or bounded distance: 1-Lipschitz.
             Node::Sdf(_) => 1.0,
@@ -904,14 +945,11 @@ impl Node {
                 // Only the children whose support meets the box count (BlobTree fields vanish
                 // outside their supports): found by the BVH when there is one (a blend of 13K
                 // primitives costs a handful, not a scan), summed in child order either way.
-                // A primitive child the BVH finds meets the box (its leaf box is its bounds), so
-                // its bound is its constant, kept by child index in the BVH: the same number
-                // `kids[i].lipschitz` computes, without recomputing the bounds.
                 // Up to `NEAR_MAX` children are gathered on the stack: a heap list per call was a
                 // twenty-fifth of the seashell's frame (ray marching asks a bound per segment).
                 let mut on_stack = [0u32; NEAR_MAX];
                 let mut on_heap = vec![];
-                let near: Option<(&Bvh, &[u32])> = match bvh {
+                let near: Option<&[u32]> = match bvh {
                     Some(bvh) if blob && b.is_finite() => {
                         let mut n = 0;
                         bvh.query_box(b, |i| {
@@ -927,7 +965,7 @@ impl Node {
                         });
                         let v = if n <= NEAR_MAX { &mut on_stack[..n] } else { &mut on_heap[..] };
                         v.sort_unstable();
-                        Some((bvh, &*v))
+                        Some(&*v)
                     }
                     _ => None,
                 };
@@ -941,9 +979,9 @@ impl Node {
                     Op::Union | Op::Intersection | Op::Difference => ls.fold(0.0, f64::max),
                 };
                 match near {
-                    Some((bvh, v)) => combine(&mut v.iter().map(|&i| {
+                    Some(v) => combine(&mut v.iter().map(|&i| {
                         let i = i as usize;
-                        bvh.blob_lipschitz(i).unwrap_or_else(|| kids[i].lipschitz(family, b))
+                        kids[i].lipschitz(family, b)
                     })),
                     None => combine(&mut all().map(|k| k.lipschitz(family, b))),
                 }

@@ -296,6 +296,33 @@ proptest! {
     }
 }
 
+/// Past the falloff's steepest distance the bound over a box is the slope at the box's nearest
+/// point: for a point box at distance d = 0.6·R from a Wyvill point primitive it is the gradient
+/// norm there, 6·d·(1 − d²/R²)²/R² = 1.47456/R (×strength); nearer than R/√5 it is the peak slope
+/// 1.7176/R; past R it is 0. Soft falloff: 2u(4/3 u⁴ − 34/9 u² + 22/9)/R at u = d/R = 0.7.
+#[test]
+fn lipschitz_of_a_primitive_is_its_slope_at_the_nearest_distance() {
+    let r = 0.8;
+    for (falloff, u, want) in [
+        (Falloff::Wyvill, 0.6, 6.0 * 0.6 * (1.0f64 - 0.36).powi(2)),
+        (Falloff::Wyvill, 0.3, 1.7176),
+        (Falloff::Soft, 0.7, 2.0 * 0.7 * (4.0 / 3.0 * 0.7f64.powi(4) - 34.0 / 9.0 * 0.49 + 22.0 / 9.0)),
+        (Falloff::Wyvill, 1.01, 0.0),
+    ] {
+        let c = DVec3::new(0.1, -0.2, 0.3);
+        let prim = Node::Blob(BlobPrim { skeleton: Skeleton::Point(c), radius: r, strength: 1.5, falloff });
+        let x = c + DVec3::new(0.0, u * r, 0.0);
+        let l = prim.lipschitz(Family::Blob, &nib_field::Aabb::around(x, DVec3::ZERO));
+        let want = 1.5 * want / r;
+        assert!((l - want).abs() <= 1e-6 * want.max(1e-300), "{falloff:?} at {u}R: bound {l}, expected {want}");
+        let m = Model::new(prim, Family::Blob, None);
+        if u > 0.5 && u < 1.0 {
+            let g = m.jet(x).grad().length();
+            assert!((g - want).abs() < 1e-9 * want, "{falloff:?} at {u}R: |grad| {g}, expected {want}");
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
     /// A blend large enough for a BVH bounds its gradient by the sum over exactly the children
