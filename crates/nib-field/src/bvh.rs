@@ -197,6 +197,16 @@ impl Bvh {
         self.query(|b| b.overlaps(q), &mut |_, i| visit(i));
     }
 
+    /// [`Bvh::query_box`] that stops as soon as `visit` returns false.
+    pub(crate) fn query_box_while(&self, q: &Aabb, mut visit: impl FnMut(usize) -> bool) {
+        let go = std::cell::Cell::new(true);
+        self.query(|b| go.get() && b.overlaps(q), &mut |_, i| {
+            if go.get() && !visit(i) {
+                go.set(false);
+            }
+        });
+    }
+
     fn query(&self, hit: impl Fn(&Aabb) -> bool, visit: &mut impl FnMut(usize, usize)) {
         if self.nodes.is_empty() {
             return;

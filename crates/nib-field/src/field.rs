@@ -163,6 +163,14 @@ pub trait Field: Send + Sync {
         f64::INFINITY
     }
 
+    /// [`Field::lipschitz`] where the caller only uses a bound up to `cap`: the exact bound
+    /// when it is at most `cap`, otherwise the exact bound or infinity. A ray march that cannot
+    /// stride with a bound over `cap` asks this, and a large blend stops summing its children's
+    /// slopes once their sum passes it.
+    fn lipschitz_capped(&self, b: &Aabb, _cap: f64) -> f64 {
+        self.lipschitz(b)
+    }
+
     /// Values at points given as structure-of-arrays; `out.len() == xs.len()`.
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         for i in 0..out.len() {
@@ -229,6 +237,9 @@ macro_rules! forward_field {
             }
             fn lipschitz(&self, b: &Aabb) -> f64 {
                 (**self).lipschitz(b)
+            }
+            fn lipschitz_capped(&self, b: &Aabb, cap: f64) -> f64 {
+                (**self).lipschitz_capped(b, cap)
             }
             fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
                 (**self).values(xs, ys, zs, out)
@@ -332,6 +343,10 @@ impl<'a> Surface<'a> {
     /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
     pub fn lipschitz(&self, b: &Aabb) -> f64 {
         self.field.lipschitz(b)
+    }
+    /// [`Field::lipschitz_capped`].
+    pub fn lipschitz_capped(&self, b: &Aabb, cap: f64) -> f64 {
+        self.field.lipschitz_capped(b, cap)
     }
     /// Whether the surface can have creases (see [`Field::has_creases`]).
     pub fn has_creases(&self) -> bool {

@@ -909,9 +909,6 @@ impl Node {
     }
 }
 
-/// Children a Lipschitz query gathers without allocating (see [`Node::lipschitz`]).
-const NEAR_MAX: usize = 256;
-
 /// Frobenius norm of a matrix (an upper bound of its spectral norm).
 fn frob(m: &DMat3) -> f64 {
     (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt()
@@ -921,6 +918,13 @@ impl Node {
     /// An upper bound of the gradient norm of this subtree over the box `b` (local coordinates);
     /// infinite where no bound is known (a bend's box that contains the bend centre).
     pub fn lipschitz(&self, family: Family, b: &Aabb) -> f64 {
+        self.lipschitz_capped(family, b, f64::INFINITY)
+    }
+
+    /// [`Node::lipschitz`] up to `cap` ([`Field::lipschitz_capped`]): every child's slope is
+    /// non-negative, so a sum or maximum that passes `cap` part way is already over it, and
+    /// infinity is returned.
+    pub fn lipschitz_capped(&self, family: Family, b: &Aabb, cap: f64) -> f64 {
         // Outside a BlobTree subtree's bounds its field is 0, so an unbounded query box can be
         // clipped to them; SDFs keep their slope everywhere, and their bound is box-independent
         // except through warps and transforms, which clip below.
@@ -944,47 +948,35 @@ impl Node {
                 let blob = family == Family::Blob;
                 // Only the children whose support meets the box count (BlobTree fields vanish
                 // outside their supports): found by the BVH when there is one (a blend of 13K
-                // primitives costs a handful, not a scan), summed in child order either way.
-                // Up to `NEAR_MAX` children are gathered on the stack: a heap list per call was a
-                // twenty-fifth of the seashell's frame (ray marching asks a bound per segment).
-                let mut on_stack = [0u32; NEAR_MAX];
-                let mut on_heap = vec![];
-                let near: Option<&[u32]> = match bvh {
-                    Some(bvh) if blob && b.is_finite() => {
-                        let mut n = 0;
-                        bvh.query_box(b, |i| {
-                            if n < NEAR_MAX {
-                                on_stack[n] = i as u32;
-                            } else {
-                                if n == NEAR_MAX {
-                                    on_heap.extend_from_slice(&on_stack);
-                                }
-                                on_heap.push(i as u32);
-                            }
-                            n += 1;
-                        });
-                        let v = if n <= NEAR_MAX { &mut on_stack[..n] } else { &mut on_heap[..] };
-                        v.sort_unstable();
-                        Some(&*v)
+                // primitives costs a handful, not a scan).
+                let sum = matches!(
+                    op,
+                    Op::Blend | Op::Ricci(_) | Op::SmoothUnion(_) | Op::SmoothIntersection(_) | Op::SmoothDifference(_)
+                );
+                // Sum or maximum in visiting order (the BVH's, else child order: fixed either
+                // way), stopping once over `cap` with infinity: a partial sum is below the
+                // bound, and must never pass for one, however it is rounded or scaled above.
+                let mut acc = 0.0f64;
+                let mut add = |l: f64| {
+                    acc = if sum { acc + l } else { acc.max(l) };
+                    if acc > cap {
+                        acc = f64::INFINITY;
                     }
-                    _ => None,
+                    acc.is_finite()
                 };
-                let all = || kids.iter().zip(boxes).filter(|(_, kb)| !blob || kb.overlaps(b)).map(|(k, _)| k);
-                let combine = |ls: &mut dyn Iterator<Item = f64>| match op {
-                    Op::Blend
-                    | Op::Ricci(_)
-                    | Op::SmoothUnion(_)
-                    | Op::SmoothIntersection(_)
-                    | Op::SmoothDifference(_) => ls.sum(),
-                    Op::Union | Op::Intersection | Op::Difference => ls.fold(0.0, f64::max),
-                };
-                match near {
-                    Some(v) => combine(&mut v.iter().map(|&i| {
-                        let i = i as usize;
-                        kids[i].lipschitz(family, b)
-                    })),
-                    None => combine(&mut all().map(|k| k.lipschitz(family, b))),
+                match bvh {
+                    Some(bvh) if blob && b.is_finite() => {
+                        bvh.query_box_while(b, |i| add(kids[i].lipschitz_capped(family, b, cap)));
+                    }
+                    _ => {
+                        for (k, kb) in kids.iter().zip(boxes) {
+                            if (!blob || kb.overlaps(b)) && !add(k.lipschitz_capped(family, b, cap)) {
+                                break;
+                            }
+                        }
+                    }
                 }
+                acc
             }
             Node::Warp(w, c) => {
                 if b.is_empty() {
@@ -997,7 +989,8 @@ impl Node {
                 match *w {
                     Warp::Twist { rate } => {
                         let cb = Aabb::new(DVec3::new(-r, -r, b.min.z), DVec3::new(r, r, b.max.z));
-                        c.lipschitz(family, &cb) * (1.0 + rate.abs() * r)
+                        let k = 1.0 + rate.abs() * r;
+                        c.lipschitz_capped(family, &cb, cap / k) * k
                     }
                     Warp::Taper { rate } => {
                         let s = |z: f64| (1.0 + rate * z).max(0.05);
@@ -1006,11 +999,12 @@ impl Node {
                         let cb = Aabb::new(DVec3::new(-rr, -rr, b.min.z), DVec3::new(rr, rr, b.max.z));
                         // Frobenius norm of the Jacobian of (x/s, y/s, z), s = 1 + rate·z.
                         let shear = rate.abs() * r / (smin * smin);
-                        c.lipschitz(family, &cb) * (2.0 / (smin * smin) + 1.0 + shear * shear).sqrt()
+                        let k = (2.0 / (smin * smin) + 1.0 + shear * shear).sqrt();
+                        c.lipschitz_capped(family, &cb, cap / k) * k
                     }
                     Warp::Bend { rate } => {
                         if rate.abs() < 1e-12 {
-                            return c.lipschitz(family, b);
+                            return c.lipschitz_capped(family, b, cap);
                         }
                         // The inverse map is polar coordinates about the bend centre: its
                         // Jacobian norm is at most r0/ρ + 1.5, ρ the distance to the centre.
@@ -1023,7 +1017,8 @@ impl Node {
                             return f64::INFINITY;
                         }
                         // Over the child's whole box: loose, but cheap to compute per query.
-                        c.lipschitz(family, &c.bounds()) * (r0 / rho + 1.5)
+                        let k = r0 / rho + 1.5;
+                        c.lipschitz_capped(family, &c.bounds(), cap / k) * k
                     }
                 }
             }
@@ -1033,7 +1028,8 @@ impl Node {
                 }
                 let cb =
                     if b.is_finite() { Aabb::of_points(b.corners().map(|q| *inv * q + *inv_t)) } else { Aabb::ALL };
-                child.lipschitz(family, &cb) * frob(inv)
+                let k = frob(inv);
+                child.lipschitz_capped(family, &cb, cap / k) * k
             }
         }
     }
@@ -1286,6 +1282,9 @@ impl Field for Model {
     }
     fn lipschitz(&self, b: &Aabb) -> f64 {
         self.root.lipschitz(self.family, b)
+    }
+    fn lipschitz_capped(&self, b: &Aabb, cap: f64) -> f64 {
+        self.root.lipschitz_capped(self.family, b, cap)
     }
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         let mut pts = [[0.0; 3]; LANES];

@@ -326,8 +326,8 @@ fn lipschitz_of_a_primitive_is_its_slope_at_the_nearest_distance() {
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
     /// A blend large enough for a BVH bounds its gradient by the sum over exactly the children
-    /// whose support meets the box (found by the BVH, not a scan): the same number as summing
-    /// over every overlapping child by hand, and 0 far from all of them.
+    /// whose support meets the box (found by the BVH, not a scan): the number summing over every
+    /// overlapping child by hand gives, and 0 far from all of them; capped, it stops early.
     #[test]
     fn blend_lipschitz_through_the_bvh_is_the_sum_over_overlapping_children(
         x in -2.0f64..2.0, y in -2.0f64..2.0, z in -2.0f64..2.0, h in 0.01f64..1.0, seed in 0u64..100,
@@ -349,7 +349,18 @@ proptest! {
         };
         let node = Node::op(Op::Blend, kids.clone(), Family::Blob);
         let b = nib_field::Aabb::around(DVec3::new(x, y, z), DVec3::splat(h));
-        prop_assert_eq!(node.lipschitz(Family::Blob, &b), by_hand(&b));
+        // The BVH sums in its own (fixed) order: equal up to rounding.
+        let (l, want) = (node.lipschitz(Family::Blob, &b), by_hand(&b));
+        prop_assert!((l - want).abs() <= 1e-12 * want, "{} vs {}", l, want);
+        // Capped: the exact bound up to the cap, infinity (or the exact bound) past it.
+        for cap in [0.0, 0.5 * want, want * (1.0 + 1e-9), 2.0 * want + 1.0] {
+            let c = node.lipschitz_capped(Family::Blob, &b, cap);
+            if want <= cap * (1.0 - 1e-9) {
+                prop_assert!((c - want).abs() <= 1e-12 * want, "cap {}: {} vs {}", cap, c, want);
+            } else if want > cap * (1.0 + 1e-9) {
+                prop_assert!(c == f64::INFINITY || (c - want).abs() <= 1e-12 * want, "cap {}: {}", cap, c);
+            }
+        }
         let far = nib_field::Aabb::around(DVec3::splat(10.0), DVec3::splat(h));
         prop_assert_eq!(node.lipschitz(Family::Blob, &far), 0.0);
     }

@@ -71,7 +71,8 @@ fn walk(
     let mut adaptive = 0usize;
     for k in 0..segments {
         let end = if k + 1 == segments { t1 } else { t0 + seg * (k + 1) as f64 };
-        let l = s.lipschitz(&Aabb::of_points([o + d * t, o + d * end]));
+        // Only a bound under |φ|/(2·step) lets the walk stride: a larger one need not be summed.
+        let l = s.lipschitz_capped(&Aabb::of_points([o + d * t, o + d * end]), f.abs() / (2.0 * step));
         if l == 0.0 {
             // The field is constant along this segment: no crossing inside it.
             let fe = s.phi(o + d * end);
