@@ -211,6 +211,23 @@ impl Bvh {
         if self.nodes.is_empty() {
             return;
         }
+        // A few boxes are tested in a row: the tree's stack and unpredictable branches cost
+        // more than the tests it saves (a fifth of the train's frame went to descending the
+        // trees over its 15 cars, 12 wheel parts and 8 body segments). Leaves are laid out in
+        // the order the descent visits them, so the order, and every sum, stays the same.
+        if self.boxes.len() <= LINEAR_MAX {
+            for (k, b) in self.boxes.iter().enumerate() {
+                if hit(b) {
+                    visit(k, self.order[k] as usize);
+                }
+            }
+            return;
+        }
+        self.descend(hit, visit);
+    }
+
+    /// The tree descent of [`Bvh::query`]: leaves in ascending leaf position.
+    fn descend(&self, hit: impl Fn(&Aabb) -> bool, visit: &mut impl FnMut(usize, usize)) {
         let mut stack = [0u32; 64];
         let mut sp = 1;
         while sp > 0 {
@@ -235,6 +252,9 @@ impl Bvh {
         }
     }
 }
+
+/// Sets of at most this many boxes are queried by testing every box in leaf order.
+const LINEAR_MAX: usize = 16;
 
 /// Sets of at least this many boxes get a grid for point queries.
 const GRID_MIN_BOXES: usize = 16;
@@ -490,6 +510,34 @@ mod tests {
         assert!(Grid::build(&with_plane).is_none());
         // Small sets keep the tree.
         assert!(!Bvh::build(&boxes[..GRID_MIN_BOXES - 1]).has_grid());
+    }
+
+    #[test]
+    fn a_few_boxes_are_visited_in_the_order_of_the_tree_descent() {
+        // The linear scan of small sets must keep the descent's order (blend sums keep bits).
+        let mut rng = 987654321u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 11) as f64 / (1u64 << 53) as f64
+        };
+        for n in 2..=LINEAR_MAX {
+            let boxes: Vec<Aabb> = (0..n)
+                .map(|_| {
+                    let c = DVec3::new(next(), next(), next()) * 4.0;
+                    Aabb::around(c, DVec3::splat(0.3 + next()))
+                })
+                .collect();
+            let bvh = Bvh::build(&boxes);
+            for _ in 0..20 {
+                let p = DVec3::new(next(), next(), next()) * 4.0;
+                let (mut a, mut b) = (vec![], vec![]);
+                bvh.query(|x| x.contains(p), &mut |k, i| a.push((k, i)));
+                bvh.descend(|x| x.contains(p), &mut |k, i| b.push((k, i)));
+                assert_eq!(a, b, "{n} boxes at {p}");
+            }
+        }
     }
 
     #[test]
