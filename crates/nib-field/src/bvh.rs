@@ -430,16 +430,20 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Boxes of mixed sizes (some flat, some tiny) from a seed, and query points: random ones
-    /// plus every box's corners and centre, so that points on cell and box boundaries are hit.
-    fn scene(seed: u64, n: usize, spread: f64) -> (Vec<Aabb>, Vec<DVec3>) {
-        let mut rng = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
-        let mut next = move || {
+    /// Xorshift64 numbers in `[0, 1)` from a non-zero state.
+    fn uniform(mut rng: u64) -> impl FnMut() -> f64 {
+        move || {
             rng ^= rng << 13;
             rng ^= rng >> 7;
             rng ^= rng << 17;
             (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        }
+    }
+
+    /// Boxes of mixed sizes (some flat, some tiny) from a seed, and query points: random ones
+    /// plus every box's corners and centre, so that points on cell and box boundaries are hit.
+    fn scene(seed: u64, n: usize, spread: f64) -> (Vec<Aabb>, Vec<DVec3>) {
+        let mut next = uniform(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1);
         let boxes: Vec<Aabb> = (0..n)
             .map(|i| {
                 let c = DVec3::new(next(), next(), next()) * spread - DVec3::splat(0.3 * spread);
@@ -515,13 +519,7 @@ mod tests {
     #[test]
     fn a_few_boxes_are_visited_in_the_order_of_the_tree_descent() {
         // The linear scan of small sets must keep the descent's order (blend sums keep bits).
-        let mut rng = 987654321u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(987654321);
         for n in 2..=LINEAR_MAX {
             let boxes: Vec<Aabb> = (0..n)
                 .map(|_| {
@@ -542,13 +540,7 @@ mod tests {
 
     #[test]
     fn query_finds_exactly_the_containing_boxes() {
-        let mut rng = 12345u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut next = uniform(12345);
         let boxes: Vec<Aabb> = (0..500)
             .map(|_| {
                 let c = DVec3::new(next(), next(), next()) * 10.0;

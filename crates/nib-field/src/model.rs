@@ -398,6 +398,13 @@ impl Node {
     }
 }
 
+/// Half the box of a circle of `radius` about the unit `normal`: along axis i,
+/// radius·sqrt(1 − n_i²).
+fn circle_half_extent(normal: DVec3, radius: f64) -> DVec3 {
+    let e = (DVec3::ONE - normal * normal).max(DVec3::ZERO);
+    DVec3::new(e.x.sqrt(), e.y.sqrt(), e.z.sqrt()) * radius
+}
+
 /// Squared distance from `p` to the segment `ab`.
 #[inline(always)]
 fn segment_d2<T: Num>(p: &P3<T>, a: DVec3, b: DVec3) -> T {
@@ -515,6 +522,8 @@ impl Lanes for f64 {
     /// Point skeletons (the tubes and blobs of large blends, ~40 overlapping a surface point on
     /// the seashell) run as one loop over all [`LANES`] lanes with the support test as a
     /// select, the same operations in the same order as [`BlobPrim::eval`], so the same bits.
+    /// The falloff polynomials are written out again here on purpose: calling
+    /// `BlobPrim::falloff` per lane (its early return) made the batch bench 25 % slower.
     /// Other skeletons take the general path.
     #[inline(always)]
     fn blob_lanes(b: &BlobPrim, pts: &[P3<f64>], out: &mut [f64], _coords: bool) {
@@ -747,8 +756,7 @@ impl BlobPrim {
             Skeleton::Point(c) => Aabb::around(*c, DVec3::ZERO),
             Skeleton::Segment(a, b) => Aabb::of_points([*a, *b]),
             Skeleton::Ring { center, normal, radius } | Skeleton::Disc { center, normal, radius } => {
-                let e = (DVec3::ONE - *normal * *normal).max(DVec3::ZERO);
-                Aabb::around(*center, DVec3::new(e.x.sqrt(), e.y.sqrt(), e.z.sqrt()) * *radius)
+                Aabb::around(*center, circle_half_extent(*normal, *radius))
             }
             Skeleton::Ellipsoid { .. } => return self.lipschitz_const(),
         };
@@ -781,10 +789,7 @@ impl BlobPrim {
             Skeleton::Ellipsoid { center, scale } => Aabb::around(*center, scale.abs() * r),
             Skeleton::Segment(a, b) => Aabb::of_points([*a, *b]).expand(r),
             Skeleton::Ring { center, normal, radius } | Skeleton::Disc { center, normal, radius } => {
-                // The circle's box: extent along axis i is radius·sqrt(1 − n_i²).
-                let e = (DVec3::ONE - *normal * *normal).max(DVec3::ZERO);
-                let half = DVec3::new(e.x.sqrt(), e.y.sqrt(), e.z.sqrt()) * *radius + DVec3::splat(r);
-                Aabb::around(*center, half)
+                Aabb::around(*center, circle_half_extent(*normal, *radius) + DVec3::splat(r))
             }
         }
     }
