@@ -1,0 +1,63 @@
+//! Known answer for where ray-cast visibility changes along a chain: points on a unit sphere
+//! seen past a small sphere in front of it are hidden exactly where the line to the eye comes
+//! within the small sphere's radius of its centre. The bisection places that change within
+//! `VisibilityConfig::refine_px` (1/32 px) in the image, on a chain of 2 px steps.
+
+use glam::DVec3;
+use nib_field::model::*;
+use nib_field::Surface;
+use nib_render::raycast::MarchConfig;
+use nib_render::visibility::{chain_visibility, VisibilityConfig};
+use nib_render::{Camera, Projection};
+
+#[test]
+fn visibility_changes_where_the_view_line_grazes_the_occluder() {
+    let (front, r) = (DVec3::new(0.0, 0.0, 2.0), 0.3);
+    let kids = vec![
+        Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }),
+        Node::Sdf(SdfPrim::Sphere { center: front, radius: r }),
+    ];
+    let model = Model::new(Node::op(Op::Union, kids, Family::Sdf), Family::Sdf, None);
+    let s = Surface::new(&model);
+    let cam = Camera {
+        eye: DVec3::new(0.0, 0.0, 10.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 40.0 },
+        width: 400,
+        height: 400,
+    };
+    let on_sphere = |t: f64| DVec3::new(t.sin(), 0.0, t.cos());
+    // Distance from the occluder's centre to the segment from a chain point to the eye.
+    let clearance = |t: f64| {
+        let (a, ab) = (on_sphere(t), cam.eye - on_sphere(t));
+        let u = ((front - a).dot(ab) / ab.length_squared()).clamp(0.0, 1.0);
+        (a + ab * u - front).length()
+    };
+    // The exact change, by bisection on the angle (hidden at 0, visible at 0.6).
+    let (mut lo, mut hi) = (0.0, 0.6);
+    for _ in 0..100 {
+        let m = 0.5 * (lo + hi);
+        if clearance(m) < r {
+            lo = m;
+        } else {
+            hi = m;
+        }
+    }
+    let exact = on_sphere(0.5 * (lo + hi));
+    // Chain points 2 px apart, from -0.6 to 0.6 rad, offset so no point falls on the change.
+    let step = 2.0 * cam.world_per_px(DVec3::Z);
+    let pts: Vec<DVec3> =
+        (0..).map(|i| -0.6 + 0.37 * step + i as f64 * step).take_while(|&t| t < 0.6).map(on_sphere).collect();
+    let (out, vis) =
+        chain_visibility(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), &VisibilityConfig::default(), &pts, false);
+    let changes: Vec<DVec3> =
+        (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).map(|i| out[i]).collect();
+    assert_eq!(changes.len(), 2, "two visibility changes, got {changes:?}");
+    for c in changes {
+        // The chain is symmetric about x = 0: compare with the exact change on its side.
+        let want = DVec3::new(exact.x.copysign(c.x), 0.0, exact.z);
+        let err = (cam.project(c).px - cam.project(want).px).length();
+        assert!(err < 1.0 / 32.0 + 0.005, "change at {c} is {err} px from the exact {want}");
+    }
+}
