@@ -111,6 +111,20 @@ fn bench(c: &mut Criterion) {
     c.bench_function("stalagmite jets batch x2048 (ray chunks)", |b| {
         b.iter(|| m.jets(&xs, &ys, &zs, black_box(&mut jets)))
     });
+    // Range bounds over ray stretches of 8 and 64 marching steps (diagonal/400 each) from the
+    // surface points outward, as the ray march asks them.
+    let diag = m.bounds().diagonal();
+    for steps in [8.0, 64.0] {
+        let segs: Vec<(DVec3, DVec3)> = pts.iter().map(|&p| (p, p + dir * (steps * diag / 400.0))).collect();
+        c.bench_function(&format!("stalagmite range x1024 ({steps} steps)"), |b| {
+            b.iter(|| segs.iter().map(|&(a, e)| m.range_on_segment(black_box(a), e).1).sum::<f64>())
+        });
+        c.bench_function(&format!("stalagmite range capped x1024 ({steps} steps)"), |b| {
+            b.iter(|| {
+                segs.iter().map(|&(a, e)| m.range_on_segment_capped(black_box(a), e, 0.5).1.min(1.0)).sum::<f64>()
+            })
+        });
+    }
     c.bench_function("stalagmite value x1024", |b| b.iter(|| pts.iter().map(|&p| m.value(black_box(p))).sum::<f64>()));
     c.bench_function("stalagmite jet x1024", |b| b.iter(|| pts.iter().map(|&p| m.jet(black_box(p)).v).sum::<f64>()));
 }

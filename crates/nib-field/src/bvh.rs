@@ -50,6 +50,9 @@ pub struct Bvh {
     /// position (`None` for others), so that evaluating the children a query finds reads memory
     /// in the order the grid and the tree visit it instead of chasing the child array.
     blobs: Vec<Option<BlobPrim>>,
+    /// Whether every attached child is a primitive of non-negative strength (so a sum over the
+    /// children only grows as more are added).
+    nonneg: bool,
 }
 
 impl Bvh {
@@ -64,7 +67,7 @@ impl Bvh {
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
         let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
         let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
-        Bvh { nodes, order, boxes, grid, blobs: vec![] }
+        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false }
     }
 
     /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
@@ -78,6 +81,23 @@ impl Bvh {
                 _ => None,
             })
             .collect();
+        self.nonneg = self.blobs.iter().all(|b| b.as_ref().is_some_and(|b| b.strength >= 0.0));
+    }
+
+    /// Number of (non-empty) boxes.
+    pub fn len(&self) -> usize {
+        self.boxes.len()
+    }
+
+    /// True when there are no boxes.
+    pub fn is_empty(&self) -> bool {
+        self.boxes.is_empty()
+    }
+
+    /// Whether every child is a primitive of non-negative strength ([`Bvh::attach_blobs`]).
+    #[inline]
+    pub(crate) fn nonneg(&self) -> bool {
+        self.nonneg
     }
 
     /// The primitive child at leaf position `k`, if it is one and was attached.
@@ -145,39 +165,46 @@ impl Bvh {
         }
         // A box holding one of the points meets their box: the cheap test first.
         let q = Aabb::of_points(pts.iter().copied());
-        let mut test = |k: usize| {
+        let test = |k: usize| {
             let b = &self.boxes[k];
             if b.overlaps(&q) && any(b) {
                 visit(k, self.order[k] as usize);
             }
         };
-        if nc == 1 {
-            g.list(cells[0]).iter().for_each(|&k| test(k as usize));
-            return;
-        }
-        // k-way merge of ascending lists; a box listed in several cells is visited once.
-        let mut lists: [&[u32]; MERGE_MAX] = [&[]; MERGE_MAX];
-        for (l, &c) in lists.iter_mut().zip(&cells[..nc]) {
-            *l = g.list(c);
-        }
-        let lists = &mut lists[..nc];
-        loop {
-            let mut best = u32::MAX;
-            for l in lists.iter() {
-                if let Some(&h) = l.first() {
-                    best = best.min(h);
+        g.merge(&cells[..nc], test);
+    }
+
+    /// Calls `visit(k, i)` for every box `i` (leaf position `k`) that `hit` accepts, where
+    /// `hit` accepts only boxes that meet `q` and every node box holding an accepted box (such
+    /// as meeting a segment whose box is `q`), in a fixed order: through the grid when `q` spans
+    /// at most [`MERGE_MAX`] cells (a short segment), cell by cell, each box in the first cell
+    /// of the range that lists it; else down the tree.
+    pub(crate) fn query_within(&self, q: &Aabb, hit: impl Fn(&Aabb) -> bool, mut visit: impl FnMut(usize, usize)) {
+        if let Some(g) = &self.grid {
+            let (lo, hi) = (g.coords(q.min), g.coords(q.max));
+            let n: usize = (0..3).map(|a| hi[a] + 1 - lo[a]).product();
+            if n <= MERGE_MAX && q.is_finite() {
+                for z in lo[2]..=hi[2] {
+                    for y in lo[1]..=hi[1] {
+                        for x in lo[0]..=hi[0] {
+                            for &k in g.list(g.index([x, y, z])) {
+                                let k = k as usize;
+                                // Each box in the first cell of the range it is listed in.
+                                let f = g.first[k];
+                                let first = (f[0] as usize).max(lo[0]) == x
+                                    && (f[1] as usize).max(lo[1]) == y
+                                    && (f[2] as usize).max(lo[2]) == z;
+                                if first && hit(&self.boxes[k]) {
+                                    visit(k, self.order[k] as usize)
+                                }
+                            }
+                        }
+                    }
                 }
+                return;
             }
-            if best == u32::MAX {
-                break;
-            }
-            for l in lists.iter_mut() {
-                if l.first() == Some(&best) {
-                    *l = &l[1..];
-                }
-            }
-            test(best as usize);
         }
+        self.query(hit, &mut visit);
     }
 
     /// [`Bvh::query_point`] by descending the tree, never through the grid (the reference the
@@ -279,6 +306,9 @@ struct Grid {
     /// Cell `c`'s entries are `items[start[c]..start[c + 1]]`.
     start: Vec<u32>,
     items: Vec<u32>,
+    /// By leaf position: the cell of the box's min corner (where a query over a range of
+    /// cells takes the box, so that it is visited once without merging the lists).
+    first: Vec<[u32; 3]>,
 }
 
 impl Grid {
@@ -308,7 +338,7 @@ impl Grid {
             let Some(cells) = cells.filter(|&c| c <= max_cells) else {
                 continue;
             };
-            let g = Grid { min: all.min, inv, dims, start: vec![], items: vec![] };
+            let g = Grid { min: all.min, inv, dims, start: vec![], items: vec![], first: vec![] };
             let entries: usize = boxes
                 .iter()
                 .map(|b| {
@@ -372,6 +402,7 @@ impl Grid {
         }
         self.start = count;
         self.items = items;
+        self.first = boxes.iter().map(|b| self.coords(b.min).map(|c| c as u32)).collect();
         self
     }
 
@@ -384,6 +415,37 @@ impl Grid {
     #[inline]
     fn cell_index(&self, p: DVec3) -> usize {
         self.index(self.coords(p))
+    }
+
+    /// Calls `test(k)` for every leaf position listed in any of `cells`, once each, ascending
+    /// (a k-way merge of the ascending lists).
+    fn merge(&self, cells: &[usize], mut test: impl FnMut(usize)) {
+        if let [c] = cells {
+            self.list(*c).iter().for_each(|&k| test(k as usize));
+            return;
+        }
+        let mut lists: [&[u32]; MERGE_MAX] = [&[]; MERGE_MAX];
+        for (l, &c) in lists.iter_mut().zip(cells) {
+            *l = self.list(c);
+        }
+        let lists = &mut lists[..cells.len()];
+        loop {
+            let mut best = u32::MAX;
+            for l in lists.iter() {
+                if let Some(&h) = l.first() {
+                    best = best.min(h);
+                }
+            }
+            if best == u32::MAX {
+                break;
+            }
+            for l in lists.iter_mut() {
+                if l.first() == Some(&best) {
+                    *l = &l[1..];
+                }
+            }
+            test(best as usize);
+        }
     }
 
     /// Cell `c`'s ascending leaf positions.

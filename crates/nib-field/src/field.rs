@@ -171,6 +171,30 @@ pub trait Field: Send + Sync {
         self.lipschitz(b)
     }
 
+    /// Bounds `(lo, hi)` of `f` over the segment from `a` to `b`: `lo ≤ f(x) ≤ hi` at every
+    /// point `x` of it. A ray march skips a stretch whose bounds keep `f` on one side of the
+    /// iso-value, however close it passes to the surface. The default is the value at the
+    /// midpoint widened by the Lipschitz bound over the segment's box (unbounded without one).
+    fn range_on_segment(&self, a: DVec3, b: DVec3) -> (f64, f64) {
+        let v = self.value(0.5 * (a + b));
+        let half = 0.5 * a.distance(b);
+        let l = self.lipschitz(&Aabb::of_points([a, b]));
+        let r = if half > 0.0 { l * half } else { 0.0 };
+        if r.is_nan() {
+            return (f64::NEG_INFINITY, f64::INFINITY);
+        }
+        (v - r, v + r)
+    }
+    /// [`Field::range_on_segment`] where the caller only asks whether `hi < cap`: exact when
+    /// `hi ≤ cap`, otherwise `hi` may be infinity (a large blend stops summing once past it).
+    fn range_on_segment_capped(&self, a: DVec3, b: DVec3, _cap: f64) -> (f64, f64) {
+        self.range_on_segment(a, b)
+    }
+    /// Whether [`Field::range_on_segment`] is tighter than its Lipschitz default (a model
+    /// that bounds each primitive over a segment exactly), so ray marching should use it.
+    fn has_ranges(&self) -> bool {
+        false
+    }
     /// Values at points given as structure-of-arrays; `out.len() == xs.len()`.
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         for i in 0..out.len() {
@@ -240,6 +264,15 @@ macro_rules! forward_field {
             }
             fn lipschitz_capped(&self, b: &Aabb, cap: f64) -> f64 {
                 (**self).lipschitz_capped(b, cap)
+            }
+            fn range_on_segment(&self, a: DVec3, b: DVec3) -> (f64, f64) {
+                (**self).range_on_segment(a, b)
+            }
+            fn range_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> (f64, f64) {
+                (**self).range_on_segment_capped(a, b, cap)
+            }
+            fn has_ranges(&self) -> bool {
+                (**self).has_ranges()
             }
             fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
                 (**self).values(xs, ys, zs, out)
@@ -339,6 +372,33 @@ impl<'a> Surface<'a> {
         for v in out.iter_mut() {
             *v = self.sign * (*v - self.iso);
         }
+    }
+    /// Bounds `(lo, hi)` of `φ` over the segment from `a` to `b` ([`Field::range_on_segment`]),
+    /// widened by a relative 1e-9 so that rounding in the field's own sums (in another order
+    /// than the bounds') cannot put a value outside them.
+    pub fn phi_range(&self, a: DVec3, b: DVec3) -> (f64, f64) {
+        let (lo, hi) = self.field.range_on_segment(a, b);
+        let (lo, hi) = if self.sign > 0.0 { (lo - self.iso, hi - self.iso) } else { (self.iso - hi, self.iso - lo) };
+        let m = 1e-9 * (lo.abs().max(hi.abs()) + self.iso.abs());
+        (lo - m, hi + m)
+    }
+    /// Whether `φ > 0` (outside) at every point of the segment from `a` to `b`, by
+    /// [`Field::range_on_segment_capped`] with the margin of [`Surface::phi_range`]. Where the
+    /// solid is the field above its iso-value (BlobTrees), only the upper bound is asked for,
+    /// capped at the iso-value.
+    pub fn clear_outside(&self, a: DVec3, b: DVec3) -> bool {
+        let m = 1e-9;
+        if self.sign < 0.0 {
+            let cap = self.iso - m * (self.iso.abs() + 1e-300);
+            let (_, hi) = self.field.range_on_segment_capped(a, b, cap);
+            hi + m * hi.abs() < cap
+        } else {
+            self.phi_range(a, b).0 > 0.0
+        }
+    }
+    /// Whether [`Surface::phi_range`] beats Lipschitz strides ([`Field::has_ranges`]).
+    pub fn has_ranges(&self) -> bool {
+        self.field.has_ranges()
     }
     /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
     pub fn lipschitz(&self, b: &Aabb) -> f64 {

@@ -220,6 +220,10 @@ pub enum Node {
     },
 }
 
+/// A root blend of at least this many non-negative primitives marches rays by ranges
+/// ([`Field::has_ranges`]).
+const RANGE_MIN_KIDS: usize = 256;
+
 /// Operators with at least this many children get a BVH.
 const BVH_MIN_KIDS: usize = 6;
 
@@ -349,7 +353,7 @@ impl Node {
             }
             Node::Op { op, kids, bvh, .. } => {
                 let n = pts.len();
-                let mut accs: [Acc<T>; LANES] = std::array::from_fn(|_| Acc::new(*op, family, iso));
+                let mut acc = LaneAcc::new(*op, family, iso);
                 let mut tmp = [T::cst(0.0); LANES];
                 match bvh {
                     Some(bvh) => {
@@ -362,23 +366,17 @@ impl Node {
                                 Some(b) => T::blob_lanes(b, pts, &mut tmp[..n], coords),
                                 None => kids[i].eval_chunk(family, iso, pts, &mut tmp[..n]),
                             }
-                            for l in 0..n {
-                                accs[l].push(tmp[l]);
-                            }
+                            acc.push(&tmp[..n]);
                         });
                     }
                     None => {
                         for k in kids {
                             k.eval_chunk(family, iso, pts, &mut tmp[..n]);
-                            for l in 0..n {
-                                accs[l].push(tmp[l]);
-                            }
+                            acc.push(&tmp[..n]);
                         }
                     }
                 }
-                for l in 0..n {
-                    out[l] = accs[l].finish();
-                }
+                acc.finish(out);
             }
             Node::Warp(w, c) => {
                 let mut q = [[T::cst(0.0); 3]; LANES];
@@ -396,6 +394,87 @@ impl Node {
             }
         }
     }
+}
+
+/// A segment for [`Node::range_seg`], with its box.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Seg {
+    a: DVec3,
+    b: DVec3,
+    bx: Aabb,
+    /// `1/(b − a)` per axis, for the slab test.
+    inv: DVec3,
+}
+
+impl Seg {
+    pub(crate) fn new(a: DVec3, b: DVec3) -> Seg {
+        Seg { a, b, bx: Aabb::of_points([a, b]), inv: (b - a).recip() }
+    }
+    /// Whether the segment meets the box `q`: the boxes overlap, and the slab test. An axis the
+    /// segment does not move along (infinite `inv`) is settled by the overlap already.
+    #[inline]
+    fn hits(&self, q: &Aabb) -> bool {
+        if !self.bx.overlaps(q) {
+            return false;
+        }
+        let (mut t0, mut t1) = (0.0f64, 1.0f64);
+        for ax in 0..3 {
+            let iv = self.inv[ax];
+            if iv.is_finite() {
+                let (u, v) = ((q.min[ax] - self.a[ax]) * iv, (q.max[ax] - self.a[ax]) * iv);
+                t0 = t0.max(u.min(v));
+                t1 = t1.min(u.max(v));
+            }
+        }
+        t0 <= t1
+    }
+    fn mid(&self) -> DVec3 {
+        0.5 * (self.a + self.b)
+    }
+    fn half_len(&self) -> f64 {
+        0.5 * self.a.distance(self.b)
+    }
+    /// The value at the midpoint widened by `l` times the half length (a Lipschitz range).
+    fn lipschitz_range(&self, v: f64, l: f64) -> (f64, f64) {
+        let h = self.half_len();
+        let r = if h > 0.0 { l * h } else { 0.0 };
+        if r.is_nan() || v.is_nan() {
+            return (f64::NEG_INFINITY, f64::INFINITY);
+        }
+        (v - r, v + r)
+    }
+}
+
+/// Squared distance between the segments `p0p1` and `q0q1` (closest points by clamping the
+/// parameters of the two lines' closest approach, each against the other).
+fn segment_segment_d2(p0: DVec3, p1: DVec3, q0: DVec3, q1: DVec3) -> f64 {
+    let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
+    let (a, e, f) = (d1.length_squared(), d2.length_squared(), d2.dot(r));
+    let pt = |x: DVec3, a: DVec3, b: DVec3| segment_d2::<f64>(&x.to_array(), a, b);
+    if a <= 1e-300 {
+        return pt(p0, q0, q1);
+    }
+    if e <= 1e-300 {
+        return pt(q0, p0, p1);
+    }
+    let (b, c) = (d1.dot(d2), d1.dot(r));
+    let den = a * e - b * b;
+    // Parallel (or nearly): the nearest pair includes an end of one of them.
+    let s = if den > 1e-12 * a * e { ((b * f - c * e) / den).clamp(0.0, 1.0) } else { 0.0 };
+    let mut t = (b * s + f) / e;
+    let s = if t < 0.0 {
+        t = 0.0;
+        (-c / a).clamp(0.0, 1.0)
+    } else if t > 1.0 {
+        t = 1.0;
+        ((b - c) / a).clamp(0.0, 1.0)
+    } else {
+        s
+    };
+    let d = (p0 + d1 * s) - (q0 + d2 * t);
+    // The four end-to-segment distances bound it from above; the closest pair can only be
+    // nearer, so take the least (guards the nearly-parallel branch).
+    d.length_squared().min(pt(p0, q0, q1)).min(pt(p1, q0, q1)).min(pt(q0, p0, p1)).min(pt(q1, p0, p1))
 }
 
 /// Half the box of a circle of `radius` about the unit `normal`: along axis i,
@@ -592,51 +671,114 @@ impl<T: Num> Acc<T> {
     #[inline(always)]
     fn push(&mut self, v: T) {
         let blob = self.family == Family::Blob;
-        let first = self.count == 0;
+        let v = fold_prep(self.op, blob, self.iso, v, self.count == 0);
         self.count += 1;
-        let v = match self.op {
-            Op::Ricci(k) => v.powf(k),
-            Op::Difference if !first => {
-                if blob {
-                    -v + 2.0 * self.iso
-                } else {
-                    -v
-                }
-            }
-            Op::SmoothDifference(_) if !first => -v,
-            _ => v,
-        };
-        let a = match self.acc.take() {
+        self.acc = Some(match self.acc.take() {
             None => v,
-            Some(a) => match self.op {
-                Op::Blend | Op::Ricci(_) => a + v,
-                Op::Union => {
-                    if blob {
-                        a.max(v)
-                    } else {
-                        a.min(v)
-                    }
-                }
-                Op::Intersection | Op::Difference => {
-                    if blob {
-                        a.min(v)
-                    } else {
-                        a.max(v)
-                    }
-                }
-                Op::SmoothUnion(k) => smin(a, v, k),
-                Op::SmoothIntersection(k) | Op::SmoothDifference(k) => -smin(-a, -v, k),
-            },
-        };
-        self.acc = Some(a);
+            Some(a) => fold_join(self.op, blob, a, v),
+        });
     }
     #[inline(always)]
     fn finish(self) -> T {
-        match (self.op, self.acc) {
-            (Op::Ricci(k), Some(a)) => a.powf(1.0 / k),
-            (_, Some(a)) => a,
-            // No child contributes: BlobTree fields vanish there; an empty SDF is "far away".
-            (_, None) => T::cst(if self.family == Family::Blob { 0.0 } else { f64::MAX }),
+        fold_finish(self.op, self.family, self.acc)
+    }
+}
+
+/// What an operator does to a child's value before folding it in (the first child of a
+/// difference is kept as it is).
+#[inline(always)]
+fn fold_prep<T: Num>(op: Op, blob: bool, iso: f64, v: T, first: bool) -> T {
+    match op {
+        Op::Ricci(k) => v.powf(k),
+        Op::Difference if !first => {
+            if blob {
+                -v + 2.0 * iso
+            } else {
+                -v
+            }
+        }
+        Op::SmoothDifference(_) if !first => -v,
+        _ => v,
+    }
+}
+
+/// An operator's fold of the value so far `a` with the next child's prepared value `v`.
+#[inline(always)]
+fn fold_join<T: Num>(op: Op, blob: bool, a: T, v: T) -> T {
+    match op {
+        Op::Blend | Op::Ricci(_) => a + v,
+        Op::Union => {
+            if blob {
+                a.max(v)
+            } else {
+                a.min(v)
+            }
+        }
+        Op::Intersection | Op::Difference => {
+            if blob {
+                a.min(v)
+            } else {
+                a.max(v)
+            }
+        }
+        Op::SmoothUnion(k) => smin(a, v, k),
+        Op::SmoothIntersection(k) | Op::SmoothDifference(k) => -smin(-a, -v, k),
+    }
+}
+
+/// The operator's value from its fold (`None`: no child contributes).
+#[inline(always)]
+fn fold_finish<T: Num>(op: Op, family: Family, acc: Option<T>) -> T {
+    match (op, acc) {
+        (Op::Ricci(k), Some(a)) => a.powf(1.0 / k),
+        (_, Some(a)) => a,
+        // No child contributes: BlobTree fields vanish there; an empty SDF is "far away".
+        (_, None) => T::cst(if family == Family::Blob { 0.0 } else { f64::MAX }),
+    }
+}
+
+/// [`Acc`] for a chunk of lanes: every child visited for a chunk is folded into every lane, so
+/// one count serves all lanes and the operator's dispatch sits outside the lane loop (a blend
+/// becomes one vector add per child). The same operations in the same order as one [`Acc`]
+/// per lane, so the same bits.
+struct LaneAcc<T> {
+    op: Op,
+    family: Family,
+    iso: f64,
+    acc: [T; LANES],
+    count: usize,
+}
+
+impl<T: Num> LaneAcc<T> {
+    #[inline(always)]
+    fn new(op: Op, family: Family, iso: f64) -> Self {
+        LaneAcc { op, family, iso, acc: [T::cst(0.0); LANES], count: 0 }
+    }
+    #[inline(always)]
+    fn push(&mut self, v: &[T]) {
+        let blob = self.family == Family::Blob;
+        let first = self.count == 0;
+        self.count += 1;
+        let (op, iso) = (self.op, self.iso);
+        let acc = &mut self.acc[..v.len()];
+        if first {
+            for (a, &x) in acc.iter_mut().zip(v) {
+                *a = fold_prep(op, blob, iso, x, true);
+            }
+        } else if op == Op::Blend {
+            for (a, &x) in acc.iter_mut().zip(v) {
+                *a = *a + x;
+            }
+        } else {
+            for (a, &x) in acc.iter_mut().zip(v) {
+                *a = fold_join(op, blob, *a, fold_prep(op, blob, iso, x, false));
+            }
+        }
+    }
+    #[inline(always)]
+    fn finish(&self, out: &mut [T]) {
+        for (o, &a) in out.iter_mut().zip(&self.acc) {
+            *o = fold_finish(self.op, self.family, (self.count > 0).then_some(a));
         }
     }
 }
@@ -779,6 +921,54 @@ impl BlobPrim {
             return 0.0;
         }
         self.strength.abs() * slope.max(0.0) * (1.0 + 1e-9) / self.radius
+    }
+
+    /// Bounds of the field over the segment: the falloff decreases with the distance to the
+    /// skeleton, so the least and greatest squared distances over the segment give them
+    /// exactly. For convex skeletons (point, ellipsoid, segment, disc) the greatest distance is
+    /// at an end (a distance to a convex set is convex along a line); the least is exact for
+    /// points, ellipsoids and segments, and for rings and discs it is the midpoint's less the
+    /// half length (a distance is 1-Lipschitz).
+    fn range_on(&self, seg: &Seg) -> (f64, f64) {
+        let d2 = |x: DVec3| self.d2::<f64>(&x.to_array());
+        let (a, b) = (seg.a, seg.b);
+        let r2 = self.radius * self.radius;
+        let (lo2, hi2) = match &self.skeleton {
+            Skeleton::Point(c) => {
+                let lo2 = segment_d2::<f64>(&c.to_array(), a, b);
+                if lo2 >= r2 {
+                    return (0.0, 0.0);
+                }
+                (lo2, d2(a).max(d2(b)))
+            }
+            Skeleton::Ellipsoid { center, scale } => {
+                let (ea, eb) = ((a - *center) / *scale, (b - *center) / *scale);
+                (segment_d2::<f64>(&[0.0; 3], ea, eb), ea.length_squared().max(eb.length_squared()))
+            }
+            Skeleton::Segment(p, q) => (segment_segment_d2(a, b, *p, *q), d2(a).max(d2(b))),
+            Skeleton::Disc { .. } | Skeleton::Ring { .. } => {
+                let dm = d2(seg.mid()).sqrt();
+                let h = seg.half_len();
+                let lo = (dm - h).max(0.0);
+                let hi2 =
+                    if matches!(self.skeleton, Skeleton::Disc { .. }) { d2(a).max(d2(b)) } else { (dm + h) * (dm + h) };
+                (lo * lo, hi2)
+            }
+        };
+        let (u, v) = (self.falloff::<f64>(hi2), self.falloff::<f64>(lo2));
+        (u.min(v), u.max(v))
+    }
+
+    /// The upper bound of [`BlobPrim::range_on`] alone, for a primitive of non-negative
+    /// strength whose skeleton is a point or a segment (others take `range_on`).
+    #[inline]
+    fn upper_on(&self, seg: &Seg) -> f64 {
+        let lo2 = match &self.skeleton {
+            Skeleton::Point(c) => segment_d2::<f64>(&c.to_array(), seg.a, seg.b),
+            Skeleton::Segment(p, q) => segment_segment_d2(seg.a, seg.b, *p, *q),
+            _ => return self.range_on(seg).1,
+        };
+        self.falloff::<f64>(lo2)
     }
 
     /// Box of the support (where the field is non-zero).
@@ -924,6 +1114,103 @@ impl Node {
     /// infinite where no bound is known (a bend's box that contains the bend centre).
     pub fn lipschitz(&self, family: Family, b: &Aabb) -> f64 {
         self.lipschitz_capped(family, b, f64::INFINITY)
+    }
+
+    /// Bounds `(lo, hi)` of the subtree's field over a segment ([`Field::range_on_segment`]):
+    /// primitives bound themselves exactly ([`BlobPrim::range_on`]), operators fold their
+    /// children's bounds (every operator is non-decreasing in each child, the subtracted
+    /// children of a difference non-increasing), transforms map the segment (an affine map
+    /// keeps it a segment), and warps and SDF primitives widen their midpoint value by their
+    /// Lipschitz bound. With `cap`, a blend over non-negative primitives or a union stops once
+    /// its upper bound passes `cap` and returns `hi = ∞` (a partial sum of non-negative terms,
+    /// or a partial maximum, is already past it; the partial lower bound is still one).
+    pub(crate) fn range_seg(&self, family: Family, iso: f64, seg: &Seg, cap: f64) -> (f64, f64) {
+        match self {
+            Node::Blob(p) => {
+                if p.bounds().overlaps(&seg.bx) {
+                    p.range_on(seg)
+                } else {
+                    (0.0, 0.0)
+                }
+            }
+            Node::Sdf(p) => seg.lipschitz_range(p.eval::<f64>(&seg.mid().to_array()), 1.0),
+            Node::Warp(..) => seg
+                .lipschitz_range(self.eval::<f64>(family, iso, seg.mid().to_array()), self.lipschitz(family, &seg.bx)),
+            Node::Transform { inv, inv_t, child, .. } => {
+                child.range_seg(family, iso, &Seg::new(*inv * seg.a + *inv_t, *inv * seg.b + *inv_t), cap)
+            }
+            Node::Op { op, kids, boxes, bvh } => {
+                let blob = family == Family::Blob;
+                if let (Some(bvh), true, Op::Blend) = (bvh, blob, op) {
+                    if bvh.nonneg() {
+                        // The seashell's and the stalagmite's case: a flat sum of primitives.
+                        let (mut lo, mut hi) = (0.0, 0.0);
+                        let over = std::cell::Cell::new(false);
+                        let capped = cap < f64::INFINITY;
+                        bvh.query_within(
+                            &seg.bx,
+                            |b| !over.get() && seg.hits(b),
+                            |k, i| {
+                                if over.get() {
+                                    return;
+                                }
+                                let (l, h) = match bvh.blob_at(k) {
+                                    // Capped, only the upper bound is asked for.
+                                    Some(b) if capped => (0.0, b.upper_on(seg)),
+                                    Some(b) => b.range_on(seg),
+                                    None => kids[i].range_seg(family, iso, seg, f64::INFINITY),
+                                };
+                                lo += l;
+                                hi += h;
+                                over.set(hi > cap);
+                            },
+                        );
+                        let lo = if capped { f64::NEG_INFINITY } else { lo };
+                        return (lo, if over.get() { f64::INFINITY } else { hi });
+                    }
+                }
+                let (mut lo, mut hi, mut first, mut unbounded) = (None, None, true, false);
+                let mut push = |(l, h): (f64, f64)| {
+                    let (l, h) = match *op {
+                        Op::Ricci(_) if l < 0.0 => {
+                            unbounded = true;
+                            (l, h)
+                        }
+                        // Decreasing in the child: the bounds swap.
+                        Op::Difference | Op::SmoothDifference(_) if !first => {
+                            (fold_prep(*op, blob, iso, h, false), fold_prep(*op, blob, iso, l, false))
+                        }
+                        _ => (fold_prep(*op, blob, iso, l, first), fold_prep(*op, blob, iso, h, first)),
+                    };
+                    first = false;
+                    lo = Some(lo.map_or(l, |a| fold_join(*op, blob, a, l)));
+                    hi = Some(hi.map_or(h, |a| fold_join(*op, blob, a, h)));
+                };
+                // A union's maximum past the cap stays past it: its children may stop early too.
+                let kid_cap = if blob && *op == Op::Union { cap } else { f64::INFINITY };
+                match bvh {
+                    Some(bvh) if blob => bvh.query_within(
+                        &seg.bx,
+                        |b| seg.hits(b),
+                        |_, i| push(kids[i].range_seg(family, iso, seg, kid_cap)),
+                    ),
+                    _ => {
+                        for (k, kb) in kids.iter().zip(boxes) {
+                            // A BlobTree child is exactly 0 outside its support box.
+                            push(if blob && !seg.hits(kb) {
+                                (0.0, 0.0)
+                            } else {
+                                k.range_seg(family, iso, seg, kid_cap)
+                            });
+                        }
+                    }
+                }
+                if unbounded {
+                    return (f64::NEG_INFINITY, f64::INFINITY);
+                }
+                (fold_finish(*op, family, lo), fold_finish(*op, family, hi))
+            }
+        }
     }
 
     /// [`Node::lipschitz`] up to `cap` ([`Field::lipschitz_capped`]): every child's slope is
@@ -1167,6 +1454,8 @@ pub struct Model {
     iso: f64,
     bounds: Aabb,
     creases: bool,
+    /// Whether ray marching bounds stretches by [`Field::range_on_segment`] ([`Field::has_ranges`]).
+    ranges: bool,
 }
 
 impl Model {
@@ -1191,7 +1480,14 @@ impl Model {
             }
         }
         let creases = creases(&root);
-        Model { root, family, iso, bounds, creases }
+        // A large blend of non-negative primitives: there the slopes of the dozens of supports
+        // a box meets add up and Lipschitz strides hardly beat the fixed step, while the sum of
+        // each primitive's greatest value over a stretch stays tight. Smaller and CSG trees
+        // march as before (their strides work; on the goblet's rim the resampled stretches
+        // cost recall).
+        let ranges = family == Family::Blob
+            && matches!(&root, Node::Op { op: Op::Blend, bvh: Some(b), .. } if b.nonneg() && b.len() >= RANGE_MIN_KIDS);
+        Model { root, family, iso, bounds, creases, ranges }
     }
     /// The tree.
     pub fn root(&self) -> &Node {
@@ -1290,6 +1586,15 @@ impl Field for Model {
     }
     fn lipschitz_capped(&self, b: &Aabb, cap: f64) -> f64 {
         self.root.lipschitz_capped(self.family, b, cap)
+    }
+    fn range_on_segment(&self, a: DVec3, b: DVec3) -> (f64, f64) {
+        self.root.range_seg(self.family, self.iso, &Seg::new(a, b), f64::INFINITY)
+    }
+    fn range_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> (f64, f64) {
+        self.root.range_seg(self.family, self.iso, &Seg::new(a, b), cap)
+    }
+    fn has_ranges(&self) -> bool {
+        self.ranges
     }
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         let mut pts = [[0.0; 3]; LANES];

@@ -296,6 +296,62 @@ proptest! {
     }
 }
 
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+    /// The bounds of a field over a segment hold every value along it, for every primitive,
+    /// operator, warp and transform, and for a blend of segments and points large enough for a
+    /// BVH (whose children the segment query finds through it).
+    #[test]
+    fn range_on_segment_bounds_every_value_along_it(
+        x in -1.5f64..1.5, y in -1.5f64..1.5, z in -1.5f64..1.5,
+        th in 0.0f64..3.2, ph in 0.0f64..6.3, len in 0.0f64..2.5, seed in 0u64..50,
+    ) {
+        let a = DVec3::new(x, y, z);
+        let b = a + DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()) * len;
+        let mut st = seed.wrapping_mul(2_654_435_761).wrapping_add(7);
+        let mut rnd = move || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (st >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pt = || DVec3::new(rnd() * 3.0 - 1.5, rnd() * 3.0 - 1.5, rnd() * 3.0 - 1.5);
+        let kids: Vec<Node> = (0..40)
+            .map(|i| {
+                let c = pt();
+                if i % 3 == 0 { blob(Skeleton::Segment(c, pt()), 0.4) } else { blob(Skeleton::Point(c), 0.5) }
+            })
+            .collect();
+        let big = ("big blend", Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None));
+        for (name, m) in blob_zoo().iter().chain(sdf_zoo().iter()).chain(std::iter::once(&big)) {
+            let (lo, hi) = m.range_on_segment(a, b);
+            for i in 0..=64 {
+                let v = m.value(a.lerp(b, i as f64 / 64.0));
+                let tol = 1e-12 * (1.0 + v.abs());
+                prop_assert!(lo <= v + tol && v <= hi + tol, "{name}: {v} outside [{lo}, {hi}] at {i}/64");
+            }
+        }
+    }
+}
+
+/// A segment passing a point primitive at distance d (its nearest point inside the segment)
+/// has the falloff at d as its upper bound and the falloff at its farther end as its lower
+/// bound; a segment crossing a segment skeleton at distance d likewise: exact, not a widening.
+#[test]
+fn range_of_a_primitive_is_the_falloff_at_the_nearest_and_farthest_distances() {
+    let r = 1.0;
+    let w = |d: f64| if d < r { (1.0 - d * d / (r * r)).powi(3) } else { 0.0 };
+    let point = Model::new(blob(Skeleton::Point(DVec3::ZERO), r), Family::Blob, None);
+    // From (-0.4, 0.3, 0) to (0.2, 0.3, 0): nearest 0.3 (at x = 0), farthest 0.5.
+    let (lo, hi) = point.range_on_segment(DVec3::new(-0.4, 0.3, 0.0), DVec3::new(0.2, 0.3, 0.0));
+    assert!((hi - w(0.3)).abs() < 1e-12 && (lo - w(0.5)).abs() < 1e-12, "point: [{lo}, {hi}]");
+    // A skeleton along x from -1 to 1 and a segment along z at height y = 0.25: they pass at 0.25.
+    let seg = Model::new(blob(Skeleton::Segment(DVec3::new(-1.0, 0.0, 0.0), DVec3::X), r), Family::Blob, None);
+    let (lo, hi) = seg.range_on_segment(DVec3::new(0.3, 0.25, -0.6), DVec3::new(0.3, 0.25, 0.2));
+    let far = (0.25f64 * 0.25 + 0.6 * 0.6).sqrt();
+    assert!((hi - w(0.25)).abs() < 1e-12 && (lo - w(far)).abs() < 1e-12, "segment: [{lo}, {hi}]");
+    // Past the support the field is exactly 0 along the whole segment.
+    assert_eq!(point.range_on_segment(DVec3::new(-1.0, 1.5, 0.0), DVec3::new(1.0, 1.5, 0.0)), (0.0, 0.0));
+}
+
 /// Past the falloff's steepest distance the bound over a box is the slope at the box's nearest
 /// point: for a point box at distance d = 0.6·R from a Wyvill point primitive it is the gradient
 /// norm there, 6·d·(1 − d²/R²)²/R² = 1.47456/R (×strength); nearer than R/√5 it is the peak slope

@@ -5,7 +5,9 @@
 //! step over the surface (sphere tracing generalised to any Lipschitz field); near the surface,
 //! and for fields without a useful bound, rays are sampled at a fixed step, eight samples per
 //! batch call. A solid thinner than that step can be missed there; the step is a documented
-//! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal. Sign changes
+//! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal. Fields that
+//! bound their value over a segment ([`nib_field::Field::has_ranges`]: large blends) skip
+//! whole stretches that cannot hold a crossing instead, and sample only the rest. Sign changes
 //! are refined by bisection.
 
 use glam::DVec3;
@@ -64,6 +66,9 @@ fn walk(
     (grow, segments): (bool, usize),
     mut on: impl FnMut(f64, f64, f64, f64) -> bool,
 ) -> bool {
+    if s.has_ranges() {
+        return walk_ranges(s, o, d, t0, t1, step, grow, on);
+    }
     let h_min = step;
     let seg = (t1 - t0) / segments as f64;
     let mut t = t0;
@@ -111,6 +116,76 @@ fn walk(
     }
     false
 }
+
+/// [`walk`] for fields that bound themselves over segments ([`Surface::phi_range`]): a stretch
+/// whose bounds keep `φ` on the side it has at its start holds no crossing, whatever it passes
+/// near, and is skipped whole; the stretch tried doubles after each skip. Where one fails, its
+/// first [`RANGE_SAMPLE_STEPS`] fixed steps are sampled as [`walk_fixed`] does and the next
+/// stretch tried is half as long (not shorter than those steps). Measured on the seashell:
+/// visible points' rays to the eye took 11 values and 5 bounds instead of 56 values, and a
+/// bound over a few steps costs two to three values. On a blend of many primitives the
+/// Lipschitz strides of [`walk`] hardly ever beat the
+/// fixed step (the slopes of the dozens of supports a box meets add up): 96 % of the seashell's
+/// ray samples were fixed steps. `on` sees the sampled pairs only; a skipped stretch has no
+/// crossing for it to see. Capped at [`MAX_RANGE_TESTS`] bounds per walk, after which the rest
+/// is sampled at the fixed step.
+#[allow(clippy::too_many_arguments)]
+fn walk_ranges(
+    s: &Surface,
+    o: DVec3,
+    d: DVec3,
+    t0: f64,
+    t1: f64,
+    step: f64,
+    grow: bool,
+    mut on: impl FnMut(f64, f64, f64, f64) -> bool,
+) -> bool {
+    let at = |t: f64| o + d * t;
+    let mut t = t0;
+    // φ at `t` when known (a skip leaves only its sign known), and that sign.
+    let f0 = s.phi(at(t0));
+    let (mut f, mut inside) = (Some(f0), f0 < 0.0);
+    let sample = RANGE_SAMPLE_STEPS * step;
+    let mut h = 2.0 * sample;
+    let mut tests = 0;
+    while t < t1 {
+        if tests >= MAX_RANGE_TESTS {
+            let ft = f.unwrap_or_else(|| s.phi(at(t)));
+            return walk_fixed(s, o, d, t, ft, t1, step, grow, &mut on).is_err();
+        }
+        tests += 1;
+        let e = (t + h).min(t1);
+        let clear = if inside { s.phi_range(at(t), at(e)).1 < 0.0 } else { s.clear_outside(at(t), at(e)) };
+        if clear {
+            t = e;
+            f = None;
+            h *= 2.0;
+            continue;
+        }
+        // A stretch that may hold a crossing: sample its first few steps, and try a shorter
+        // one after them.
+        let e = (t + sample).min(t1);
+        h = (0.5 * h).max(sample);
+        let ft = f.unwrap_or_else(|| s.phi(at(t)));
+        let mut last = ft;
+        let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
+            last = fb;
+            on(ta, fa, tb, fb)
+        };
+        if walk_fixed(s, o, d, t, ft, e, step, grow, &mut track).is_err() {
+            return true;
+        }
+        t = e;
+        f = Some(last);
+        inside = last < 0.0;
+    }
+    false
+}
+
+/// Fixed steps per sampled stretch of [`walk_ranges`] (the least stretch it bounds).
+const RANGE_SAMPLE_STEPS: f64 = 8.0;
+/// Cap on range tests per walk ([`walk_ranges`]).
+const MAX_RANGE_TESTS: usize = 20_000;
 
 /// Fixed-step sampling of `[t0, t1]` in batches of eight; `Err` when `on` stopped the walk.
 #[allow(clippy::too_many_arguments)]
