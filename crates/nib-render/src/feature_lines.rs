@@ -107,6 +107,8 @@ pub struct FeatureStats {
     pub image_pairs: usize,
     /// Chains started from those pairs (visible creases the particles missed).
     pub image_chains: usize,
+    /// Neighbour pairs rejected again from the frame before without tightening ([`PairMemo`]).
+    pub memo_rejected: usize,
 }
 
 /// A point's smooth-piece identity for the straddling test ([`Straddle::key`]).
@@ -558,6 +560,25 @@ impl Tracker<'_> {
     }
 }
 
+/// Neighbour pairs of particles (by index) that a frame tightened and rejected, with the
+/// positions they had then, for [`trace_features_seeded`] on the next frame of a sequence. Only
+/// valid with the same known lines (cleared whenever they are); lookups only, so its hashing
+/// order never shows.
+#[derive(Clone, Debug, Default)]
+pub struct PairMemo {
+    rejected: std::collections::HashMap<(u32, u32), (DVec3, DVec3)>,
+}
+
+impl PairMemo {
+    /// How far (in tracing steps) both particles of a rejected pair may have moved since it
+    /// was tested for the rejection to stand: one step (2 px by default). Relaxation moves
+    /// most particles between a quarter step and a step per frame: on the train's orbit a
+    /// quarter step let 330 of its 1,140 neighbour pairs stand, one step 800, and its feature
+    /// stage took 83 ms a frame instead of 120 with every orbit frame's recall as before. The
+    /// positions kept are those of the test, so a pair drifting away is tested again.
+    pub const REACH: f64 = 1.0;
+}
+
 /// Trace all feature lines. `prev` holds the particle positions before the last relaxation
 /// step (same indices as `particles`), if there was one.
 pub fn trace_features(
@@ -583,7 +604,7 @@ pub fn trace_features_with(
     radius: f64,
     known: &[Chain],
 ) -> (Vec<Chain>, FeatureStats) {
-    trace_features_seeded(s, cam, cfg, particles, prev, radius, known, &[])
+    trace_features_seeded(s, cam, cfg, particles, prev, radius, known, &[], None)
 }
 
 /// [`trace_features_with`] with further start pairs, traced after the particles' ones: the
@@ -600,6 +621,7 @@ pub fn trace_features_seeded(
     radius: f64,
     known: &[Chain],
     image_pairs: &[(DVec3, DVec3)],
+    memo: Option<&mut PairMemo>,
 ) -> (Vec<Chain>, FeatureStats) {
     let mut stats = FeatureStats::default();
     if !cfg.enabled || particles.is_empty() {
@@ -629,7 +651,7 @@ pub fn trace_features_seeded(
     stats.step_pairs = step_pairs.len();
     // Neighbour pairs (completeness): each particle with its nearest straddling neighbour.
     let grid = crate::particles::Grid::new(particles, radius);
-    let neighbour_pairs: Vec<(DVec3, DVec3)> = (0..particles.len())
+    let neighbour_pairs: Vec<(usize, usize)> = (0..particles.len())
         .into_par_iter()
         .filter_map(|i| {
             let x = particles[i];
@@ -642,7 +664,7 @@ pub fn trace_features_seeded(
                     }
                 }
             });
-            best.map(|(j, _)| (x, particles[j]))
+            best.map(|(j, _)| (i, j))
         })
         .collect();
     stats.neighbour_pairs = neighbour_pairs.len();
@@ -654,11 +676,34 @@ pub fn trace_features_seeded(
             chains.push(c);
         }
     }
-    for (p, q) in neighbour_pairs {
-        if let Some(c) = tr.trace_pair(p, q, Seeding::Fallback, &mut stats) {
-            stats.neighbour_chains += 1;
-            chains.push(c);
+    // A pair rejected on an earlier frame whose particles have since moved less than
+    // `PairMemo::REACH` of a step each is rejected again without tightening: what it would
+    // find is the crease it found there, or none.
+    let reach = PairMemo::REACH * nominal;
+    let old = memo.as_ref().map(|m| &m.rejected);
+    let mut rejected = std::collections::HashMap::new();
+    for (i, j) in neighbour_pairs {
+        let (p, q) = (particles[i], particles[j]);
+        let key = (i as u32, j as u32);
+        if let Some(&(p0, q0)) = old.and_then(|m| m.get(&key)) {
+            if p.distance(p0) <= reach && q.distance(q0) <= reach {
+                stats.memo_rejected += 1;
+                rejected.insert(key, (p0, q0));
+                continue;
+            }
         }
+        match tr.trace_pair(p, q, Seeding::Fallback, &mut stats) {
+            Some(c) => {
+                stats.neighbour_chains += 1;
+                chains.push(c);
+            }
+            None => {
+                rejected.insert(key, (p, q));
+            }
+        }
+    }
+    if let Some(m) = memo {
+        m.rejected = rejected;
     }
     stats.image_pairs = image_pairs.len();
     for &(p, q) in image_pairs {

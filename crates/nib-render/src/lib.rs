@@ -203,6 +203,8 @@ pub struct Renderer {
     /// Feature lines of earlier frames and the nominal step they were traced at: a crease does
     /// not move with the camera, so later frames at a similar scale reuse them.
     features: Option<(Vec<silhouette::Chain>, f64)>,
+    /// Start pairs the last frame rejected ([`feature_lines::PairMemo`]).
+    memo: feature_lines::PairMemo,
     /// The silhouette chains of the last frame, its camera, and how many frames ran: the next
     /// frame of a sequence seeds from the chains and scans only its share of the fallback grid.
     last: Option<(Vec<silhouette::Chain>, Camera)>,
@@ -212,7 +214,7 @@ pub struct Renderer {
 impl Renderer {
     /// A renderer for a scene.
     pub fn new(scene: Scene) -> Renderer {
-        Renderer { scene, particles: None, features: None, last: None, frames: 0 }
+        Renderer { scene, particles: None, features: None, memo: Default::default(), last: None, frames: 0 }
     }
 
     /// The scene.
@@ -276,7 +278,11 @@ impl Renderer {
         let scale = cam.world_per_px(s.bounds().center());
         let (known, at) = match self.features.take() {
             Some((c, at)) if (scale / at - 1.0).abs() <= 0.25 => (c, at),
-            _ => (vec![], scale),
+            _ => {
+                // Rejections stood against the lines now dropped.
+                self.memo = feature_lines::PairMemo::default();
+                (vec![], scale)
+            }
         };
         let (features, fst) = feature_lines::trace_features_seeded(
             &s,
@@ -287,6 +293,7 @@ impl Renderer {
             parts.radius,
             &known,
             &crease_pairs,
+            Some(&mut self.memo),
         );
         self.features = Some((features.clone(), at));
         // Silhouettes that end on the feature lines just traced and that no seed found (a

@@ -81,8 +81,17 @@ fn junction_chains_lie_on_the_silhouette() {
         let (chains, mut stats, pairs) =
             silhouette::trace_silhouettes_with(&s, &st, &cam, &cfg.silhouette, &march, &parts.pos, true);
         let old = chains.len();
-        let (features, _) =
-            feature_lines::trace_features_seeded(&s, &cam, &cfg.features, &parts.pos, None, parts.radius, &[], &pairs);
+        let (features, _) = feature_lines::trace_features_seeded(
+            &s,
+            &cam,
+            &cfg.features,
+            &parts.pos,
+            None,
+            parts.radius,
+            &[],
+            &pairs,
+            None,
+        );
         let all = silhouette::trace_junction_silhouettes(&s, &st, &cam, &cfg.silhouette, chains, &features, &mut stats);
         (all, old, stats)
     };

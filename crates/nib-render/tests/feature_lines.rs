@@ -106,7 +106,8 @@ fn cylinder_minus_box_has_all_its_edge_loops() {
 
 /// A crease does not move with the camera: on an orbit, frames after the first keep the lines
 /// already traced (the fine grid rejects start pairs on them) and trace only new ones — the
-/// junction circle stays the known circle, traced once, not once a frame.
+/// junction circle stays the known circle, traced once, not once a frame, also where start
+/// pairs rejected on the frame before are rejected again untested.
 #[test]
 fn orbit_frames_reuse_the_feature_lines_already_traced() {
     use nib_render::{RenderConfig, Renderer, Scene};
@@ -143,11 +144,16 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
             .collect();
         check_circle(&chains, &format!("frame {k}"));
         assert_eq!(st.feature_chains, st.features.known + st.features.step_chains + st.features.neighbour_chains);
+        // Pairs rejected on the frame before, whose particles barely moved, are rejected again
+        // without tightening (`PairMemo`), and the circle above is still whole.
+        assert!(st.features.memo_rejected > 0, "frame {k}: {:?}", st.features);
     }
-    // Zooming in by more than the reuse band traces afresh at the finer step.
+    // Zooming in by more than the reuse band traces afresh at the finer step, and forgets the
+    // rejections made against the lines it dropped.
     let close = Camera { eye: DVec3::new(0.25, 1.0, 2.0), ..cam() };
     let (_, st) = r.frame(&close);
     assert_eq!(st.features.known, 0);
+    assert_eq!(st.features.memo_rejected, 0);
 }
 
 /// Each sphere's silhouette in a union of two ends where it enters the other sphere: on the
