@@ -205,6 +205,8 @@ pub struct Renderer {
     features: Option<(Vec<silhouette::Chain>, f64)>,
     /// Start pairs the last frame rejected ([`feature_lines::PairMemo`]).
     memo: feature_lines::PairMemo,
+    /// Side points of the feature lines ([`silhouette::JunctionSides`]).
+    sides: silhouette::JunctionSides,
     /// The silhouette chains of the last frame, its camera, and how many frames ran: the next
     /// frame of a sequence seeds from the chains and scans only its share of the fallback grid.
     last: Option<(Vec<silhouette::Chain>, Camera)>,
@@ -214,7 +216,15 @@ pub struct Renderer {
 impl Renderer {
     /// A renderer for a scene.
     pub fn new(scene: Scene) -> Renderer {
-        Renderer { scene, particles: None, features: None, memo: Default::default(), last: None, frames: 0 }
+        Renderer {
+            scene,
+            particles: None,
+            features: None,
+            memo: Default::default(),
+            sides: Default::default(),
+            last: None,
+            frames: 0,
+        }
     }
 
     /// The scene.
@@ -279,8 +289,9 @@ impl Renderer {
         let (known, at) = match self.features.take() {
             Some((c, at)) if (scale / at - 1.0).abs() <= 0.25 => (c, at),
             _ => {
-                // Rejections stood against the lines now dropped.
+                // Rejections stood against the lines now dropped, side points stood on them.
                 self.memo = feature_lines::PairMemo::default();
+                self.sides = silhouette::JunctionSides::default();
                 (vec![], scale)
             }
         };
@@ -300,7 +311,16 @@ impl Renderer {
         // distant wheel's disc rim, hiding the crease where the disc enters the ring).
         let mut sil = sil;
         let chains = if cfg.features.enabled && cfg.silhouette.junctions {
-            silhouette::trace_junction_silhouettes(&s, &straddle, cam, &cfg.silhouette, chains, &features, &mut sil)
+            silhouette::trace_junction_silhouettes(
+                &s,
+                &straddle,
+                cam,
+                &cfg.silhouette,
+                chains,
+                &features,
+                &mut sil,
+                Some(&mut self.sides),
+            )
         } else {
             chains
         };

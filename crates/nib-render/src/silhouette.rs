@@ -1536,26 +1536,59 @@ enum Reach {
 /// A crease point's two side points, one on each piece, with whether each faces the eye.
 type Sides = [(DVec3, bool); 2];
 
+/// A feature-line point's two side points with their outward gradients: `None` where they
+/// could not be placed (or do not straddle).
+type SidePoints = Option<[(DVec3, DVec3); 2]>;
+
+/// Side points of feature-line points ([`junction_seeds`]) kept across the frames of a
+/// sequence: placing them is most of the cost (two projections a point), and they do not
+/// depend on the view, only their distance off the crease does (a fifth of a step, a pixel
+/// count times the world size of a pixel), which the feature lines' own reuse band keeps
+/// within 25 %. Per chain of the feature lines in order, per point, filled as asked (`None`:
+/// not placed yet). Only valid with the same feature lines (their first chains unchanged):
+/// a chain whose point count differs is placed afresh, and the owner clears it with them.
+#[derive(Clone, Debug, Default)]
+pub struct JunctionSides {
+    chains: Vec<Vec<Option<SidePoints>>>,
+}
+
 /// The points where a silhouette of one smooth piece ends on a feature line: along each chain
 /// of `features`, a side point is placed on each piece, `side` steps (pixels × `step_px`) off
 /// the crease, and wherever a side's `n·V` changes sign between neighbouring chain points the
 /// silhouette of that piece crosses into the crease there. Each such crossing gives the side
 /// points' midpoint, on the piece, to be corrected onto the silhouette. In chain order
-/// (deterministic); parallel over chains.
+/// (deterministic); parallel over chains. With `cache`, side points placed on earlier frames
+/// are reused ([`JunctionSides`]); each frame only takes the sign of `n·V` at them.
 ///
 /// Why: where the silhouette of a small piece runs between two creases — the rim of a distant
 /// wheel's disc, which hides the junction where the disc enters the ring — it is a few pixels
 /// long and no particle or fallback ray lands near it, but the crease it ends on is traced.
-pub fn junction_seeds(s: &Surface, straddle: &Straddle, cam: &Camera, features: &[Chain], side: f64) -> Vec<DVec3> {
+pub fn junction_seeds(
+    s: &Surface,
+    straddle: &Straddle,
+    cam: &Camera,
+    features: &[Chain],
+    side: f64,
+    cache: Option<&mut JunctionSides>,
+) -> Vec<DVec3> {
+    let mut local = JunctionSides::default();
+    let cache = cache.unwrap_or(&mut local);
+    cache.chains.resize(features.len(), vec![]);
+    for (c, placed) in features.iter().zip(cache.chains.iter_mut()) {
+        if placed.len() != c.points.len() {
+            *placed = vec![None; c.points.len()];
+        }
+    }
     let per_chain: Vec<Vec<DVec3>> = features
         .par_iter()
-        .map(|c| {
+        .zip(cache.chains.par_iter_mut())
+        .map(|(c, placed)| {
             let n = c.points.len();
             if n < 2 {
                 return vec![];
             }
-            // Side points (left, right of the chain's direction) with the sign of n·w there.
-            let side_at = |i: usize| -> Option<Sides> {
+            // Side points (left, right of the chain's direction) with their gradients.
+            let place_at = |i: usize| -> SidePoints {
                 let x = c.points[i];
                 let (ip, inx) = match (c.closed, i) {
                     (true, _) => ((i + n - 1) % n, (i + 1) % n),
@@ -1577,8 +1610,13 @@ pub fn junction_seeds(s: &Surface, straddle: &Straddle, cam: &Camera, features: 
                 if !straddle.straddles(a, b) {
                     return None;
                 }
-                let facing = |p: DVec3| s.grad_local(p).1.dot(cam.view_vec(p)) < 0.0;
-                Some([(a, facing(a)), (b, facing(b))])
+                Some([(a, s.grad_local(a).1), (b, s.grad_local(b).1)])
+            };
+            // Side points with the sign of n·V there, placed once per sequence.
+            let mut side_at = |i: usize| -> Option<Sides> {
+                let sp = *placed[i].get_or_insert_with(|| place_at(i));
+                let facing = |(p, g): (DVec3, DVec3)| (p, g.dot(cam.view_vec(p)) < 0.0);
+                sp.map(|[a, b]| [facing(a), facing(b)])
             };
             // On long chains sides every other point, and both between two whose signs differ
             // (a silhouette crossing in and out within two steps is missed): halves the cost, as
@@ -1651,6 +1689,7 @@ fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> 
 /// outer contour, two pixels away in the image, cover the rim silhouette inside it. New chains
 /// are retried and linked like the others ([`SilhouetteConfig::retries`], `link_px`). Returns
 /// the chains with the counts added to `stats`.
+#[allow(clippy::too_many_arguments)]
 pub fn trace_junction_silhouettes(
     s: &Surface,
     straddle: &Straddle,
@@ -1659,10 +1698,11 @@ pub fn trace_junction_silhouettes(
     chains: Vec<Chain>,
     features: &[Chain],
     stats: &mut SilhouetteStats,
+    cache: Option<&mut JunctionSides>,
 ) -> Vec<Chain> {
     // A fifth of a step off the crease: far enough for the straddle test, near enough that the
     // side points see the same sign of n·V as the crease itself.
-    let seeds = junction_seeds(s, straddle, cam, features, 0.2 * cfg.step_px);
+    let seeds = junction_seeds(s, straddle, cam, features, 0.2 * cfg.step_px, cache);
     stats.junction_seeds = seeds.len();
     if seeds.is_empty() {
         return chains;

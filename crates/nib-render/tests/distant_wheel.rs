@@ -77,7 +77,7 @@ fn junction_chains_lie_on_the_silhouette() {
     let march = MarchConfig::for_bounds(&s.bounds());
     let parts = nib_render::particles::Particles::init(&s, &cam, &cfg.particles, &march, sc.seed);
     let st = Straddle::new(&s, cfg.features.mode, cfg.features.angle_deg);
-    let run = || {
+    let run = |cache: Option<&mut silhouette::JunctionSides>| {
         let (chains, mut stats, pairs) =
             silhouette::trace_silhouettes_with(&s, &st, &cam, &cfg.silhouette, &march, &parts.pos, true);
         let old = chains.len();
@@ -92,10 +92,19 @@ fn junction_chains_lie_on_the_silhouette() {
             &pairs,
             None,
         );
-        let all = silhouette::trace_junction_silhouettes(&s, &st, &cam, &cfg.silhouette, chains, &features, &mut stats);
+        let all = silhouette::trace_junction_silhouettes(
+            &s,
+            &st,
+            &cam,
+            &cfg.silhouette,
+            chains,
+            &features,
+            &mut stats,
+            cache,
+        );
         (all, old, stats)
     };
-    let (all, old, stats) = run();
+    let (all, old, stats) = run(None);
     assert!(stats.junction_seeds > 0 && stats.junction_chains > 0, "{stats:?}");
     assert!(all.len() > old || stats.links > 0, "no chain added: {stats:?}");
     for c in &all {
@@ -113,5 +122,10 @@ fn junction_chains_lie_on_the_silhouette() {
         }
     }
     let pts = |cs: &[Chain]| cs.iter().map(|c| c.points.clone()).collect::<Vec<_>>();
-    assert_eq!(pts(&all), pts(&run().0));
+    assert_eq!(pts(&all), pts(&run(None).0));
+    // Side points kept from an earlier frame in the same view give the same bits as placing
+    // them afresh (`JunctionSides`): once filled, again from the filled cache.
+    let mut cache = silhouette::JunctionSides::default();
+    assert_eq!(pts(&all), pts(&run(Some(&mut cache)).0));
+    assert_eq!(pts(&all), pts(&run(Some(&mut cache)).0));
 }
