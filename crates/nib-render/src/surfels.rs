@@ -399,6 +399,11 @@ impl ZBuffer {
                 }
             }
         }
+        // Nearest first, so that a pixel's search stops at the first triangle that cannot be
+        // nearer than what it has (`ribbon_depth_at`).
+        for list in &mut tiles {
+            list.sort_by(|&a, &b| kept[a as usize].0.zmin.total_cmp(&kept[b as usize].0.zmin).then(a.cmp(&b)));
+        }
         self.tris = kept;
         self.tri_tiles = tiles;
     }
@@ -417,7 +422,12 @@ impl ZBuffer {
         let (o, b) = self.raster.ray(x, y);
         for &i in &self.tri_tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
             let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 || !(t.zmin < best) {
+            // Sorted by `zmin`: no later triangle can be nearer either (a triangle's depth is
+            // an affine function of position, at least its vertices' least).
+            if !(t.zmin < best) {
+                break;
+            }
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
                 continue;
             }
             if let Some(d) = t.hit(o, b) {
