@@ -115,6 +115,16 @@ impl Aabb {
     }
 }
 
+/// Bounds of a field over a segment from its value `v` at the midpoint, a bound `l` of its
+/// gradient there and the segment's half length: `v ± l·half` (unbounded where that is NaN).
+pub(crate) fn lipschitz_range(v: f64, l: f64, half: f64) -> (f64, f64) {
+    let r = if half > 0.0 { l * half } else { 0.0 };
+    if r.is_nan() || v.is_nan() {
+        return (f64::NEG_INFINITY, f64::INFINITY);
+    }
+    (v - r, v + r)
+}
+
 /// Number of lanes in one batch chunk; batch evaluators work on this many points at a time.
 pub const LANES: usize = 8;
 
@@ -176,14 +186,7 @@ pub trait Field: Send + Sync {
     /// iso-value, however close it passes to the surface. The default is the value at the
     /// midpoint widened by the Lipschitz bound over the segment's box (unbounded without one).
     fn range_on_segment(&self, a: DVec3, b: DVec3) -> (f64, f64) {
-        let v = self.value(0.5 * (a + b));
-        let half = 0.5 * a.distance(b);
-        let l = self.lipschitz(&Aabb::of_points([a, b]));
-        let r = if half > 0.0 { l * half } else { 0.0 };
-        if r.is_nan() {
-            return (f64::NEG_INFINITY, f64::INFINITY);
-        }
-        (v - r, v + r)
+        lipschitz_range(self.value(0.5 * (a + b)), self.lipschitz(&Aabb::of_points([a, b])), 0.5 * a.distance(b))
     }
     /// [`Field::range_on_segment`] where the caller only asks whether `hi < cap`: exact when
     /// `hi ≤ cap`, otherwise `hi` may be infinity (a large blend stops summing once past it).

@@ -436,12 +436,7 @@ impl Seg {
     }
     /// The value at the midpoint widened by `l` times the half length (a Lipschitz range).
     fn lipschitz_range(&self, v: f64, l: f64) -> (f64, f64) {
-        let h = self.half_len();
-        let r = if h > 0.0 { l * h } else { 0.0 };
-        if r.is_nan() || v.is_nan() {
-            return (f64::NEG_INFINITY, f64::INFINITY);
-        }
-        (v - r, v + r)
+        crate::field::lipschitz_range(v, l, self.half_len())
     }
 }
 
@@ -934,8 +929,8 @@ impl BlobPrim {
         let (a, b) = (seg.a, seg.b);
         let r2 = self.radius * self.radius;
         let (lo2, hi2) = match &self.skeleton {
-            Skeleton::Point(c) => {
-                let lo2 = segment_d2::<f64>(&c.to_array(), a, b);
+            Skeleton::Point(_) | Skeleton::Segment(..) => {
+                let lo2 = self.least_d2(seg).unwrap_or(0.0);
                 if lo2 >= r2 {
                     return (0.0, 0.0);
                 }
@@ -945,7 +940,6 @@ impl BlobPrim {
                 let (ea, eb) = ((a - *center) / *scale, (b - *center) / *scale);
                 (segment_d2::<f64>(&[0.0; 3], ea, eb), ea.length_squared().max(eb.length_squared()))
             }
-            Skeleton::Segment(p, q) => (segment_segment_d2(a, b, *p, *q), d2(a).max(d2(b))),
             Skeleton::Disc { .. } | Skeleton::Ring { .. } => {
                 let dm = d2(seg.mid()).sqrt();
                 let h = seg.half_len();
@@ -963,12 +957,21 @@ impl BlobPrim {
     /// strength whose skeleton is a point or a segment (others take `range_on`).
     #[inline]
     fn upper_on(&self, seg: &Seg) -> f64 {
-        let lo2 = match &self.skeleton {
-            Skeleton::Point(c) => segment_d2::<f64>(&c.to_array(), seg.a, seg.b),
-            Skeleton::Segment(p, q) => segment_segment_d2(seg.a, seg.b, *p, *q),
-            _ => return self.range_on(seg).1,
-        };
-        self.falloff::<f64>(lo2)
+        match self.least_d2(seg) {
+            Some(lo2) => self.falloff::<f64>(lo2),
+            None => self.range_on(seg).1,
+        }
+    }
+
+    /// The least squared distance from the segment to a point or segment skeleton (`None` for
+    /// other skeletons).
+    #[inline]
+    fn least_d2(&self, seg: &Seg) -> Option<f64> {
+        match &self.skeleton {
+            Skeleton::Point(c) => Some(segment_d2::<f64>(&c.to_array(), seg.a, seg.b)),
+            Skeleton::Segment(p, q) => Some(segment_segment_d2(seg.a, seg.b, *p, *q)),
+            _ => None,
+        }
     }
 
     /// Box of the support (where the field is non-zero).
