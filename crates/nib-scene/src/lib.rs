@@ -725,7 +725,9 @@ fn build_engine(limits: &Limits, ctx: Rc<Ctx>, overrides: Rc<Vec<(String, Dynami
     e.on_debug(|_, _, _| {});
     let start = Instant::now();
     let max_time = limits.max_time;
-    e.on_progress(move |_| (start.elapsed() > max_time).then(|| Dynamic::from("time limit")));
+    // The clock is read every 4096 operations: read on every one, it was a tenth of loading
+    // the stalagmite's 13,344 primitives.
+    e.on_progress(move |ops| (ops % 4096 == 0 && start.elapsed() > max_time).then(|| Dynamic::from("time limit")));
     e.register_type_with_name::<SNode>("Node");
     e.register_type_with_name::<SCamera>("Camera");
     e.register_type_with_name::<SLight>("Light");
@@ -1233,6 +1235,10 @@ mod tests {
         let limits = Limits { max_operations: 100_000, ..Limits::default() };
         let e = load_str("let x = 0; loop { x += 1; }", "t.rhai", &limits).unwrap_err();
         assert!(e.message.contains("too long"), "{e}");
+        // The clock is read every few thousand operations; an endless loop still meets it.
+        let limits = Limits { max_time: Duration::from_millis(50), ..Limits::default() };
+        let e = load_str("let x = 0; loop { x += 1; }", "t.rhai", &limits).unwrap_err();
+        assert!(e.message.contains("time limit"), "{e}");
         let e = load("eval(\"1\")").unwrap_err();
         assert_eq!(e.line, 1, "{e}");
         let e = load("import \"x\" as y;").unwrap_err();
