@@ -268,20 +268,6 @@ impl Renderer {
             }
             _ => (vec![], silhouette::ScanPart::ALL),
         };
-        let (chains, sil, crease_pairs) = silhouette::trace_silhouettes_frame(
-            &s,
-            &straddle,
-            cam,
-            &cfg.silhouette,
-            &march,
-            &parts.pos,
-            &carried,
-            part,
-            want_pairs,
-        );
-        st.seconds.silhouettes = t.elapsed().as_secs_f64();
-
-        let t = Instant::now();
         let prev = (!parts.prev.is_empty()).then_some(&parts.prev[..]);
         // Reuse the lines of earlier frames while the tracing step (pixels → world) stays within
         // 25 %: each later frame only traces creases no earlier frame found.
@@ -295,17 +281,41 @@ impl Renderer {
                 (vec![], scale)
             }
         };
-        let (features, fst) = feature_lines::trace_features_seeded(
+        // The feature lines are traced from the scan's crease pairs while the silhouettes of
+        // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
+        let memo = &mut self.memo;
+        let (chains, sil, (features, fst, t_features)) = silhouette::trace_silhouettes_beside(
             &s,
+            &straddle,
             cam,
-            &cfg.features,
+            &cfg.silhouette,
+            &march,
             &parts.pos,
-            prev,
-            parts.radius,
-            &known,
-            &crease_pairs,
-            Some(&mut self.memo),
+            &carried,
+            part,
+            want_pairs,
+            |crease_pairs| {
+                let t = Instant::now();
+                let (features, fst) = feature_lines::trace_features_seeded(
+                    &s,
+                    cam,
+                    &cfg.features,
+                    &parts.pos,
+                    prev,
+                    parts.radius,
+                    &known,
+                    crease_pairs,
+                    Some(memo),
+                );
+                (features, fst, t.elapsed().as_secs_f64())
+            },
         );
+        // The two stages overlap: the silhouettes' time is the wall time of both, the feature
+        // lines' their own (plus the junction silhouettes below), so the stages' times add up
+        // to more than the frame where there are feature lines.
+        st.seconds.silhouettes = t.elapsed().as_secs_f64();
+
+        let t = Instant::now();
         self.features = Some((features.clone(), at));
         // Silhouettes that end on the feature lines just traced and that no seed found (a
         // distant wheel's disc rim, hiding the crease where the disc enters the ring).
@@ -324,7 +334,7 @@ impl Renderer {
         } else {
             chains
         };
-        st.seconds.features = t.elapsed().as_secs_f64();
+        st.seconds.features = t_features + t.elapsed().as_secs_f64();
         self.last = Some((chains.clone(), *cam));
         self.frames += 1;
 

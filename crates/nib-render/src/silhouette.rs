@@ -1141,77 +1141,83 @@ pub fn fallback_scan_part(
     straddle: Option<&Straddle>,
     part: ScanPart,
 ) -> FallbackScan {
-    if !(px > 0.0) {
-        return FallbackScan::default();
-    }
-    // Seeds are corrected onto the contour afterwards, so hits need only a fraction of the
-    // march step (step/1024, some 30 times finer than what the quick depth test of
-    // [`depth_jump_quick`] resolves), not the reference's precision; at most 40 refinements.
-    let march = MarchConfig { bisect: 40, ..*march };
-    // Rows cast: the part's own, and the first row after each of its stripes (for the vertical
-    // pairs across the stripe's lower edge).
-    let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
-    let grid = ScanGrid::new(s, cam, &march, px, &rows_needed);
-    let (nx, ny) = (grid.nx, grid.ny);
-    let cast = |p: DVec2| grid.cast(s, &march, p);
-    // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
-    let hits: Vec<Option<Hit>> = (0..nx * ny)
-        .into_par_iter()
-        .map(|k| {
-            if !rows_needed(k / nx) {
-                return None;
-            }
-            cast(grid.pos(k % nx, k / nx)).map(|(t, x)| {
-                let grad = s.grad_local(x).1;
-                let g = grad.length();
-                let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
-                let ndv = n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
-                Hit { t, x, g, ndv }
+    ScanRays::cast(s, cam, march, px, straddle, part).seeds(s, cam, traced)
+}
+
+/// The rays of one fallback scan ([`fallback_scan_part`] in two halves): cast and compared with
+/// each other before any chain is traced — the hits and the crease start pairs do not depend on
+/// the chains — then tested against the traced chains for seeds ([`ScanRays::seeds`]). So a
+/// frame casts the scan, and traces the feature lines from its crease pairs, while it traces
+/// the particles' silhouettes.
+pub struct ScanRays {
+    /// `None` where the fallback is off (`px ≤ 0`).
+    grid: Option<ScanGrid>,
+    march: MarchConfig,
+    part: ScanPart,
+    hits: Vec<Option<Hit>>,
+    /// Neighbouring ray pairs with at least one hit, in grid order.
+    pairs: Vec<(usize, usize)>,
+    culled_rays: usize,
+    crease_pairs: Vec<(DVec3, DVec3)>,
+}
+
+impl ScanRays {
+    /// Cast the rays of `part` of the grid of spacing `px`; with a straddle test, also collect
+    /// the crease start pairs ([`FallbackScan::crease_pairs`]).
+    pub fn cast(
+        s: &Surface,
+        cam: &Camera,
+        march: &MarchConfig,
+        px: f64,
+        straddle: Option<&Straddle>,
+        part: ScanPart,
+    ) -> ScanRays {
+        // Seeds are corrected onto the contour afterwards, so hits need only a fraction of the
+        // march step (step/1024, some 30 times finer than what the quick depth test of
+        // [`depth_jump_quick`] resolves), not the reference's precision; at most 40 refinements.
+        let march = MarchConfig { bisect: 40, ..*march };
+        let mut rays =
+            ScanRays { grid: None, march, part, hits: vec![], pairs: vec![], culled_rays: 0, crease_pairs: vec![] };
+        if !(px > 0.0) {
+            return rays;
+        }
+        // Rows cast: the part's own, and the first row after each of its stripes (for the
+        // vertical pairs across the stripe's lower edge).
+        let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
+        let grid = ScanGrid::new(s, cam, &march, px, &rows_needed);
+        let (nx, ny) = (grid.nx, grid.ny);
+        // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
+        let hits: Vec<Option<Hit>> = (0..nx * ny)
+            .into_par_iter()
+            .map(|k| {
+                if !rows_needed(k / nx) {
+                    return None;
+                }
+                grid.cast(s, &march, grid.pos(k % nx, k / nx)).map(|(t, x)| {
+                    let grad = s.grad_local(x).1;
+                    let g = grad.length();
+                    let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
+                    let ndv = n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
+                    Hit { t, x, g, ndv }
+                })
             })
-        })
-        .collect();
-    let culled = grid.leaves.iter().filter(|l| matches!(l, Leaf::Empty)).count();
-    let cover = Coverage::new(s, cam, &march, nx, ny, px, traced, &rows_needed);
-    let mut pairs = vec![];
-    for j in (0..ny).filter(|&j| part.has_row(j)) {
-        for i in 0..nx {
-            let a = i + j * nx;
-            if i + 1 < nx && (hits[a].is_some() || hits[a + 1].is_some()) {
-                pairs.push((a, a + 1));
-            }
-            if j + 1 < ny && (hits[a].is_some() || hits[a + nx].is_some()) {
-                pairs.push((a, a + nx));
+            .collect();
+        let mut pairs = vec![];
+        for j in (0..ny).filter(|&j| part.has_row(j)) {
+            for i in 0..nx {
+                let a = i + j * nx;
+                if i + 1 < nx && (hits[a].is_some() || hits[a + 1].is_some()) {
+                    pairs.push((a, a + 1));
+                }
+                if j + 1 < ny && (hits[a].is_some() || hits[a + nx].is_some()) {
+                    pairs.push((a, a + nx));
+                }
             }
         }
-    }
-    let seeds: Vec<Option<Option<DVec3>>> = pairs
-        .par_iter()
-        .map(|&(a, b)| {
-            if cover.covered(a, b) {
-                return None;
-            }
-            let (pa, pb) = (grid.pos(a % nx, a / nx), grid.pos(b % nx, b / nx));
-            let th = |h: &Hit| (h.t, h.x);
-            Some(match (&hits[a], &hits[b]) {
-                (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
-                (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
-                (Some(ha), Some(hb)) if depth_jump_quick(s, cam, ha, hb) => {
-                    if ha.t < hb.t {
-                        Some(bisect_transition(pa, pb, th(ha), Some(th(hb)), &cast))
-                    } else {
-                        Some(bisect_transition(pb, pa, th(hb), Some(th(ha)), &cast))
-                    }
-                }
-                _ => None,
-            })
-        })
-        .collect();
-    let covered = seeds.iter().filter(|s| s.is_none()).count();
-    let crease_pairs: Vec<(DVec3, DVec3)> = match straddle {
-        Some(st) => {
+        if let Some(st) = straddle {
             let keys: Vec<Option<crate::feature_lines::PieceKey>> =
                 hits.par_iter().map(|h| h.as_ref().map(|h| st.key(h.x))).collect();
-            pairs
+            rays.crease_pairs = pairs
                 .par_iter()
                 .filter_map(|&(a, b)| match (&hits[a], &hits[b], keys[a], keys[b]) {
                     (Some(ha), Some(hb), Some(ka), Some(kb))
@@ -1221,25 +1227,70 @@ pub fn fallback_scan_part(
                     }
                     _ => None,
                 })
-                .collect()
+                .collect();
         }
-        None => vec![],
-    };
-    // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
-    let culled_rays = if culled == 0 {
-        0
-    } else {
-        (0..nx * ny)
-            .filter(|&k| {
-                if !rows_needed(k / nx) {
-                    return false;
+        // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
+        if grid.leaves.iter().any(|l| matches!(l, Leaf::Empty)) {
+            rays.culled_rays = (0..nx * ny)
+                .filter(|&k| {
+                    if !rows_needed(k / nx) {
+                        return false;
+                    }
+                    let (li, lj) = ((k % nx) / LEAF, (k / nx) / LEAF);
+                    matches!(grid.leaves[li + lj * grid.lx], Leaf::Empty)
+                })
+                .count();
+        }
+        rays.hits = hits;
+        rays.pairs = pairs;
+        rays.grid = Some(grid);
+        rays
+    }
+
+    /// The crease start pairs found by [`ScanRays::cast`].
+    pub fn crease_pairs(&self) -> &[(DVec3, DVec3)] {
+        &self.crease_pairs
+    }
+
+    /// The scan's seeds against the chains `traced` (the guarantee of [`fallback_scan`]).
+    pub fn seeds(&self, s: &Surface, cam: &Camera, traced: &[Chain]) -> FallbackScan {
+        let Some(grid) = &self.grid else { return FallbackScan::default() };
+        let (march, part, hits) = (&self.march, self.part, &self.hits);
+        let (nx, ny) = (grid.nx, grid.ny);
+        let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
+        let cast = |p: DVec2| grid.cast(s, march, p);
+        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed);
+        let seeds: Vec<Option<Option<DVec3>>> = self
+            .pairs
+            .par_iter()
+            .map(|&(a, b)| {
+                if cover.covered(a, b) {
+                    return None;
                 }
-                let (li, lj) = ((k % nx) / LEAF, (k / nx) / LEAF);
-                matches!(grid.leaves[li + lj * grid.lx], Leaf::Empty)
+                let (pa, pb) = (grid.pos(a % nx, a / nx), grid.pos(b % nx, b / nx));
+                let th = |h: &Hit| (h.t, h.x);
+                Some(match (&hits[a], &hits[b]) {
+                    (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
+                    (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
+                    (Some(ha), Some(hb)) if depth_jump_quick(s, cam, ha, hb) => {
+                        if ha.t < hb.t {
+                            Some(bisect_transition(pa, pb, th(ha), Some(th(hb)), &cast))
+                        } else {
+                            Some(bisect_transition(pb, pa, th(hb), Some(th(ha)), &cast))
+                        }
+                    }
+                    _ => None,
+                })
             })
-            .count()
-    };
-    FallbackScan { seeds: seeds.into_iter().flatten().flatten().collect(), covered, culled_rays, crease_pairs }
+            .collect();
+        let covered = seeds.iter().filter(|s| s.is_none()).count();
+        FallbackScan {
+            seeds: seeds.into_iter().flatten().flatten().collect(),
+            covered,
+            culled_rays: self.culled_rays,
+            crease_pairs: self.crease_pairs.clone(),
+        }
+    }
 }
 
 /// A fallback ray's hit: ray parameter, point, `|∇φ|` and `n·V` there.
@@ -1415,51 +1466,76 @@ pub fn trace_silhouettes_frame(
     part: ScanPart,
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
-    let mut stats = SilhouetteStats::default();
-    let mut tr = Tracer::new(s, straddle, cam, cfg);
-    // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
-    let cands: Vec<DVec3> = particles
-        .iter()
-        .copied()
-        .filter(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
-        .collect();
-    stats.particle_seeds = cands.len();
-    // Seeds are corrected onto the silhouette in parallel (each within its reach), then traced
-    // in order, each counting as covered by the chains within its `Reach`; returns how many
-    // started a new chain.
-    let trace_seeds = |tr: &mut Tracer, seeds: &[(DVec3, f64, Reach)], how, stats: &mut SilhouetteStats| {
-        let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach, _)| tr.correct(x, reach)).collect();
-        let mut chains = 0;
-        for (c, &(_, _, cover)) in corrected.into_iter().zip(seeds) {
-            match c {
-                Some(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
-                None => stats.seed_failures += 1,
-            }
-        }
-        chains
-    };
+    let (chains, stats, pairs) =
+        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec());
+    (chains, stats, pairs)
+}
+
+/// [`trace_silhouettes_frame`] that runs `beside` on the fallback scan's crease start pairs
+/// (empty unless `crease_pairs`) while the particles' and the carried seeds are traced, and
+/// returns its result.
+///
+/// Why: the chains are traced one after the other (each seed is tested against the chains
+/// before it), so during tracing one core is mostly idle. The scan's rays and the crease pairs
+/// they give do not depend on the chains (only the test of the scan's transitions against the
+/// traced chains does), and the feature lines traced from the pairs do not depend on the
+/// silhouettes: both run on the other core meanwhile. Each half is a pure function of its
+/// inputs, so the output is the same as running them one after the other.
+#[allow(clippy::too_many_arguments)]
+pub fn trace_silhouettes_beside<R: Send>(
+    s: &Surface,
+    straddle: &Straddle,
+    cam: &Camera,
+    cfg: &SilhouetteConfig,
+    march: &MarchConfig,
+    particles: &[DVec3],
+    carried: &[Chain],
+    part: ScanPart,
+    crease_pairs: bool,
+    beside: impl FnOnce(&[(DVec3, DVec3)]) -> R + Send,
+) -> (Vec<Chain>, SilhouetteStats, R) {
     let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
-    let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
-    stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
-    // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within three
-    // tracing steps (a wider reach lets seeds of a small contour jump onto a neighbouring one).
-    // They count as covered by any traced point within two steps, as particle seeds do: through
-    // them only (as fallback seeds), the short chains of the train's distant wheels started ~60 %
-    // more chains a frame, fragments where the contour had moved, for 0.3–0.8 % more recall on its
-    // orbit frames at twice the silhouette time.
-    let seeds: Vec<_> = carried
-        .iter()
-        .flat_map(|c| {
-            let n = c.points.len();
-            let stride = if n < CARRY_LONG { CARRY_STRIDE } else { 3 * CARRY_STRIDE };
-            (0..n).filter(move |&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i])
-        })
-        .map(|x| (x, 3.0 * tr.step_at(x), near))
-        .collect();
-    stats.carried_seeds = seeds.len();
-    stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, &mut stats);
+    let ((mut tr, mut stats), (rays, r)) = rayon::join(
+        || {
+            let mut stats = SilhouetteStats::default();
+            let mut tr = Tracer::new(s, straddle, cam, cfg);
+            // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
+            let cands: Vec<DVec3> = particles
+                .iter()
+                .copied()
+                .filter(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
+                .collect();
+            stats.particle_seeds = cands.len();
+            let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
+            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
+            // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within
+            // three tracing steps (a wider reach lets seeds of a small contour jump onto a
+            // neighbouring one). They count as covered by any traced point within two steps, as
+            // particle seeds do: through them only (as fallback seeds), the short chains of the
+            // train's distant wheels started ~60 % more chains a frame, fragments where the
+            // contour had moved, for 0.3–0.8 % more recall on its orbit frames at twice the
+            // silhouette time.
+            let seeds: Vec<_> = carried
+                .iter()
+                .flat_map(|c| {
+                    let n = c.points.len();
+                    let stride = if n < CARRY_LONG { CARRY_STRIDE } else { 3 * CARRY_STRIDE };
+                    (0..n).filter(move |&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i])
+                })
+                .map(|x| (x, 3.0 * tr.step_at(x), near))
+                .collect();
+            stats.carried_seeds = seeds.len();
+            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, &mut stats);
+            (tr, stats)
+        },
+        || {
+            let rays = ScanRays::cast(s, cam, march, cfg.fallback_px, crease_pairs.then_some(straddle), part);
+            let r = beside(rays.crease_pairs());
+            (rays, r)
+        },
+    );
     // Fallback seeds: only those not already covered start new chains.
-    let scan = fallback_scan_part(s, cam, march, cfg.fallback_px, &tr.chains, crease_pairs.then_some(straddle), part);
+    let scan = rays.seeds(s, cam, &tr.chains);
     let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
@@ -1474,7 +1550,22 @@ pub fn trace_silhouettes_frame(
     }
     tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.link(&mut stats);
-    (tr.chains, stats, scan.crease_pairs)
+    (tr.chains, stats, r)
+}
+
+/// Seeds corrected onto the silhouette in parallel (each within its reach), then traced in
+/// order, each counting as covered by the chains within its `Reach`; returns how many started a
+/// new chain.
+fn trace_seeds(tr: &mut Tracer, seeds: &[(DVec3, f64, Reach)], how: Seeding, stats: &mut SilhouetteStats) -> usize {
+    let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach, _)| tr.correct(x, reach)).collect();
+    let mut chains = 0;
+    for (c, &(_, _, cover)) in corrected.into_iter().zip(seeds) {
+        match c {
+            Some(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
+            None => stats.seed_failures += 1,
+        }
+    }
+    chains
 }
 
 /// Seeds for the contour on the far side of thin parts: from every other point `x` of each
