@@ -49,6 +49,15 @@ use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
 
+/// The corrector accepts its point once a Newton step is shorter than this fraction of the
+/// largest move allowed (about a tracing step). Newton converges quadratically here: along the
+/// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
+/// the point after a step under 1e-6 is already exact to ~1e-13 of a step, and the jet it keeps
+/// (taken before that step) is off by at most 1e-6 of a step (1e-6 px). Iterating on to 1e-11
+/// of the model's size cost one more Hessian in two of three corrections (peanut: 29 % fewer
+/// jets in the corrector, stalagmite 11 %, train 5 %).
+pub const NEWTON_ACCEPT: f64 = 1e-6;
+
 /// Silhouette settings.
 #[derive(Clone, Copy, Debug)]
 pub struct SilhouetteConfig {
@@ -228,9 +237,9 @@ impl<'a> Tracer<'a> {
     }
 
     /// [`Tracer::correct`], with the jet of its last iteration: taken where the final step
-    /// was shorter than the tolerance (`1e-11` of the model's size), so it serves as the jet at
-    /// the corrected point. The walk takes the next tangent and the facing normal from it
-    /// instead of two more evaluations per step.
+    /// was shorter than [`NEWTON_ACCEPT`] of the reach (or `1e-11` of the model's size), so it
+    /// serves as the jet at the corrected point. The walk takes the next tangent and the facing
+    /// normal from it instead of two more evaluations per step.
     fn correct_local(&self, mut x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
         let persp = self.cam.is_perspective();
         let start = x;
@@ -256,7 +265,7 @@ impl<'a> Tracer<'a> {
             if (x - start).length() > 2.0 * max_move {
                 return None;
             }
-            if dl < self.tol {
+            if dl < self.tol.max(NEWTON_ACCEPT * max_move) {
                 // A vanishing step proves convergence only where the two constraints are
                 // independent. On a planar face (a disc's, whose field depends on one
                 // coordinate) `Hφ·w ∥ ∇φ`: the step fixes φ and stalls with n·V far from 0
