@@ -95,6 +95,22 @@ impl Camera {
         self.frame().world_per_px(x)
     }
 
+    /// The world length of a curve-tracing step of `px` pixels at `x`: `px` pixels at `x`'s
+    /// depth inside the image and up to [`OFF_IMAGE_MARGIN_PX`] outside it, then growing in
+    /// proportion to the distance from the image ([`OFF_IMAGE_GROWTH`]); infinite behind the
+    /// eye (callers clamp it to their largest step).
+    ///
+    /// Why: pixel-sized steps are what a drawing needs where it is seen, but a contour of a
+    /// part next to the eye runs over hundreds of thousands of pixels off the image (and one
+    /// behind the eye over steps of 1e-6 of the model): on the train's orbit, three frames
+    /// with the eye beside the last cars traced 0.7–1.3 million silhouette points in 3–6 s
+    /// instead of ~20,000 in 0.1 s. A step that grows with the distance never reaches back
+    /// into the image from beyond the margin (a point `d` px out steps at most
+    /// `px·(1 + (d − 16)/8) < d` px for `px = 2`), so what is drawn is traced as before.
+    pub fn trace_step(&self, x: DVec3, px: f64) -> f64 {
+        self.frame().trace_step(x, px)
+    }
+
     /// The view vector `V` at `x` ([F05] Eq. 9): unit, from the eye towards `x`.
     #[inline]
     pub fn view_dir(&self, x: DVec3) -> DVec3 {
@@ -210,7 +226,25 @@ impl CameraFrame {
             self.scale
         }
     }
+
+    /// The world length of a tracing step of `px` pixels at `x` (as [`Camera::trace_step`]).
+    #[inline]
+    pub fn trace_step(&self, x: DVec3, px: f64) -> f64 {
+        let p = self.project(x);
+        if self.perspective && !(p.depth > 0.0) {
+            return f64::INFINITY;
+        }
+        let out = (-p.px.x).max(p.px.x - 2.0 * self.half.x).max(-p.px.y).max(p.px.y - 2.0 * self.half.y);
+        let grow = 1.0 + (out - OFF_IMAGE_MARGIN_PX).max(0.0) * OFF_IMAGE_GROWTH;
+        px * grow * self.world_per_px(x)
+    }
 }
+
+/// Tracing steps keep their pixel length up to this many pixels outside the image ...
+pub const OFF_IMAGE_MARGIN_PX: f64 = 16.0;
+
+/// ... and beyond it grow by this fraction of a step per pixel further out ([`Camera::trace_step`]).
+pub const OFF_IMAGE_GROWTH: f64 = 0.125;
 
 #[cfg(test)]
 mod tests {

@@ -279,7 +279,8 @@ impl<'a> Straddle<'a> {
 
 struct Tracker<'a> {
     s: &'a Surface<'a>,
-    cam: &'a Camera,
+    /// The camera's basis, computed once for the steps.
+    frame: crate::camera::CameraFrame,
     st: Straddle<'a>,
     cfg: &'a FeatureConfig,
     diag: f64,
@@ -292,7 +293,7 @@ struct Tracker<'a> {
 
 impl Tracker<'_> {
     fn step_at(&self, x: DVec3) -> f64 {
-        (self.cfg.step_px * self.cam.world_per_px(x)).clamp(1e-6 * self.diag, self.cfg.max_step_frac * self.diag)
+        self.frame.trace_step(x, self.cfg.step_px).clamp(1e-6 * self.diag, self.cfg.max_step_frac * self.diag)
     }
     fn key(&self, x: DVec3) -> (i64, i64, i64) {
         let q = (x / (2.0 * self.nominal)).floor();
@@ -303,20 +304,23 @@ impl Tracker<'_> {
     /// creases closer than a step apart — the front and back of a distant wheel's disc entering
     /// its ring, 1.5 px apart — from passing for one line.
     fn near(&self, x: DVec3, r: f64, nrm: DVec3) -> bool {
-        let (kx, ky, kz) = self.key(x);
-        let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
-                        if v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)) {
-                            return true;
-                        }
-                    }
-                }
-            }
+        self.cells_within(x, r).any(|v| v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)))
+    }
+
+    /// The grid cells that hold every traced point within `r` of `x`: the cells around `x`'s,
+    /// or, for a reach of more than four cells (steps far outside the image grow:
+    /// [`crate::Camera::trace_step`]), all of them.
+    fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(DVec3, DVec3)>> + '_> {
+        let reach = (r / (2.0 * self.nominal)).ceil().max(1.0);
+        if !(reach <= 4.0) {
+            return Box::new(self.grid.values());
         }
-        false
+        let reach = reach as i64;
+        let (kx, ky, kz) = self.key(x);
+        Box::new((-reach..=reach).flat_map(move |dx| {
+            (-reach..=reach)
+                .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| self.grid.get(&(kx + dx, ky + dy, kz + dz))))
+        }))
     }
     /// [`Tracker::near`] for the segment `pq` of a start pair: whether a traced point facing
     /// the same way lies within `r` of the segment.
@@ -329,26 +333,13 @@ impl Tracker<'_> {
     fn near_segment(&self, p: DVec3, q: DVec3, r: f64, nrm: DVec3) -> bool {
         let m = 0.5 * (p + q);
         let reach_len = 0.5 * (q - p).length() + r;
-        let (kx, ky, kz) = self.key(m);
-        let reach = ((reach_len / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
         let pq = q - p;
         let l2 = pq.length_squared();
         let dist = |x: DVec3| {
             let t = if l2 > 0.0 { ((x - p).dot(pq) / l2).clamp(0.0, 1.0) } else { 0.0 };
             (p + pq * t - x).length()
         };
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
-                        if v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)) {
-                            return true;
-                        }
-                    }
-                }
-            }
-        }
-        false
+        self.cells_within(m, reach_len).any(|v| v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)))
     }
 
     fn insert_all(&mut self, pts: &[DVec3], norms: Option<&[DVec3]>) {
@@ -633,7 +624,16 @@ pub fn trace_features_seeded(
     let st = Straddle::new(s, cfg.mode, cfg.angle_deg);
     let diag = s.bounds().diagonal();
     let nominal = (cfg.step_px * cam.world_per_px(s.bounds().center())).min(cfg.max_step_frac * diag);
-    let mut tr = Tracker { s, cam, st, cfg, diag, delta: cfg.side_frac * diag, nominal, grid: CellMap::default() };
+    let mut tr = Tracker {
+        s,
+        frame: cam.frame(),
+        st,
+        cfg,
+        diag,
+        delta: cfg.side_frac * diag,
+        nominal,
+        grid: CellMap::default(),
+    };
     for c in known {
         tr.insert_all(&c.points, None);
     }

@@ -49,6 +49,10 @@ use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
 
+/// Neighbour lookups in the tracer's grid visit the cells up to this many cells around a point;
+/// a longer reach (steps far off the image) looks through all traced points instead.
+const NEAR_CELLS: i64 = 4;
+
 /// The corrector accepts its point once a Newton step is shorter than this fraction of the
 /// largest move allowed (about a tracing step). Newton converges quadratically here: along the
 /// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
@@ -192,6 +196,8 @@ pub struct Tracer<'a> {
     s: &'a Surface<'a>,
     straddle: &'a Straddle<'a>,
     cam: &'a Camera,
+    /// The camera's basis, computed once for the steps.
+    frame: CameraFrame,
     cfg: &'a SilhouetteConfig,
     diag: f64,
     tol: f64,
@@ -217,6 +223,7 @@ impl<'a> Tracer<'a> {
             s,
             straddle,
             cam,
+            frame: cam.frame(),
             cfg,
             diag,
             tol: 1e-11 * diag,
@@ -228,7 +235,7 @@ impl<'a> Tracer<'a> {
     }
 
     fn step_at(&self, x: DVec3) -> f64 {
-        (self.cfg.step_px * self.cam.world_per_px(x)).clamp(1e-6 * self.diag, self.max_step)
+        self.frame.trace_step(x, self.cfg.step_px).clamp(1e-6 * self.diag, self.max_step)
     }
 
     /// Newton projection onto `φ = 0, ∇φ·w = 0` (minimum-norm step). `None` if it fails.
@@ -270,8 +277,12 @@ impl<'a> Tracer<'a> {
                 // independent. On a planar face (a disc's, whose field depends on one
                 // coordinate) `Hφ·w ∥ ∇φ`: the step fixes φ and stalls with n·V far from 0
                 // (the locomotive's wheel face drew a "silhouette" straight across its hub).
-                // The silhouette residual before this step is the one after, up to `dl`.
-                let ok = c2.abs() <= 1e-6 * j1.length() * w.length();
+                // There the step leaves the silhouette residual as it was; elsewhere its
+                // linear part removes it. So the test is on the residual the step leaves,
+                // `c2 + ∇h·d` (up to `dl²`): the residual before the step is `|∇h|·dl`, which
+                // across a part thinner than a step (κ·step > 1) exceeds any bound fit for
+                // the stall, and rejected good points there.
+                let ok = (c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length();
                 return ok.then_some((x, l));
             }
         }
@@ -313,26 +324,28 @@ impl<'a> Tracer<'a> {
     /// the same contour still matches; the two sides of a thin part face opposite ways. The
     /// candidate's normal is evaluated only for points within `r` (rare outside joins).
     fn near_other(&self, x: DVec3, r: f64, skip: Option<u32>, nrm: DVec3) -> bool {
-        let (kx, ky, kz) = self.key(x);
-        let reach = ((r / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    if let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) {
-                        for &(c, i) in v {
-                            if Some(c) == skip {
-                                continue;
-                            }
-                            let p = self.chains[c as usize].points[i as usize];
-                            if (p - x).length() < r && self.facing_alike(p, nrm) {
-                                return true;
-                            }
-                        }
-                    }
-                }
-            }
+        self.cells_within(x, r).any(|v| {
+            v.iter().any(|&(c, i)| {
+                let p = self.chains[c as usize].points[i as usize];
+                Some(c) != skip && (p - x).length() < r && self.facing_alike(p, nrm)
+            })
+        })
+    }
+
+    /// The grid cells that hold every traced point within `r` of `x`: the cells around `x`'s,
+    /// or, for a reach of more than [`NEAR_CELLS`] cells (a step far outside the image, where
+    /// steps grow: [`Camera::trace_step`]), all of them.
+    fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(u32, u32)>> + '_> {
+        let reach = (r / (2.0 * self.nominal)).ceil().max(1.0);
+        if !(reach <= NEAR_CELLS as f64) {
+            return Box::new(self.grid.values());
         }
-        false
+        let reach = reach as i64;
+        let (kx, ky, kz) = self.key(x);
+        Box::new((-reach..=reach).flat_map(move |dx| {
+            (-reach..=reach)
+                .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| self.grid.get(&(kx + dx, ky + dy, kz + dz))))
+        }))
     }
 
     /// Whether a traced segment (two neighbouring points of a chain) passes within `r` of `x`
@@ -345,37 +358,27 @@ impl<'a> Tracer<'a> {
     /// distant wheel, 3 px across, for the car body's contour beside them (see
     /// [`FALLBACK_COVER`]).
     fn near_traced_segment(&self, x: DVec3, r: f64, step: f64, nrm: DVec3) -> bool {
-        let (kx, ky, kz) = self.key(x);
-        let reach = (((r + step) / (2.0 * self.nominal)).ceil() as i64).clamp(1, 4);
         let seg_dist = |a: DVec3, b: DVec3| {
             let ab = b - a;
             let l2 = ab.length_squared();
             let t = if l2 > 0.0 { ((x - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
             (a + ab * t - x).length()
         };
-        for dx in -reach..=reach {
-            for dy in -reach..=reach {
-                for dz in -reach..=reach {
-                    let Some(v) = self.grid.get(&(kx + dx, ky + dy, kz + dz)) else { continue };
-                    for &(c, i) in v {
-                        let ch = &self.chains[c as usize];
-                        let (pts, i) = (&ch.points, i as usize);
-                        let p = pts[i];
-                        if (p - x).length() > r + step {
-                            continue;
-                        }
-                        let n = pts.len();
-                        let next = if i + 1 < n { Some(i + 1) } else { (ch.closed && n > 2).then_some(0) };
-                        let near = (p - x).length() < r
-                            || next.is_some_and(|j| (pts[j] - p).length() <= 2.0 * step && seg_dist(p, pts[j]) < r);
-                        if near && self.facing_alike(p, nrm) {
-                            return true;
-                        }
-                    }
+        self.cells_within(x, r + step).any(|v| {
+            v.iter().any(|&(c, i)| {
+                let ch = &self.chains[c as usize];
+                let (pts, i) = (&ch.points, i as usize);
+                let p = pts[i];
+                if (p - x).length() > r + step {
+                    return false;
                 }
-            }
-        }
-        false
+                let n = pts.len();
+                let next = if i + 1 < n { Some(i + 1) } else { (ch.closed && n > 2).then_some(0) };
+                let near = (p - x).length() < r
+                    || next.is_some_and(|j| (pts[j] - p).length() <= 2.0 * step && seg_dist(p, pts[j]) < r);
+                near && self.facing_alike(p, nrm)
+            })
+        })
     }
 
     /// Whether the outward normal at `p` is less than 90° from `nrm` (true where either is

@@ -69,6 +69,36 @@ fn sphere_silhouette_is_the_analytic_circle() {
     assert!((total - std::f64::consts::TAU * want).abs() < 0.01 * total, "length {total}");
 }
 
+/// With the eye just outside a sphere and turned to its rim, the silhouette circle's image is
+/// some 25 times the image's width; only a stretch of it crosses the image. That stretch is
+/// traced at the 2 px step and the rest in steps that grow with the distance from the image, so
+/// the chain still closes, on the circle, in a few hundred points (at 2 px all round: ~6,000).
+#[test]
+fn contour_far_off_the_image_is_traced_coarsely_and_still_closes() {
+    let m = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
+    let d: f64 = 1.05;
+    // The contour circle: plane z = r²/d, radius ρ = r·√(1 − r²/d²).
+    let (zc, rho) = (1.0 / d, (1.0 - 1.0 / (d * d)).sqrt());
+    let c = Camera { target: DVec3::new(rho, 0.0, zc), ..cam(DVec3::new(0.0, 0.0, d), 400, 300) };
+    let (drawing, stats) = render(&scene(m, c));
+    let sil: Vec<_> = drawing.of_class(StrokeClass::Silhouette).collect();
+    assert_eq!(sil.len(), 1, "one chain, stats {stats:?}");
+    let s = sil[0];
+    assert!(s.closed, "the circle closes");
+    for &x in &s.points3 {
+        assert!((x.z - zc).abs() < 1e-6 && (x.truncate().length() - rho).abs() < 1e-6, "{x} off the circle");
+    }
+    let inside = |p: DVec2| (0.0..=400.0).contains(&p.x) && (0.0..=300.0).contains(&p.y);
+    let seen = s.points.iter().filter(|&&p| inside(p)).count();
+    assert!(seen > 100, "the stretch across the image is traced finely: {seen} points in it");
+    for w in s.points.windows(2) {
+        if inside(w[0]) && inside(w[1]) {
+            assert!((w[1] - w[0]).length() < 2.5, "in-image spacing {}", (w[1] - w[0]).length());
+        }
+    }
+    assert!(s.points.len() < 1000, "{} points", s.points.len());
+}
+
 #[test]
 fn orthographic_sphere_silhouette_radius() {
     let m = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
