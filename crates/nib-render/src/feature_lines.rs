@@ -561,6 +561,49 @@ pub struct PairMemo {
 }
 
 impl PairMemo {
+    /// Forget the rejections of pairs that came within `r(x)` of a point `x` of `pts` (the
+    /// points of lines no longer known): such a pair may have been rejected for lying on one of
+    /// them, and must be tested again to find its crease. The others stand.
+    pub fn forget_near(&mut self, pts: &[DVec3], r: impl Fn(DVec3) -> f64) {
+        if pts.is_empty() || self.rejected.is_empty() {
+            return;
+        }
+        let rs: Vec<f64> = pts.iter().map(|&x| r(x)).collect();
+        let half = self.rejected.values().map(|(p, q)| 0.5 * p.distance(*q)).fold(0.0, f64::max);
+        // Cells at least as wide as any reach plus half a pair, so a pair's midpoint sees every
+        // point that reaches its segment in the 27 cells around its own.
+        let h = rs.iter().copied().fold(0.0, f64::max) + half;
+        if !(h > 0.0 && h.is_finite()) {
+            self.rejected.clear();
+            return;
+        }
+        let key = |x: DVec3| {
+            let q = (x / h).floor();
+            (q.x as i64, q.y as i64, q.z as i64)
+        };
+        let mut grid: crate::particles::CellMap<(i64, i64, i64), Vec<usize>> = Default::default();
+        for (i, &x) in pts.iter().enumerate() {
+            grid.entry(key(x)).or_default().push(i);
+        }
+        let seg_dist = |x: DVec3, p: DVec3, q: DVec3| {
+            let pq = q - p;
+            let l2 = pq.length_squared();
+            let t = if l2 > 0.0 { ((x - p).dot(pq) / l2).clamp(0.0, 1.0) } else { 0.0 };
+            (p + pq * t - x).length()
+        };
+        self.rejected.retain(|_, &mut (p, q)| {
+            let (kx, ky, kz) = key(0.5 * (p + q));
+            !(-1..=1).any(|dx| {
+                (-1..=1).any(|dy| {
+                    (-1..=1).any(|dz| {
+                        grid.get(&(kx + dx, ky + dy, kz + dz))
+                            .is_some_and(|v| v.iter().any(|&i| seg_dist(pts[i], p, q) < rs[i]))
+                    })
+                })
+            })
+        });
+    }
+
     /// How far (in tracing steps) both particles of a rejected pair may have moved since it
     /// was tested for the rejection to stand: one step (2 px by default). Relaxation moves
     /// most particles between a quarter step and a step per frame: on the train's orbit a

@@ -31,7 +31,7 @@ pub mod visibility;
 pub use camera::{Camera, Projection};
 pub use drawing::{Drawing, Stroke, StrokeClass};
 
-use glam::DVec3;
+use glam::{DVec2, DVec3};
 use nib_field::{Field, Surface};
 use particles::{ParticleConfig, Particles};
 use raycast::MarchConfig;
@@ -137,6 +137,42 @@ impl std::fmt::Debug for Scene {
 /// Whether `cam` is close enough to `prev` for a frame to reuse the one before: the same image
 /// and projection, the view axis turned by at most 10°, the eye's distance to the target
 /// changed by at most 25 %. An orbit's steps are; a cut to another view is not.
+/// Whether a feature line traced under an earlier camera is still fine enough to draw in
+/// this view: each of its segments with an end in the image at most [`REUSE_STEP`] tracing steps
+/// long there.
+///
+/// Why per line, in the image: a crease does not move with the camera, so its line is reused
+/// while its points are close enough together where it is seen. The test was once the pixel
+/// size at the model's centre within 25 % of the tracing frame's, for all lines at once; on the
+/// train's orbit around a point off the centre that dropped all 330 lines every 6–8 frames, and
+/// retracing them cost 0.25–0.3 s. And lines traced off the image have coarse steps
+/// ([`Camera::trace_step`]) that must not be drawn once the view turns to them; now only such
+/// lines are traced again.
+fn fits_view(line: &silhouette::Chain, cam: &Camera, step_px: f64) -> bool {
+    let frame = cam.frame();
+    let (w, h) = (cam.width as f64, cam.height as f64);
+    let q: Vec<Option<DVec2>> = line
+        .points
+        .iter()
+        .map(|&x| {
+            let p = frame.project(x);
+            (p.depth > 0.0 || !cam.is_perspective()).then_some(p.px)
+        })
+        .collect();
+    let inside = |p: DVec2| p.x >= 0.0 && p.x <= w && p.y >= 0.0 && p.y <= h;
+    let n = q.len();
+    let segs = if line.closed && n > 2 { n } else { n.saturating_sub(1) };
+    (0..segs).all(|k| match (q[k], q[(k + 1) % n]) {
+        (Some(a), Some(b)) if inside(a) || inside(b) => (b - a).length() <= REUSE_STEP * step_px,
+        (Some(a), None) | (None, Some(a)) => !inside(a),
+        _ => true,
+    })
+}
+
+/// Feature lines from earlier frames are reused while their segments in the image stay under
+/// this many tracing steps ([`fits_view`]).
+pub const REUSE_STEP: f64 = 2.0;
+
 fn coherent(prev: &Camera, cam: &Camera) -> bool {
     let (f0, f1) = (prev.basis().0, cam.basis().0);
     let (d0, d1) = ((prev.eye - prev.target).length(), (cam.eye - cam.target).length());
@@ -200,8 +236,9 @@ pub struct StageTimes {
 pub struct Renderer {
     scene: Scene,
     particles: Option<Particles>,
-    /// Feature lines of earlier frames and the nominal step they were traced at: a crease does
-    /// not move with the camera, so later frames at a similar scale reuse them.
+    /// Feature lines of earlier frames, and the pixel size at the model's centre when their
+    /// junction side points were placed: a crease does not move with the camera, so later frames
+    /// reuse each line while it is fine enough where it is seen ([`fits_view`]).
     features: Option<(Vec<silhouette::Chain>, f64)>,
     /// Start pairs the last frame rejected ([`feature_lines::PairMemo`]).
     memo: feature_lines::PairMemo,
@@ -269,17 +306,33 @@ impl Renderer {
             _ => (vec![], silhouette::ScanPart::ALL),
         };
         let prev = (!parts.prev.is_empty()).then_some(&parts.prev[..]);
-        // Reuse the lines of earlier frames while the tracing step (pixels → world) stays within
-        // 25 %: each later frame only traces creases no earlier frame found.
+        // Reuse each line of earlier frames while its segments in the image stay under two
+        // steps: each later frame only traces creases no earlier frame found, or found coarser.
         let scale = cam.world_per_px(s.bounds().center());
         let (known, at) = match self.features.take() {
-            Some((c, at)) if (scale / at - 1.0).abs() <= 0.25 => (c, at),
-            _ => {
-                // Rejections stood against the lines now dropped, side points stood on them.
-                self.memo = feature_lines::PairMemo::default();
-                self.sides = silhouette::JunctionSides::default();
-                (vec![], scale)
+            Some((lines, at)) => {
+                let keep: Vec<bool> = lines.iter().map(|c| fits_view(c, cam, cfg.features.step_px)).collect();
+                let (mut known, mut dropped) = (vec![], vec![]);
+                for (c, &k) in lines.into_iter().zip(&keep) {
+                    if k {
+                        known.push(c);
+                    } else {
+                        dropped.extend(c.points);
+                    }
+                }
+                // Rejections near the lines dropped may have stood against them.
+                let step = cfg.features.step_px;
+                self.memo.forget_near(&dropped, |x| 2.0 * cam.trace_step(x, step).min(s.bounds().diagonal()));
+                self.sides.retain(&keep);
+                // Side points lie a pixel count off the crease: placed afresh when the pixel
+                // size has moved by more than 25 %.
+                let rescaled = (scale / at - 1.0).abs() > 0.25;
+                if rescaled {
+                    self.sides = silhouette::JunctionSides::default();
+                }
+                (known, if rescaled { scale } else { at })
             }
+            None => (vec![], scale),
         };
         // The feature lines are traced from the scan's crease pairs while the silhouettes of
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.

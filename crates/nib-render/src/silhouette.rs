@@ -1646,13 +1646,23 @@ type SidePoints = Option<[(DVec3, DVec3); 2]>;
 /// Side points of feature-line points ([`junction_seeds`]) kept across the frames of a
 /// sequence: placing them is most of the cost (two projections a point), and they do not
 /// depend on the view, only their distance off the crease does (a fifth of a step, a pixel
-/// count times the world size of a pixel), which the feature lines' own reuse band keeps
-/// within 25 %. Per chain of the feature lines in order, per point, filled as asked (`None`:
-/// not placed yet). Only valid with the same feature lines (their first chains unchanged):
-/// a chain whose point count differs is placed afresh, and the owner clears it with them.
+/// count times the world size of a pixel), which the owner keeps within 25 % (clearing them
+/// when the pixel size at the model's centre moves further). Per chain of the feature lines in
+/// order, per point, filled as asked (`None`: not placed yet). Only valid with the same feature
+/// lines in the same order: a chain whose point count differs is placed afresh, and the owner
+/// drops a line's entry with the line ([`JunctionSides::retain`]).
 #[derive(Clone, Debug, Default)]
 pub struct JunctionSides {
     chains: Vec<Vec<Option<SidePoints>>>,
+}
+
+impl JunctionSides {
+    /// Keep the side points of the feature lines `keep` marks (by position), as the lines
+    /// themselves are filtered, so the rest stay matched to their lines.
+    pub fn retain(&mut self, keep: &[bool]) {
+        let mut k = keep.iter();
+        self.chains.retain(|_| k.next().copied().unwrap_or(false));
+    }
 }
 
 /// The points where a silhouette of one smooth piece ends on a feature line: along each chain

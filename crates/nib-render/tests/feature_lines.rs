@@ -129,31 +129,36 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
     let (_, first) = r.frame(&cam());
     assert_eq!(first.features.known, 0);
     assert!(first.feature_chains >= 1);
-    for k in 1..4 {
-        let (d, st) = r.frame(&cam().orbit(0.1 * k as f64));
-        assert!(st.features.known >= first.feature_chains, "frame {k}: {:?}", st.features);
-        // Nothing traced twice: the circle is still one set of non-overlapping chains.
-        let chains: Vec<nib_render::silhouette::Chain> = d
-            .of_class(nib_render::StrokeClass::Feature)
+    let as_chains = |d: &nib_render::Drawing| -> Vec<nib_render::silhouette::Chain> {
+        d.of_class(nib_render::StrokeClass::Feature)
             .map(|s| nib_render::silhouette::Chain {
                 points: s.points3.clone(),
                 closed: s.closed,
                 ends: [nib_render::silhouette::End::Loop; 2],
                 seeding: nib_render::silhouette::Seeding::Particle,
             })
-            .collect();
-        check_circle(&chains, &format!("frame {k}"));
+            .collect()
+    };
+    let mut memo_before = 0;
+    for k in 1..4 {
+        let (d, st) = r.frame(&cam().orbit(0.1 * k as f64));
+        assert!(st.features.known >= first.feature_chains, "frame {k}: {:?}", st.features);
+        // Nothing traced twice: the circle is still one set of non-overlapping chains.
+        check_circle(&as_chains(&d), &format!("frame {k}"));
         assert_eq!(st.feature_chains, st.features.known + st.features.step_chains + st.features.neighbour_chains);
         // Pairs rejected on the frame before, whose particles barely moved, are rejected again
         // without tightening (`PairMemo`), and the circle above is still whole.
         assert!(st.features.memo_rejected > 0, "frame {k}: {:?}", st.features);
+        memo_before = st.features.memo_rejected;
     }
-    // Zooming in by more than the reuse band traces afresh at the finer step, and forgets the
-    // rejections made against the lines it dropped.
+    // Zooming in until the lines' segments are more than two steps long in the image traces
+    // them afresh at the finer step, and forgets the rejections of the pairs near the lines it
+    // dropped (some of which stood against them): the circle is whole again.
     let close = Camera { eye: DVec3::new(0.25, 1.0, 2.0), ..cam() };
-    let (_, st) = r.frame(&close);
+    let (d, st) = r.frame(&close);
     assert_eq!(st.features.known, 0);
-    assert_eq!(st.features.memo_rejected, 0);
+    assert!(st.features.memo_rejected < memo_before, "{:?}", st.features);
+    check_circle(&as_chains(&d), "zoomed in");
 }
 
 /// Each sphere's silhouette in a union of two ends where it enters the other sphere: on the
