@@ -62,6 +62,14 @@ const NEAR_CELLS: i64 = 4;
 /// jets in the corrector, stalagmite 11 %, train 5 %).
 pub const NEWTON_ACCEPT: f64 = 1e-6;
 
+/// The corrector gives up once this many Newton steps leave it still more than 1e-2 of its
+/// reach from converging. From a predictor a step off the curve, Newton is in its quadratic
+/// regime within two or three steps; one that is not by the sixth is cycling between two
+/// points (steps of 1 and 0.5 reach alternating, where a walk's predictor pokes into the next
+/// piece across a crease) and ran to its cap of 12 unconverged: on the train a third of the
+/// walk's corrector iterations. The walk then halves its step as it did after the cap.
+const GIVE_UP_AFTER: usize = 6;
+
 /// Silhouette settings.
 #[derive(Clone, Copy, Debug)]
 pub struct SilhouetteConfig {
@@ -250,7 +258,7 @@ impl<'a> Tracer<'a> {
     fn correct_local(&self, mut x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
         let persp = self.cam.is_perspective();
         let start = x;
-        for _ in 0..self.cfg.newton_iters {
+        for k in 0..self.cfg.newton_iters {
             let l = self.s.local(x);
             let w = self.cam.view_vec(x);
             let j1 = l.grad;
@@ -270,6 +278,9 @@ impl<'a> Tracer<'a> {
             }
             x += d;
             if (x - start).length() > 2.0 * max_move {
+                return None;
+            }
+            if k + 1 >= GIVE_UP_AFTER && dl > 1e-2 * max_move {
                 return None;
             }
             if dl < self.tol.max(NEWTON_ACCEPT * max_move) {
