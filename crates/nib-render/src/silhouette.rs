@@ -1605,37 +1605,37 @@ fn trace_seeds(tr: &mut Tracer, seeds: &[(DVec3, f64, Reach)], how: Seeding, sta
 /// thick part's far side, beyond `thin_px`, costs only the march.
 pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64) -> Vec<DVec3> {
     const SAMPLES: usize = 16;
-    let per_chain: Vec<Vec<DVec3>> = chains
-        .par_iter()
-        .map(|c| {
-            let mut out = vec![];
-            for (i, &x) in c.points.iter().enumerate() {
-                if i % 2 == 1 && i + 1 != c.points.len() {
-                    continue;
-                }
-                let Some(n) = s.normal(x) else { continue };
-                let range = thin_px * cam.world_per_px(x);
-                let mut prev = 0.0;
-                for k in 1..=SAMPLES {
-                    let t = range * k as f64 / SAMPLES as f64;
-                    if s.phi(x - n * t) >= 0.0 {
-                        // Skip a sign change within the first sample (a point just off the
-                        // surface): the line never entered the solid.
-                        if k > 1 {
-                            let y = x - n * crate::raycast::bisect(s, x, -n, prev, t, 20);
-                            if s.normal(y).is_some_and(|m| m.dot(n) < 0.0) {
-                                out.push(y);
-                            }
-                        }
-                        break;
-                    }
-                    prev = t;
-                }
-            }
-            out
+    // Every other point of each chain (and its last), in chain order; in parallel over points,
+    // not chains, since one long chain held most of the points (the seashell's) and kept one core.
+    let at: Vec<DVec3> = chains
+        .iter()
+        .flat_map(|c| {
+            let n = c.points.len();
+            (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
         })
         .collect();
-    per_chain.into_iter().flatten().collect()
+    let found: Vec<Option<DVec3>> = at
+        .par_iter()
+        .map(|&x| {
+            let n = s.normal(x)?;
+            let range = thin_px * cam.world_per_px(x);
+            let t = |k: usize| range * k as f64 / SAMPLES as f64;
+            // The samples in one batch (the field's values, bit for bit; on a thick part all
+            // sixteen are inside, so taking them one by one saved nothing).
+            let (mut xs, mut ys, mut zs, mut phi) = ([0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES]);
+            for k in 0..SAMPLES {
+                let p = x - n * t(k + 1);
+                (xs[k], ys[k], zs[k]) = (p.x, p.y, p.z);
+            }
+            s.phis(&xs, &ys, &zs, &mut phi);
+            // Skip a sign change within the first sample (a point just off the surface): the
+            // line never entered the solid.
+            let k = phi.iter().position(|&v| v >= 0.0).filter(|&k| k > 0)?;
+            let y = x - n * crate::raycast::bisect(s, x, -n, t(k), t(k + 1), 20);
+            s.normal(y).is_some_and(|m| m.dot(n) < 0.0).then_some(y)
+        })
+        .collect();
+    found.into_iter().flatten().collect()
 }
 
 /// How near a traced chain must pass for a seed to count as covered.
