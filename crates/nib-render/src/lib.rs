@@ -465,12 +465,16 @@ impl Renderer {
         st.seconds.interior = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
-        let classed = chains
+        // Chains in parallel as well as the points within each: hundreds of short chains (the
+        // train's wheels) each gave the cores a few rays at a time.
+        let classed: Vec<(StrokeClass, &silhouette::Chain)> = chains
             .iter()
             .map(|c| (StrokeClass::Silhouette, c))
-            .chain(features.iter().map(|c| (StrokeClass::Feature, c)));
+            .chain(features.iter().map(|c| (StrokeClass::Feature, c)))
+            .collect();
         let strokes: Vec<Stroke> = classed
-            .map(|(class, c)| {
+            .par_iter()
+            .map(|&(class, c)| {
                 let (pts, vis) = match &zbuf {
                     Some(zb) if cfg.hidden == HiddenLines::Surfel => {
                         surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed)
