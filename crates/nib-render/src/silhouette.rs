@@ -176,7 +176,7 @@ pub struct SilhouetteStats {
     pub carried_seeds: usize,
     /// Chains traced from them (silhouettes the particles missed, found by an earlier frame).
     pub carried_chains: usize,
-    /// Fallback ray pairs skipped because a traced chain already explains them.
+    /// Fallback ray pairs that might seed, skipped because a traced chain already explains them.
     pub fallback_covered: usize,
     /// Fallback rays answered "miss" by the beam test without marching.
     pub fallback_culled: usize,
@@ -792,8 +792,9 @@ pub fn fallback_seeds(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64) -
 pub struct FallbackScan {
     /// Seeds on the surface next to transitions no traced chain explains, in grid order.
     pub seeds: Vec<DVec3>,
-    /// Neighbouring ray pairs (at least one a hit) skipped because a traced chain passes
-    /// within [`COVER_PX`] of the segment between them.
+    /// Neighbouring ray pairs that might seed (a hit beside a miss, or two hits the quick depth
+    /// test does not clear) skipped because a traced chain passes within [`COVER_PX`] of the
+    /// segment between them.
     pub covered: usize,
     /// Grid rays answered "miss" by the beam test without marching.
     pub culled_rays: usize,
@@ -961,6 +962,7 @@ impl Coverage {
         px: f64,
         chains: &[Chain],
         rows: &(dyn Fn(usize) -> bool + Sync),
+        need: &Coverage,
     ) -> Coverage {
         let mut c = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
         let vcfg = crate::visibility::VisibilityConfig::default();
@@ -984,9 +986,38 @@ impl Coverage {
             let j = y.round() as i64;
             (j - 2..=j + 2).any(|r| (0..ny as i64).contains(&r) && rows(r as usize))
         };
+        // Only tested points that a segment near a pair in `need` depends on get a ray; the
+        // others count as hidden, which changes only pairs outside `need`.
+        let mut wanted = vec![false; tested.len()];
+        let mut first = 0;
+        for ch in chains {
+            let n = ch.points.len();
+            let m = n.div_ceil(2) + usize::from(n > 1 && n % 2 == 0);
+            let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
+            // The tested points whose answers point `i`'s visibility is made of.
+            let deps = |i: usize| if i % 2 == 0 { (i / 2, i / 2) } else { (i / 2, i / 2 + 1) };
+            let mut want = |i: usize| {
+                let (d0, d1) = deps(i);
+                wanted[first + d0] = true;
+                wanted[first + d1.min(m - 1)] = true;
+            };
+            let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
+            for k in 0..segs {
+                let (a, b) = (q[k], q[(k + 1) % n]);
+                if a.is_finite() && b.is_finite() && need.near(nx, ny, px, a, b) {
+                    want(k);
+                    want((k + 1) % n);
+                }
+            }
+            if n == 1 && q[0].is_finite() && need.near(nx, ny, px, q[0], q[0]) {
+                want(0);
+            }
+            first += m;
+        }
         let tv: Vec<bool> = tested
             .par_iter()
-            .map(|&x| near_rows(x) && crate::visibility::point_visible(s, cam, march, &vcfg, x))
+            .zip(&wanted)
+            .map(|(&x, &w)| w && near_rows(x) && crate::visibility::point_visible(s, cam, march, &vcfg, x))
             .collect();
         let mut first = 0;
         for ch in chains {
@@ -1014,6 +1045,16 @@ impl Coverage {
             }
         }
         c
+    }
+
+    /// Whether any pair marked here lies within [`COVER_PX`] of the image segment `a–b` (the
+    /// pairs [`mark`] would mark for it).
+    fn near(&self, nx: usize, ny: usize, px: f64, a: DVec2, b: DVec2) -> bool {
+        let tr = |p: DVec2| DVec2::new(p.y, p.x);
+        let mut hit = false;
+        pairs_near(nx, ny, px, a, b, |i, j| hit |= self.h[i + j * nx]);
+        pairs_near(ny, nx, px, tr(a), tr(b), |i, j| hit |= self.v[j + i * nx]);
+        hit
     }
 
     /// Whether the pair of rays `a`, `b` (`b = a + 1` or `a + nx`) is covered.
@@ -1048,6 +1089,12 @@ fn mark_gen(
     a: DVec2,
     b: DVec2,
 ) {
+    pairs_near(cols, rows, px, a, b, |i, j| out[idx(i, j)] = true)
+}
+
+/// Calls `visit(i, j)` for the pairs along grid rows (rays `(i, j)–(i+1, j)`) that come within
+/// [`COVER_PX`] of the image segment `a–b`; `cols × rows` rays.
+fn pairs_near(cols: usize, rows: usize, px: f64, a: DVec2, b: DVec2, mut visit: impl FnMut(usize, usize)) {
     let tol = COVER_PX;
     let (ylo, yhi) = (a.y.min(b.y) - tol, a.y.max(b.y) + tol);
     // Rows j whose line y_j = (j + ½)·px lies in [ylo, yhi].
@@ -1078,7 +1125,7 @@ fn mark_gen(
             continue;
         }
         for i in i_lo as usize..=i_hi as usize {
-            out[idx(i, j)] = true;
+            visit(i, j);
         }
     }
 }
@@ -1282,11 +1329,34 @@ impl ScanRays {
         let (nx, ny) = (grid.nx, grid.ny);
         let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
         let cast = |p: DVec2| grid.cast(s, march, p);
-        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed);
+        // Pairs that may seed: a hit beside a miss, or two hits the quick test does not clear.
+        // Only they need the coverage test, and only chain points near them a visibility ray
+        // (most chain points are hidden, behind sheets whose neighbouring hits clear at once).
+        let may_seed: Vec<bool> = self
+            .pairs
+            .par_iter()
+            .map(|&(a, b)| match (&hits[a], &hits[b]) {
+                (Some(ha), Some(hb)) => !no_jump_quick(s, ha, hb),
+                _ => true,
+            })
+            .collect();
+        let mut need = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
+        for (&(a, b), _) in self.pairs.iter().zip(&may_seed).filter(|(_, &m)| m) {
+            if b == a + 1 {
+                need.h[a] = true;
+            } else {
+                need.v[a] = true;
+            }
+        }
+        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed, &need);
         let seeds: Vec<Option<Option<DVec3>>> = self
             .pairs
             .par_iter()
-            .map(|&(a, b)| {
+            .zip(&may_seed)
+            .map(|(&(a, b), &may)| {
+                if !may {
+                    return Some(None);
+                }
                 if cover.covered(a, b) {
                     return None;
                 }
@@ -1295,7 +1365,8 @@ impl ScanRays {
                 Some(match (&hits[a], &hits[b]) {
                     (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
                     (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
-                    (Some(ha), Some(hb)) if depth_jump_quick(s, cam, ha, hb) => {
+                    // The quick no has been taken: the full test.
+                    (Some(ha), Some(hb)) if depth_jump(s, cam, ha.x, hb.x) => {
                         if ha.t < hb.t {
                             Some(bisect_transition(pa, pb, th(ha), Some(th(hb)), &cast))
                         } else {
@@ -1331,17 +1402,23 @@ struct Hit {
 /// `|φ| ≤ 0.01·|b − a|·min(|∇φ(a)|, |∇φ(b)|)`, the gap test `|φ|/|∇φ| > 0.1·|b − a|` cannot pass
 /// unless `|∇φ|` drops tenfold between the two hits, a few pixels apart. Otherwise the full test.
 fn depth_jump_quick(s: &Surface, cam: &Camera, a: &Hit, b: &Hit) -> bool {
+    !no_jump_quick(s, a, b) && depth_jump(s, cam, a.x, b.x)
+}
+
+/// The quick no of [`depth_jump_quick`]: true where two hits certainly have no contour between
+/// them (the same point, or one smooth front-facing sheet by the three-value test).
+fn no_jump_quick(s: &Surface, a: &Hit, b: &Hit) -> bool {
     let l = (b.x - a.x).length();
     if l == 0.0 {
-        return false;
+        return true;
     }
     if a.ndv.abs() >= 0.3 && b.ndv.abs() >= 0.3 {
         let lim = 0.01 * l * a.g.min(b.g);
         if [0.25, 0.5, 0.75].iter().all(|&u| s.phi(a.x.lerp(b.x, u)).abs() <= lim) {
-            return false;
+            return true;
         }
     }
-    depth_jump(s, cam, a.x, b.x)
+    false
 }
 
 /// True when an occluding contour lies between two neighbouring rays' hit points `a`, `b`
