@@ -239,6 +239,14 @@ fn cmd_render(
     if frames == 0 {
         return input("--frames: expected at least 1".into());
     }
+    // Before any rendering: a missing folder would otherwise fail only at the first write, after
+    // the work (and name the temporary file rather than the output).
+    for o in outputs.iter().map(PathBuf::as_path).chain(stats) {
+        let dir = o.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        if !dir.is_dir() {
+            return input(format!("{}: cannot write: folder {} does not exist", o.display(), dir.display()));
+        }
+    }
     let loaded = load_document_with(scene_path, set)?;
     for w in &loaded.warnings {
         eprintln!("warning: {w}");

@@ -153,6 +153,12 @@ fn malformed_scenes_give_located_errors_and_exit_2() {
     let out = render(&d.join("missing.rhai"), &[&d.join("x.svg")], &[]);
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("missing.rhai"));
+    // An output in a folder that does not exist is refused before rendering, naming the output.
+    let out = render(&example("peanut"), &[&d.join("x.svg"), &d.join("no-such/x.png")], &[]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("no-such/x.png") && err.contains("does not exist"), "{err}");
+    assert!(!d.join("x.svg").exists(), "nothing written");
     let out = nib().args(["render"]).output().unwrap();
     assert_eq!(out.status.code(), Some(2), "usage error");
 }
