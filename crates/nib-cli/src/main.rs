@@ -524,6 +524,11 @@ fn cmd_bench(
         }
         let _ = writeln!(
             out,
+            "\nStage columns: ms, ray-cast frames. Feature lines are traced beside the silhouettes, on the \
+             other core: `silhouettes` is the wall time of both, `features` their own time."
+        );
+        let _ = writeln!(
+            out,
             "\ninitialisation: {} particles on {} in {:.2} s (median of 3)",
             p.pos.len(),
             init_path.display(),
