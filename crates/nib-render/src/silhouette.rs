@@ -1697,6 +1697,12 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
             let n = s.normal(x)?;
             let range = thin_px * cam.world_per_px(x);
             let t = |k: usize| range * k as f64 / SAMPLES as f64;
+            // Where the field bounds its values over a segment (large blends), a bound under 0
+            // from the second sample on shows the line stays inside (no seed, as the samples
+            // would find) for the cost of a few values; the first sample decides on its own.
+            if s.has_ranges() && s.phi_range(x - n * t(2), x - n * t(SAMPLES)).1 < 0.0 {
+                return None;
+            }
             // The samples in one batch (the field's values, bit for bit; on a thick part all
             // sixteen are inside, so taking them one by one saved nothing).
             let (mut xs, mut ys, mut zs, mut phi) = ([0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES]);
