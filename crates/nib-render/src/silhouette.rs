@@ -1268,7 +1268,7 @@ impl ScanRays {
                     let g = grad.length();
                     let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
                     let ndv = n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
-                    Hit { t, x, g, ndv }
+                    Hit { t, x, g, ndv, n }
                 })
             })
             .collect();
@@ -1366,7 +1366,7 @@ impl ScanRays {
                     (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
                     (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
                     // The quick no has been taken: the full test.
-                    (Some(ha), Some(hb)) if depth_jump(s, cam, ha.x, hb.x) => {
+                    (Some(ha), Some(hb)) if depth_jump_at(s, cam, ha.x, hb.x, || (ha.n, hb.n)) => {
                         if ha.t < hb.t {
                             Some(bisect_transition(pa, pb, th(ha), Some(th(hb)), &cast))
                         } else {
@@ -1387,13 +1387,15 @@ impl ScanRays {
     }
 }
 
-/// A fallback ray's hit: ray parameter, point, `|∇φ|` and `n·V` there.
+/// A fallback ray's hit: ray parameter, point, `|∇φ|`, `n·V` and the outward normal there (the
+/// bits of `Surface::normal`, so [`depth_jump`]'s fold test need not evaluate it again).
 #[derive(Clone, Copy, Debug)]
 struct Hit {
     t: f64,
     x: DVec3,
     g: f64,
     ndv: f64,
+    n: Option<DVec3>,
 }
 
 /// [`depth_jump`] with a quick no for the bulk of neighbouring hits on one smooth front-facing
@@ -1402,7 +1404,7 @@ struct Hit {
 /// `|φ| ≤ 0.01·|b − a|·min(|∇φ(a)|, |∇φ(b)|)`, the gap test `|φ|/|∇φ| > 0.1·|b − a|` cannot pass
 /// unless `|∇φ|` drops tenfold between the two hits, a few pixels apart. Otherwise the full test.
 fn depth_jump_quick(s: &Surface, cam: &Camera, a: &Hit, b: &Hit) -> bool {
-    !no_jump_quick(s, a, b) && depth_jump(s, cam, a.x, b.x)
+    !no_jump_quick(s, a, b) && depth_jump_at(s, cam, a.x, b.x, || (a.n, b.n))
 }
 
 /// The quick no of [`depth_jump_quick`]: true where two hits certainly have no contour between
@@ -1432,6 +1434,17 @@ fn no_jump_quick(s: &Surface, a: &Hit, b: &Hit) -> bool {
 /// where the normals of the two hits differ by more than [`FOLD_TURN`] (a part only a few rays
 /// across folds between two hits that both face the eye).
 pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
+    depth_jump_at(s, cam, a, b, || (s.normal(a), s.normal(b)))
+}
+
+/// [`depth_jump`] given the normals at `a` and `b` (asked for only when the gap test fails).
+fn depth_jump_at(
+    s: &Surface,
+    cam: &Camera,
+    a: DVec3,
+    b: DVec3,
+    normals: impl FnOnce() -> (Option<DVec3>, Option<DVec3>),
+) -> bool {
     let l = (b - a).length();
     if l == 0.0 {
         return false;
@@ -1445,7 +1458,7 @@ pub fn depth_jump(s: &Surface, cam: &Camera, a: DVec3, b: DVec3) -> bool {
         return true;
     }
     let ndv = |x: DVec3| s.normal(x).map_or(0.0, |n| n.dot(cam.view_dir(x)));
-    let (na, nb) = (s.normal(a), s.normal(b));
+    let (na, nb) = normals();
     let nv = |n: Option<DVec3>, x: DVec3| n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
     // Folds can be where the normal turns between the hits, not only next to a grazing hit:
     // across a part a few rays thick (a distant wheel's tube) both hits face the eye
