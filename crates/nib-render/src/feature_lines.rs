@@ -307,20 +307,10 @@ impl Tracker<'_> {
         self.cells_within(x, r).any(|v| v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)))
     }
 
-    /// The grid cells that hold every traced point within `r` of `x`: the cells around `x`'s,
-    /// or, for a reach of more than four cells (steps far outside the image grow:
-    /// [`crate::Camera::trace_step`]), all of them.
+    /// The grid cells that hold every traced point within `r` of `x`
+    /// ([`crate::particles::cells_within`]).
     fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(DVec3, DVec3)>> + '_> {
-        let reach = (r / (2.0 * self.nominal)).ceil().max(1.0);
-        if !(reach <= 4.0) {
-            return Box::new(self.grid.values());
-        }
-        let reach = reach as i64;
-        let (kx, ky, kz) = self.key(x);
-        Box::new((-reach..=reach).flat_map(move |dx| {
-            (-reach..=reach)
-                .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| self.grid.get(&(kx + dx, ky + dy, kz + dz))))
-        }))
+        crate::particles::cells_within(&self.grid, self.key(x), 2.0 * self.nominal, r)
     }
     /// [`Tracker::near`] for the segment `pq` of a start pair: whether a traced point facing
     /// the same way lies within `r` of the segment.

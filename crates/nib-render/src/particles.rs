@@ -315,6 +315,34 @@ impl Hasher for CellHasher {
 /// A hash map keyed by grid cells, with [`CellHasher`].
 pub type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
 
+/// Lookups in a curve tracer's grid visit the cells up to this many cells around a point; a
+/// longer reach looks through every cell ([`cells_within`]).
+pub const NEAR_CELLS: i64 = 4;
+
+/// The cells of `grid` (cells `cell` wide, keyed by `floor(x / cell)`) that hold every entry
+/// within `r` of the point whose cell is `key`: the cells around it, or, for a reach of more
+/// than [`NEAR_CELLS`] cells, all of them.
+///
+/// Why all of them: tracing steps grow far outside the image ([`crate::Camera::trace_step`]), so a
+/// coverage or join radius there can span hundreds of cells; cut to four, the lookup missed a
+/// chain's own points and a contour behind the eye was traced twice.
+pub fn cells_within<V>(
+    grid: &CellMap<(i64, i64, i64), V>,
+    (kx, ky, kz): (i64, i64, i64),
+    cell: f64,
+    r: f64,
+) -> Box<dyn Iterator<Item = &V> + '_> {
+    let reach = (r / cell).ceil().max(1.0);
+    if !(reach <= NEAR_CELLS as f64) {
+        return Box::new(grid.values());
+    }
+    let reach = reach as i64;
+    Box::new((-reach..=reach).flat_map(move |dx| {
+        (-reach..=reach)
+            .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| grid.get(&(kx + dx, ky + dy, kz + dz))))
+    }))
+}
+
 /// A uniform spatial grid over points: cell size `h`, neighbours in the 27 surrounding cells.
 ///
 /// The points are sorted by cell `(x, y, z)` (then index), so the three cells `z − 1 ..= z + 1`

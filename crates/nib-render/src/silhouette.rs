@@ -43,15 +43,11 @@
 
 use crate::camera::{Camera, CameraFrame};
 use crate::feature_lines::Straddle;
-use crate::particles::CellMap;
+use crate::particles::{cells_within, CellMap};
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
-
-/// Neighbour lookups in the tracer's grid visit the cells up to this many cells around a point;
-/// a longer reach (steps far off the image) looks through all traced points instead.
-const NEAR_CELLS: i64 = 4;
 
 /// The corrector accepts its point once a Newton step is shorter than this fraction of the
 /// largest move allowed (about a tracing step). Newton converges quadratically here: along the
@@ -343,20 +339,9 @@ impl<'a> Tracer<'a> {
         })
     }
 
-    /// The grid cells that hold every traced point within `r` of `x`: the cells around `x`'s,
-    /// or, for a reach of more than [`NEAR_CELLS`] cells (a step far outside the image, where
-    /// steps grow: [`Camera::trace_step`]), all of them.
+    /// The grid cells that hold every traced point within `r` of `x` ([`cells_within`]).
     fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(u32, u32)>> + '_> {
-        let reach = (r / (2.0 * self.nominal)).ceil().max(1.0);
-        if !(reach <= NEAR_CELLS as f64) {
-            return Box::new(self.grid.values());
-        }
-        let reach = reach as i64;
-        let (kx, ky, kz) = self.key(x);
-        Box::new((-reach..=reach).flat_map(move |dx| {
-            (-reach..=reach)
-                .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| self.grid.get(&(kx + dx, ky + dy, kz + dz))))
-        }))
+        cells_within(&self.grid, self.key(x), 2.0 * self.nominal, r)
     }
 
     /// Whether a traced segment (two neighbouring points of a chain) passes within `r` of `x`
@@ -968,13 +953,7 @@ impl Coverage {
         let vcfg = crate::visibility::VisibilityConfig::default();
         // Every other point is tested (chain points are `step_px` apart, so tested ones are
         // about a grid spacing apart); one between two tested points takes both their answers.
-        let tested: Vec<DVec3> = chains
-            .iter()
-            .flat_map(|c| {
-                let n = c.points.len();
-                (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
-            })
-            .collect();
+        let tested = every_other_point(chains);
         // Only points within two grid rows of a row being scanned can cover one of its pairs
         // (neighbouring tested points are about one row apart); the others count as hidden,
         // which leaves the pairs far from them unaffected and saves their visibility rays.
@@ -1579,9 +1558,7 @@ pub fn trace_silhouettes_frame(
     part: ScanPart,
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
-    let (chains, stats, pairs) =
-        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec());
-    (chains, stats, pairs)
+    trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec())
 }
 
 /// [`trace_silhouettes_frame`] that runs `beside` on the fallback scan's crease start pairs
@@ -1697,13 +1674,7 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
     const SAMPLES: usize = 16;
     // Every other point of each chain (and its last), in chain order; in parallel over points,
     // not chains, since one long chain held most of the points (the seashell's) and kept one core.
-    let at: Vec<DVec3> = chains
-        .iter()
-        .flat_map(|c| {
-            let n = c.points.len();
-            (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
-        })
-        .collect();
+    let at = every_other_point(chains);
     let found: Vec<Option<DVec3>> = at
         .par_iter()
         .map(|&x| {
@@ -1732,6 +1703,17 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
         })
         .collect();
     found.into_iter().flatten().collect()
+}
+
+/// Every other point of each chain, and its last, in chain order.
+fn every_other_point(chains: &[Chain]) -> Vec<DVec3> {
+    chains
+        .iter()
+        .flat_map(|c| {
+            let n = c.points.len();
+            (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
+        })
+        .collect()
 }
 
 /// How near a traced chain must pass for a seed to count as covered.
