@@ -354,12 +354,7 @@ impl<'a> Tracer<'a> {
     /// distant wheel, 3 px across, for the car body's contour beside them (see
     /// [`FALLBACK_COVER`]).
     fn near_traced_segment(&self, x: DVec3, r: f64, step: f64, nrm: DVec3) -> bool {
-        let seg_dist = |a: DVec3, b: DVec3| {
-            let ab = b - a;
-            let l2 = ab.length_squared();
-            let t = if l2 > 0.0 { ((x - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-            (a + ab * t - x).length()
-        };
+        let seg_dist = |a: DVec3, b: DVec3| segment_distance(x, a, b);
         self.cells_within(x, r + step).any(|v| {
             v.iter().any(|&(c, i)| {
                 let ch = &self.chains[c as usize];
@@ -392,7 +387,9 @@ impl<'a> Tracer<'a> {
     }
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
-    /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops).
+    /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops);
+    /// `prior` are its points this walk must not run onto (it ends `Joined` there).
+    #[allow(clippy::too_many_arguments)]
     fn walk(
         &self,
         x0: DVec3,
@@ -400,6 +397,7 @@ impl<'a> Tracer<'a> {
         own: u32,
         own_start: DVec3,
         scale: f64,
+        prior: &[DVec3],
         stats: &mut SilhouetteStats,
     ) -> (Vec<DVec3>, End) {
         let mut pts = vec![];
@@ -408,6 +406,12 @@ impl<'a> Tracer<'a> {
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let mut travelled = 0.0;
         let (mut check, mut next_check) = ((x0, 0usize), 1usize);
+        // This walk's points (by index) and `prior`'s (`PRIOR`), by grid cell.
+        const PRIOR: u32 = u32::MAX;
+        let mut visited: CellMap<(i64, i64, i64), Vec<(u32, DVec3)>> = CellMap::default();
+        for &p in prior {
+            visited.entry(self.key(p)).or_default().push((PRIOR, p));
+        }
         // The jet at `x` when the corrector that found it already evaluated it.
         let mut at_x: Option<nib_field::Local> = None;
         for _ in 0..self.cfg.max_points {
@@ -470,8 +474,13 @@ impl<'a> Tracer<'a> {
             // A walk that comes back onto an earlier point of its own is cycling (seen on the
             // stalagmite: predictor and corrector revisited the same few points until the point
             // cap). Brent's checkpoints at powers of two catch a cycle of any period p within
-            // about 2p steps at O(1) cost per step; a real loop ends at its start first.
-            if pts.len() > check.1 + 2 && (y - check.0).length() < 0.25 * step {
+            // about 2p steps at O(1) cost per step; a real loop ends at its start first. The
+            // test is on the step's segment, not its end: a walk round a loop of hundreds of
+            // points passes a checkpoint within a few hundredths of a step, but its points fall
+            // anywhere along the step, and one such walk went round a 4,940-point loop of the
+            // stalagmite 14 times (0.45 s of one orbit frame) before a point came within a
+            // quarter step of one.
+            if pts.len() > check.1 + 2 && segment_distance(check.0, x, y) < 0.25 * step {
                 return (pts, End::Stuck);
             }
             if pts.len() == next_check {
@@ -493,6 +502,20 @@ impl<'a> Tracer<'a> {
                 pts.push(y);
                 return (pts, End::Loop);
             }
+            // A walk that a near-touch of two contours took off its own loop circles another:
+            // Brent's checkpoints need two or three of its periods to see that (one walk went
+            // round a 4,940-point loop of the stalagmite six times, 0.45 s of an orbit frame).
+            // Its own points, by grid cell, show the first return within a quarter step. And a
+            // walk that comes onto the rest of its own chain (`prior`: the backward walk onto
+            // the forward one, past where that one stopped) would trace it again: on the
+            // seashell such walks retraced thousands of points.
+            let cell = visited.entry(self.key(y)).or_default();
+            for &(i, p) in cell.iter() {
+                if (i == PRIOR || i as usize + 8 < pts.len()) && segment_distance(p, x, y) < 0.25 * step {
+                    return (pts, if i == PRIOR { End::Joined } else { End::Stuck });
+                }
+            }
+            cell.push((pts.len() as u32, y));
             let ny = at_x.as_ref().and_then(|l| l.normal()).unwrap_or(DVec3::ZERO);
             if self.near_other(y, 0.75 * step, Some(own), ny) {
                 return (pts, End::Joined);
@@ -528,7 +551,7 @@ impl<'a> Tracer<'a> {
         let id = self.chains.len() as u32;
         self.chains.push(Chain { points: vec![seed], closed: false, ends: [End::Stuck; 2], seeding });
         self.insert(id, 0);
-        let (fwd, end_f) = self.walk(seed, 1.0, id, seed, 1.0, stats);
+        let (fwd, end_f) = self.walk(seed, 1.0, id, seed, 1.0, &[], stats);
         let mut chain = Chain { points: vec![seed], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
         chain.points.extend(fwd);
         chain.ends[1] = end_f;
@@ -536,7 +559,10 @@ impl<'a> Tracer<'a> {
             // Make the forward half visible to the backward walk as "own" points so that it
             // does not stop on them; then walk the other way from the seed.
             self.chains[id as usize] = chain.clone();
-            let (bwd, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, stats);
+            // The forward half, but for the points next to the seed, which the backward walk
+            // leaves from.
+            let prior = &chain.points[NEAR_OWN.min(chain.points.len())..];
+            let (bwd, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, prior, stats);
             let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
             pts.extend(chain.points);
             chain.points = pts;
@@ -602,7 +628,10 @@ impl<'a> Tracer<'a> {
         let t = self.tangent(&l, x, n);
         let dir = if t.dot(x - prev) >= 0.0 { 1.0 } else { -1.0 };
         let start = if end == 1 { c.points[0] } else { *c.points.last().unwrap() };
-        let (more, e) = self.walk(x, dir, id as u32, start, 0.25, stats);
+        // The rest of the chain, but for the points next to the end the walk leaves from.
+        let n = c.points.len();
+        let prior = if end == 1 { &c.points[..n.saturating_sub(NEAR_OWN)] } else { &c.points[NEAR_OWN.min(n)..] };
+        let (more, e) = self.walk(x, dir, id as u32, start, 0.25, prior, stats);
         stats.retries += 1;
         let c = &mut self.chains[id];
         let old = c.points.len();
@@ -1939,4 +1968,15 @@ pub fn trace_junction_silhouettes(
         tr.link_from(old, stats);
     }
     tr.chains
+}
+
+/// Points of its own chain next to where a walk leaves from that it may pass close to.
+const NEAR_OWN: usize = 4;
+
+/// Distance from `p` to the segment `[a, b]`.
+fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let l2 = ab.length_squared();
+    let t = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    (a + ab * t - p).length()
 }
