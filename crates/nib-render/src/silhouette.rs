@@ -512,7 +512,16 @@ impl<'a> Tracer<'a> {
             let cell = visited.entry(self.key(y)).or_default();
             for &(i, p) in cell.iter() {
                 if (i == PRIOR || i as usize + 8 < pts.len()) && segment_distance(p, x, y) < 0.25 * step {
-                    return (pts, if i == PRIOR { End::Joined } else { End::Stuck });
+                    if i != PRIOR {
+                        return (pts, End::Stuck);
+                    }
+                    // Onto the rest of its chain next to where that ends (this walk's
+                    // `own_start`): the loop is closed, a little past the start test's reach.
+                    if (p - own_start).length() < 4.0 * step {
+                        pts.push(y);
+                        return (pts, End::Loop);
+                    }
+                    return (pts, End::Joined);
                 }
             }
             cell.push((pts.len() as u32, y));
