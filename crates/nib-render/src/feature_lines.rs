@@ -323,12 +323,7 @@ impl Tracker<'_> {
     fn near_segment(&self, p: DVec3, q: DVec3, r: f64, nrm: DVec3) -> bool {
         let m = 0.5 * (p + q);
         let reach_len = 0.5 * (q - p).length() + r;
-        let pq = q - p;
-        let l2 = pq.length_squared();
-        let dist = |x: DVec3| {
-            let t = if l2 > 0.0 { ((x - p).dot(pq) / l2).clamp(0.0, 1.0) } else { 0.0 };
-            (p + pq * t - x).length()
-        };
+        let dist = |x: DVec3| crate::particles::segment_distance(x, p, q);
         self.cells_within(m, reach_len).any(|v| v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)))
     }
 
@@ -575,12 +570,7 @@ impl PairMemo {
         for (i, &x) in pts.iter().enumerate() {
             grid.entry(key(x)).or_default().push(i);
         }
-        let seg_dist = |x: DVec3, p: DVec3, q: DVec3| {
-            let pq = q - p;
-            let l2 = pq.length_squared();
-            let t = if l2 > 0.0 { ((x - p).dot(pq) / l2).clamp(0.0, 1.0) } else { 0.0 };
-            (p + pq * t - x).length()
-        };
+        let seg_dist = crate::particles::segment_distance;
         self.rejected.retain(|_, &mut (p, q)| {
             let (kx, ky, kz) = key(0.5 * (p + q));
             !(-1..=1).any(|dx| {

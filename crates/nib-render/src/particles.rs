@@ -319,6 +319,15 @@ pub type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
 /// longer reach looks through every cell ([`cells_within`]).
 pub const NEAR_CELLS: i64 = 4;
 
+/// Distance from `p` to the segment `[a, b]` (the traced-point and start-pair tests of the
+/// silhouette and feature tracers).
+pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let l2 = ab.length_squared();
+    let t = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
+    (a + ab * t - p).length()
+}
+
 /// The cells of `grid` (cells `cell` wide, keyed by `floor(x / cell)`) that hold every entry
 /// within `r` of the point whose cell is `key`: the cells around it, or, for a reach of more
 /// than [`NEAR_CELLS`] cells, all of them.

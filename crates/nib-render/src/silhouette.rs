@@ -43,7 +43,7 @@
 
 use crate::camera::{Camera, CameraFrame};
 use crate::feature_lines::Straddle;
-use crate::particles::{cells_within, CellMap};
+use crate::particles::{cells_within, segment_distance, CellMap};
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -388,7 +388,8 @@ impl<'a> Tracer<'a> {
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
     /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops);
-    /// `prior` are its points this walk must not run onto (it ends `Joined` there).
+    /// `prior` are its points this walk must not run onto (it ends there: `Loop` next to
+    /// `own_start`, else `Joined`).
     #[allow(clippy::too_many_arguments)]
     fn walk(
         &self,
@@ -503,9 +504,8 @@ impl<'a> Tracer<'a> {
                 return (pts, End::Loop);
             }
             // A walk that a near-touch of two contours took off its own loop circles another:
-            // Brent's checkpoints need two or three of its periods to see that (one walk went
-            // round a 4,940-point loop of the stalagmite six times, 0.45 s of an orbit frame).
-            // Its own points, by grid cell, show the first return within a quarter step. And a
+            // Brent's checkpoints need two or three of its periods to see that (the stalagmite's
+            // walk above). Its own points, by grid cell, show the first return within a quarter step. And a
             // walk that comes onto the rest of its own chain (`prior`: the backward walk onto
             // the forward one, past where that one stopped) would trace it again: on the
             // seashell such walks retraced thousands of points.
@@ -1981,11 +1981,3 @@ pub fn trace_junction_silhouettes(
 
 /// Points of its own chain next to where a walk leaves from that it may pass close to.
 const NEAR_OWN: usize = 4;
-
-/// Distance from `p` to the segment `[a, b]`.
-fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
-    let ab = b - a;
-    let l2 = ab.length_squared();
-    let t = if l2 > 0.0 { ((p - a).dot(ab) / l2).clamp(0.0, 1.0) } else { 0.0 };
-    (a + ab * t - p).length()
-}
