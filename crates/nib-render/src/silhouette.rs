@@ -52,11 +52,13 @@ use rayon::prelude::*;
 /// The corrector accepts its point once a Newton step is shorter than this fraction of the
 /// largest move allowed (about a tracing step). Newton converges quadratically here: along the
 /// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
-/// the point after a step under 1e-6 is already exact to ~1e-13 of a step, and the jet it keeps
-/// (taken before that step) is off by at most 1e-6 of a step (1e-6 px). Iterating on to 1e-11
-/// of the model's size cost one more Hessian in two of three corrections (peanut: 29 % fewer
-/// jets in the corrector, stalagmite 11 %, train 5 %).
-pub const NEWTON_ACCEPT: f64 = 1e-6;
+/// the point after a step under 1e-3 is exact to ~1e-7 of a step (~1e-7 px), and the jet it
+/// keeps (taken before that step, for the next tangent and the facing normal) is off by at most
+/// 1e-3 of a step in position. Iterating on to 1e-6 of the reach cost one more Hessian in most
+/// corrections: per traced point (seed corrections and failed tries included) 4.1 instead of
+/// 3.0 on the seashell's orbit, 4.4 instead of 3.2 on the stalagmite's (to 1e-11 of the
+/// model's size, yet one more).
+pub const NEWTON_ACCEPT: f64 = 1e-3;
 
 /// The corrector gives up once this many Newton steps leave it still more than 1e-2 of its
 /// reach from converging. From a predictor a step off the curve, Newton is in its quadratic
@@ -415,6 +417,7 @@ impl<'a> Tracer<'a> {
         }
         // The jet at `x` when the corrector that found it already evaluated it.
         let mut at_x: Option<nib_field::Local> = None;
+        let mut last_step = 0.0;
         for _ in 0..self.cfg.max_points {
             let l = at_x.take().unwrap_or_else(|| self.s.local(x));
             let n = match l.normal() {
@@ -439,8 +442,18 @@ impl<'a> Tracer<'a> {
             };
             let mut s = self.step_at(x) * scale;
             let mut next = None;
+            // The contour's turning per unit length, from the last chord's direction (the
+            // tangent at its midpoint, to second order) to this point's tangent: the first
+            // predictor follows the bend, so it starts the corrector closer. Per traced point,
+            // 3.0 Hessians instead of 3.2 on the seashell's wiggly contours; the stalagmite's
+            // are unchanged.
+            let bend = match prev_t {
+                Some(p) if last_step > 0.0 => (t - p) / (0.5 * last_step),
+                _ => DVec3::ZERO,
+            };
             for h in 0..6 {
-                if let Some((y, ly)) = self.correct_local(x + t * s, s) {
+                let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
+                if let Some((y, ly)) = self.correct_local(ahead, s) {
                     let chord = y - x;
                     if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
                         next = Some(y);
@@ -530,6 +543,7 @@ impl<'a> Tracer<'a> {
                 return (pts, End::Joined);
             }
             prev_t = Some((y - x) / step);
+            last_step = step;
             pts.push(y);
             x = y;
         }
