@@ -85,6 +85,9 @@ pub struct Particles {
     pub init_capped: bool,
     /// Positions before the last relaxation step (for feature-line start pairs, [F05] §6).
     pub prev: Vec<DVec3>,
+    /// For each particle, the point its last projection left it at and the gradient that
+    /// projection's last Newton iteration took ([`Particles::relax`] starts from it).
+    last_grad: Vec<Option<(DVec3, DVec3)>>,
 }
 
 /// A seeded random generator (all randomness in nib flows from the scene's seed).
@@ -147,7 +150,15 @@ impl Particles {
             if lines > 0 { hits as f64 / lines as f64 / 2.0 * 4.0 * std::f64::consts::PI * big_r * big_r } else { 0.0 };
         let n = pos.len().max(1) as f64;
         let radius = 2.0 * (area / (std::f64::consts::PI * n)).sqrt();
-        let mut p = Particles { pos, radius, area, lines_cast: lines, init_capped: lines >= cap, prev: vec![] };
+        let mut p = Particles {
+            pos,
+            radius,
+            area,
+            lines_cast: lines,
+            init_capped: lines >= cap,
+            prev: vec![],
+            last_grad: vec![],
+        };
         // The intermediate steps take one gradient per particle instead of three: the particle
         // moves in the tangent plane of the gradient found by the previous step's projection,
         // which is then a single Newton iteration (its linear model puts the particle on the
@@ -168,6 +179,15 @@ impl Particles {
     /// One relaxation step ([F05] Eq. 8).
     pub fn relax(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
         self.relax_with(s, cam, cfg, None);
+    }
+
+    /// The gradient at particle `i` with φ = 0, where the last relaxation step's projection
+    /// left the particle where it still is and its last Newton step was under `1e-4·r`: the
+    /// gradient was taken that close to the particle, which lies on the surface to within
+    /// Newton's quadratic residual of that step. A frame's step then needs two gradients per
+    /// particle (the projection's) instead of three.
+    fn known_grad(&self, i: usize) -> Option<DVec3> {
+        self.last_grad.get(i).copied().flatten().filter(|&(x, _)| x == self.pos[i]).map(|(_, g)| g)
     }
 
     /// A relaxation step. Without `cheap`, [`Particles::relax`]. With it, the initialisation's
@@ -192,7 +212,11 @@ impl Particles {
             .into_par_iter()
             .map(|i| {
                 let x = old[i];
-                let (phi, grad) = match cheap.and_then(|c| c.get(i).copied().flatten()) {
+                let known = match cheap {
+                    Some(c) => c.get(i).copied().flatten(),
+                    None => self.known_grad(i),
+                };
+                let (phi, grad) = match known {
                     Some(g) => (0.0, g),
                     None => s.grad_local(x),
                 };
@@ -251,11 +275,33 @@ impl Particles {
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
                 // silhouette seeds and interior measures rely on.
-                // Relaxation keeps the point whether or not the steps converged.
-                (s.newton(y, 1e-12 * r, 2, r).0, None)
+                // Relaxation keeps the point whether or not the steps converged. (The iterations
+                // of `Surface::newton`, keeping the last one's gradient.)
+                let mut y = y;
+                let mut last = None;
+                for _ in 0..2 {
+                    let (phi, grad) = s.grad_local(y);
+                    let g2 = grad.length_squared();
+                    if !(g2 > 1e-300) || !g2.is_finite() {
+                        return (y, None);
+                    }
+                    let mut d = -phi / g2 * grad;
+                    let dl = d.length();
+                    if dl > r {
+                        d *= r / dl;
+                    }
+                    y += d;
+                    last = (dl < 1e-4 * r).then_some(grad);
+                    if dl < 1e-12 * r {
+                        break;
+                    }
+                }
+                (y, last)
             })
             .collect();
         let (pos, grads): (Vec<DVec3>, Vec<Option<DVec3>>) = new.into_iter().unzip();
+        self.last_grad =
+            if cheap.is_some() { vec![] } else { pos.iter().zip(&grads).map(|(&x, g)| g.map(|g| (x, g))).collect() };
         self.prev = std::mem::replace(&mut self.pos, pos);
         grads
     }

@@ -192,6 +192,50 @@ fn particles_lie_on_the_surface_and_estimate_the_area() {
     }
 }
 
+/// A frame's relaxation step starts from the gradient the last step's projection took, not a
+/// fresh one: over many frames the particles still lie on the sphere, and still spread over it
+/// (no two closer than a fifth of the repulsion radius, and every octant holds some).
+#[test]
+fn relaxed_particles_stay_on_the_sphere() {
+    let (m, r) = blob_sphere(1.0);
+    let surf = Surface::new(&m);
+    let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
+    let cfg = nib_render::particles::ParticleConfig { count: 1000, ..Default::default() };
+    let march = MarchConfig::for_bounds(&m.bounds());
+    let mut p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 5);
+    for _ in 0..40 {
+        p.relax(&surf, &c, &cfg);
+    }
+    assert_eq!(p.pos.len(), 1000);
+    for x in &p.pos {
+        assert!((x.length() - r).abs() < 1e-9 * r, "{x} is {} off the sphere", x.length() - r);
+    }
+    let closest = p
+        .pos
+        .iter()
+        .enumerate()
+        .map(|(i, a)| {
+            p.pos.iter().enumerate().filter(|&(j, _)| j != i).map(|(_, b)| a.distance(*b)).fold(f64::MAX, f64::min)
+        })
+        .fold(f64::MAX, f64::min);
+    assert!(closest > 0.2 * p.radius, "two particles {closest} apart, radius {}", p.radius);
+    let mut octants = [0usize; 8];
+    for x in &p.pos {
+        octants[(x.x > 0.0) as usize + 2 * (x.y > 0.0) as usize + 4 * (x.z > 0.0) as usize] += 1;
+    }
+    assert!(octants.iter().all(|&n| n > 60), "{octants:?}");
+    // The same step from fresh gradients (positions a few ulps off, so nothing is reused)
+    // lands within 1e-6 r of it.
+    let mut fresh = p.clone();
+    for x in &mut fresh.pos {
+        *x *= 1.0 + 1e-15;
+    }
+    p.relax(&surf, &c, &cfg);
+    fresh.relax(&surf, &c, &cfg);
+    let worst = p.pos.iter().zip(&fresh.pos).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
+    assert!(worst < 1e-6 * r, "reused gradients moved a particle {worst} from the fresh step");
+}
+
 /// Interior marks sit on front-facing, visible surface points and hug the surface; the same
 /// particles give the same marks every time (the ε blend depends only on the index).
 #[test]
