@@ -9,8 +9,9 @@ use std::time::Instant;
 
 /// A scene ready to draw frames.
 pub enum Job {
-    /// [F05] strokes; particles persist between frames.
-    Strokes(Renderer),
+    /// [F05] strokes; particles persist between frames (boxed: the renderer's state is by far
+    /// the largest variant).
+    Strokes(Box<Renderer>),
     /// [VB10] points, generated once per model.
     Points {
         /// The render points.
@@ -40,7 +41,7 @@ impl Job {
         Ok(match doc {
             Document::Strokes(scene) => {
                 let (cam, nodes, seed) = (scene.camera, scene.nodes, scene.seed);
-                (Job::Strokes(Renderer::new(scene)), cam, nodes, seed)
+                (Job::Strokes(Box::new(Renderer::new(scene))), cam, nodes, seed)
             }
             Document::Points(ps) => {
                 let t = Instant::now();
@@ -61,7 +62,7 @@ impl Job {
         if let Job::Strokes(r) = self {
             let mut sc = r.scene().clone();
             sc.seed = seed;
-            *r = Renderer::new(sc);
+            **r = Renderer::new(sc);
         }
     }
 
