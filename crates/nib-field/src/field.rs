@@ -444,13 +444,28 @@ impl<'a> Surface<'a> {
     /// `Some(true)` if a step fell below `tol`, `Some(false)` if the gradient vanished, `None`
     /// if the steps ran out (where `project` tests `|φ|/|∇φ|` once more). Particle relaxation
     /// keeps the point either way and saves that gradient per particle per frame.
-    pub fn newton(&self, mut x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, Option<bool>) {
+    pub fn newton(&self, x: DVec3, tol: f64, max_iter: usize, max_step: f64) -> (DVec3, Option<bool>) {
+        let (x, done, _) = self.newton_last(x, tol, max_iter, max_step);
+        (x, done)
+    }
+
+    /// [`Surface::newton`], also returning the last step taken: its length (before the cap)
+    /// and the gradient it was computed from (`None` if no step was taken). Particle
+    /// relaxation keeps that gradient for the next frame's step.
+    pub fn newton_last(
+        &self,
+        mut x: DVec3,
+        tol: f64,
+        max_iter: usize,
+        max_step: f64,
+    ) -> (DVec3, Option<bool>, Option<(f64, DVec3)>) {
+        let mut last = None;
         for _ in 0..max_iter {
             // First order only: the step needs no Hessian (same bits as `local`).
             let (phi, grad) = self.grad_local(x);
             let g2 = grad.length_squared();
             if !(g2 > 1e-300) || !g2.is_finite() {
-                return (x, Some(false));
+                return (x, Some(false), last);
             }
             let mut d = -phi / g2 * grad;
             let dl = d.length();
@@ -458,11 +473,12 @@ impl<'a> Surface<'a> {
                 d *= max_step / dl;
             }
             x += d;
+            last = Some((dl, grad));
             if dl < tol {
-                return (x, Some(true));
+                return (x, Some(true), last);
             }
         }
-        (x, None)
+        (x, None, last)
     }
 
     /// The outward unit normal at `p`, or `None` where the gradient vanishes: the same bits as

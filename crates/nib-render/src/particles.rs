@@ -275,28 +275,10 @@ impl Particles {
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
                 // silhouette seeds and interior measures rely on.
-                // Relaxation keeps the point whether or not the steps converged. (The iterations
-                // of `Surface::newton`, keeping the last one's gradient.)
-                let mut y = y;
-                let mut last = None;
-                for _ in 0..2 {
-                    let (phi, grad) = s.grad_local(y);
-                    let g2 = grad.length_squared();
-                    if !(g2 > 1e-300) || !g2.is_finite() {
-                        return (y, None);
-                    }
-                    let mut d = -phi / g2 * grad;
-                    let dl = d.length();
-                    if dl > r {
-                        d *= r / dl;
-                    }
-                    y += d;
-                    last = (dl < 1e-4 * r).then_some(grad);
-                    if dl < 1e-12 * r {
-                        break;
-                    }
-                }
-                (y, last)
+                // Relaxation keeps the point whether or not the steps converged; the last
+                // step's gradient serves the next frame where that step was short.
+                let (y, done, last) = s.newton_last(y, 1e-12 * r, 2, r);
+                (y, last.filter(|&(dl, _)| done != Some(false) && dl < 1e-4 * r).map(|(_, g)| g))
             })
             .collect();
         let (pos, grads): (Vec<DVec3>, Vec<Option<DVec3>>) = new.into_iter().unzip();
