@@ -337,7 +337,7 @@ impl Renderer {
         // The feature lines are traced from the scan's crease pairs while the silhouettes of
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
         let memo = &mut self.memo;
-        let (chains, sil, (features, fst, t_features)) = silhouette::trace_silhouettes_beside(
+        let (chains, sil, (features, fst, t_features), known) = silhouette::trace_silhouettes_beside(
             &s,
             &straddle,
             cam,
@@ -465,6 +465,10 @@ impl Renderer {
         st.seconds.interior = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
+        // The scan's coverage test cast rays from some of these chain points already, with the
+        // default settings: their answers are reused when the scene's are the same.
+        let none = visibility::KnownVisibility::default();
+        let known = if cfg.visibility == visibility::VisibilityConfig::default() { &known } else { &none };
         // Chains in parallel as well as the points within each: hundreds of short chains (the
         // train's wheels) each gave the cores a few rays at a time.
         let classed: Vec<(StrokeClass, &silhouette::Chain)> = chains
@@ -479,7 +483,9 @@ impl Renderer {
                     Some(zb) if cfg.hidden == HiddenLines::Surfel => {
                         surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed)
                     }
-                    _ => visibility::chain_visibility(&s, cam, &march, &cfg.visibility, &c.points, c.closed),
+                    _ => {
+                        visibility::chain_visibility_known(&s, cam, &march, &cfg.visibility, &c.points, c.closed, known)
+                    }
                 };
                 Stroke {
                     class: Some(class),

@@ -839,6 +839,10 @@ pub struct FallbackScan {
     /// start pairs for feature lines at visible creases, in grid order (only from
     /// [`fallback_scan_with`] given a straddle test).
     pub crease_pairs: Vec<(DVec3, DVec3)>,
+    /// The visibility of the chain points the coverage test cast a ray from
+    /// ([`crate::visibility::point_visible`] with the default settings), for the visibility
+    /// stage to reuse.
+    pub visible: crate::visibility::KnownVisibility,
 }
 
 /// A traced chain whose image passes within this many pixels of the segment between two
@@ -1000,6 +1004,7 @@ impl Coverage {
         chains: &[Chain],
         rows: &(dyn Fn(usize) -> bool + Sync),
         need: &Coverage,
+        known: &mut crate::visibility::KnownVisibility,
     ) -> Coverage {
         let mut c = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
         let vcfg = crate::visibility::VisibilityConfig::default();
@@ -1045,11 +1050,17 @@ impl Coverage {
             }
             first += m;
         }
-        let tv: Vec<bool> = tested
+        let rays: Vec<Option<bool>> = tested
             .par_iter()
             .zip(&wanted)
-            .map(|(&x, &w)| w && near_rows(x) && crate::visibility::point_visible(s, cam, march, &vcfg, x))
+            .map(|(&x, &w)| (w && near_rows(x)).then(|| crate::visibility::point_visible(s, cam, march, &vcfg, x)))
             .collect();
+        for (&x, r) in tested.iter().zip(&rays) {
+            if let Some(v) = *r {
+                known.insert(x, v);
+            }
+        }
+        let tv: Vec<bool> = rays.iter().map(|r| r.unwrap_or(false)).collect();
         let mut first = 0;
         for ch in chains {
             let n = ch.points.len();
@@ -1379,7 +1390,8 @@ impl ScanRays {
                 need.v[a] = true;
             }
         }
-        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed, &need);
+        let mut visible = crate::visibility::KnownVisibility::default();
+        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed, &need, &mut visible);
         let seeds: Vec<Option<Option<DVec3>>> = self
             .pairs
             .par_iter()
@@ -1414,6 +1426,7 @@ impl ScanRays {
             covered,
             culled_rays: self.culled_rays,
             crease_pairs: self.crease_pairs.clone(),
+            visible,
         }
     }
 }
@@ -1610,12 +1623,15 @@ pub fn trace_silhouettes_frame(
     part: ScanPart,
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
-    trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec())
+    let (chains, stats, pairs, _) =
+        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec());
+    (chains, stats, pairs)
 }
 
 /// [`trace_silhouettes_frame`] that runs `beside` on the fallback scan's crease start pairs
 /// (empty unless `crease_pairs`) while the particles' and the carried seeds are traced, and
-/// returns its result.
+/// returns its result, and the visibility of the chain points the scan's coverage test cast
+/// rays from ([`FallbackScan::visible`]).
 ///
 /// Why: the chains are traced one after the other (each seed is tested against the chains
 /// before it), so during tracing one core is mostly idle. The scan's rays and the crease pairs
@@ -1635,7 +1651,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     part: ScanPart,
     crease_pairs: bool,
     beside: impl FnOnce(&[(DVec3, DVec3)]) -> R + Send,
-) -> (Vec<Chain>, SilhouetteStats, R) {
+) -> (Vec<Chain>, SilhouetteStats, R, crate::visibility::KnownVisibility) {
     let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
     let ((mut tr, mut stats), (rays, r)) = rayon::join(
         || {
@@ -1678,6 +1694,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     );
     // Fallback seeds: only those not already covered start new chains.
     let scan = rays.seeds(s, cam, &tr.chains);
+    let visible = scan.visible;
     let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
@@ -1692,7 +1709,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     }
     tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.link(&mut stats);
-    (tr.chains, stats, r)
+    (tr.chains, stats, r, visible)
 }
 
 /// Seeds corrected onto the silhouette in parallel (each within its reach), then traced in

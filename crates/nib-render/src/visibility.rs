@@ -19,7 +19,7 @@ use nib_field::Surface;
 use rayon::prelude::*;
 
 /// Visibility settings.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VisibilityConfig {
     /// Test one chain point in this many ([F05]: every 4th).
     pub every: usize,
@@ -52,6 +52,36 @@ pub fn point_visible(s: &Surface, cam: &Camera, march: &MarchConfig, cfg: &Visib
     !blocked(s, march, start, d, cfg.skip * diag, dist)
 }
 
+/// Answers of [`point_visible`] already found this frame, by the point's bits (the fallback
+/// scan's coverage test casts rays from every other chain point near the transitions it
+/// tests; see [`chain_visibility_known`]).
+#[derive(Clone, Debug, Default)]
+pub struct KnownVisibility {
+    map: crate::particles::CellMap<[u64; 3], bool>,
+}
+
+impl KnownVisibility {
+    /// Record the answer for `x`.
+    pub fn insert(&mut self, x: DVec3, visible: bool) {
+        self.map.insert(x.to_array().map(f64::to_bits), visible);
+    }
+
+    /// The answer recorded for exactly `x`, if any.
+    pub fn get(&self, x: DVec3) -> Option<bool> {
+        self.map.get(&x.to_array().map(f64::to_bits)).copied()
+    }
+
+    /// Number of answers kept.
+    pub fn len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether none are kept.
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
+    }
+}
+
 /// Visibility of a chain's points. Returns the chain with crossing points inserted and the
 /// per-vertex flags.
 pub fn chain_visibility(
@@ -62,12 +92,28 @@ pub fn chain_visibility(
     pts: &[DVec3],
     closed: bool,
 ) -> (Vec<DVec3>, Vec<bool>) {
+    chain_visibility_known(s, cam, march, cfg, pts, closed, &KnownVisibility::default())
+}
+
+/// [`chain_visibility`] that takes the answer for a point from `known` where it holds one
+/// instead of casting its ray: the same function of the same point (`known` must come from
+/// [`point_visible`] with the same settings, same camera and march step), so the result is the
+/// same bits.
+pub fn chain_visibility_known(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    cfg: &VisibilityConfig,
+    pts: &[DVec3],
+    closed: bool,
+    known: &KnownVisibility,
+) -> (Vec<DVec3>, Vec<bool>) {
     let n = pts.len();
     if n == 0 {
         return (vec![], vec![]);
     }
     let every = cfg.every.max(1);
-    let vis_at = |i: usize| point_visible(s, cam, march, cfg, pts[i]);
+    let vis_at = |i: usize| known.get(pts[i]).unwrap_or_else(|| point_visible(s, cam, march, cfg, pts[i]));
     let mut tested: Vec<usize> = (0..n).step_by(every).collect();
     if *tested.last().unwrap() != n - 1 {
         tested.push(n - 1);

@@ -7,7 +7,9 @@ use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Surface;
 use nib_render::raycast::MarchConfig;
-use nib_render::visibility::{chain_visibility, VisibilityConfig};
+use nib_render::visibility::{
+    chain_visibility, chain_visibility_known, point_visible, KnownVisibility, VisibilityConfig,
+};
 use nib_render::{Camera, Projection};
 
 #[test]
@@ -49,8 +51,19 @@ fn visibility_changes_where_the_view_line_grazes_the_occluder() {
     let step = 2.0 * cam.world_per_px(DVec3::Z);
     let pts: Vec<DVec3> =
         (0..).map(|i| -0.6 + 0.37 * step + i as f64 * step).take_while(|&t| t < 0.6).map(on_sphere).collect();
-    let (out, vis) =
-        chain_visibility(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), &VisibilityConfig::default(), &pts, false);
+    let (march, vcfg) = (MarchConfig::for_bounds(&s.bounds()), VisibilityConfig::default());
+    let (out, vis) = chain_visibility(&s, &cam, &march, &vcfg, &pts, false);
+    // Answers known beforehand (as the fallback scan's coverage test leaves them, every other
+    // point) give the same bits; wrong ones are taken as given, so they are used.
+    let mut known = KnownVisibility::default();
+    let mut wrong = KnownVisibility::default();
+    for &x in pts.iter().step_by(2) {
+        let v = point_visible(&s, &cam, &march, &vcfg, x);
+        known.insert(x, v);
+        wrong.insert(x, !v);
+    }
+    assert_eq!(chain_visibility_known(&s, &cam, &march, &vcfg, &pts, false, &known), (out.clone(), vis.clone()));
+    assert_ne!(chain_visibility_known(&s, &cam, &march, &vcfg, &pts, false, &wrong).1, vis);
     let changes: Vec<DVec3> =
         (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).map(|i| out[i]).collect();
     assert_eq!(changes.len(), 2, "two visibility changes, got {changes:?}");
