@@ -57,18 +57,24 @@ pub fn point_visible(s: &Surface, cam: &Camera, march: &MarchConfig, cfg: &Visib
 /// tests; see [`chain_visibility_known`]).
 #[derive(Clone, Debug, Default)]
 pub struct KnownVisibility {
-    map: crate::particles::CellMap<[u64; 3], bool>,
+    map: crate::particles::CellMap<(u64, u64, u64), bool>,
+}
+
+/// A point's bits as a key: a tuple, so the hasher takes three words (an array is hashed as
+/// its 24 bytes, one at a time by [`crate::particles::CellHasher`]).
+fn bits(x: DVec3) -> (u64, u64, u64) {
+    (x.x.to_bits(), x.y.to_bits(), x.z.to_bits())
 }
 
 impl KnownVisibility {
     /// Record the answer for `x`.
     pub fn insert(&mut self, x: DVec3, visible: bool) {
-        self.map.insert(x.to_array().map(f64::to_bits), visible);
+        self.map.insert(bits(x), visible);
     }
 
     /// The answer recorded for exactly `x`, if any.
     pub fn get(&self, x: DVec3) -> Option<bool> {
-        self.map.get(&x.to_array().map(f64::to_bits)).copied()
+        self.map.get(&bits(x)).copied()
     }
 
     /// Number of answers kept.
