@@ -207,6 +207,19 @@ impl Bvh {
         self.query(hit, &mut visit);
     }
 
+    /// Calls `visit(k, i)` for every box that `hit` accepts (and every node box holding one),
+    /// by the tree, in ascending leaf position `k`.
+    #[inline]
+    pub(crate) fn query_tree(&self, hit: impl Fn(&Aabb) -> bool, mut visit: impl FnMut(usize, usize)) {
+        self.query(hit, &mut visit);
+    }
+
+    /// The box at leaf position `k`.
+    #[inline]
+    pub(crate) fn box_at(&self, k: usize) -> &Aabb {
+        &self.boxes[k]
+    }
+
     /// [`Bvh::query_point`] by descending the tree, never through the grid (the reference the
     /// grid is tested against).
     pub fn query_point_tree(&self, p: DVec3, mut visit: impl FnMut(usize)) {

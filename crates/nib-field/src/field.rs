@@ -125,6 +125,50 @@ pub(crate) fn lipschitz_range(v: f64, l: f64, half: f64) -> (f64, f64) {
     (v - r, v + r)
 }
 
+/// What a field keeps of one ray for the many segment bounds and samples a ray march takes
+/// along it ([`Field::ray_list`]): a large blend lists, once, the children whose supports the
+/// ray meets and the ray-parameter interval each occupies, so that every later bound or batch
+/// of samples filters that short list by interval instead of querying its BVH again. On the
+/// seashell the BVH's segment queries were a seventh of a frame's CPU: each one walks up to
+/// eight grid cells of some sixty entries, for a ray that meets two or three hundred supports
+/// in all. Listing again (a later stretch of the same ray) keeps the buffers.
+#[derive(Clone, Debug, Default)]
+pub struct RayList {
+    pub(crate) o: DVec3,
+    pub(crate) d: DVec3,
+    /// Leaf positions in the field's BVH, ascending: the order its queries visit children in,
+    /// so sums over the list keep their bits.
+    pub(crate) ks: Vec<u32>,
+    /// The interval `[tin, tout]` of the ray inside each child's box, widened by a margin far
+    /// above rounding: a child may be listed for a stretch it misses (it adds an exact 0), but
+    /// never left out of one it meets.
+    pub(crate) tin: Vec<f64>,
+    pub(crate) tout: Vec<f64>,
+}
+
+impl RayList {
+    /// The ray's point at parameter `t`: `o + d·t`, computed as ray marching computes it.
+    #[inline]
+    pub fn at(&self, t: f64) -> DVec3 {
+        self.o + self.d * t
+    }
+    /// Number of children listed.
+    pub fn len(&self) -> usize {
+        self.ks.len()
+    }
+    /// True when no child is listed.
+    pub fn is_empty(&self) -> bool {
+        self.ks.is_empty()
+    }
+    pub(crate) fn reset(&mut self, o: DVec3, d: DVec3) {
+        self.o = o;
+        self.d = d;
+        self.ks.clear();
+        self.tin.clear();
+        self.tout.clear();
+    }
+}
+
 /// Number of lanes in one batch chunk; batch evaluators work on this many points at a time.
 pub const LANES: usize = 8;
 
@@ -197,6 +241,23 @@ pub trait Field: Send + Sync {
     /// that bounds each primitive over a segment exactly), so ray marching should use it.
     fn has_ranges(&self) -> bool {
         false
+    }
+    /// Prepare `list` for bounds and samples along the ray `o + t·d`, `t ∈ [t0, t1]`
+    /// ([`RayList`]); false where the field has no use for it (the default), and then the
+    /// `_along` methods below fall back to [`Field::range_on_segment_capped`] and
+    /// [`Field::values`].
+    fn ray_list(&self, _o: DVec3, _d: DVec3, _t0: f64, _t1: f64, _list: &mut RayList) -> bool {
+        false
+    }
+    /// [`Field::range_on_segment_capped`] over the stretch `[ta, tb]` of the ray `list` was
+    /// prepared for (within its `[t0, t1]`), with the same bounds up to rounding.
+    fn range_along(&self, list: &RayList, ta: f64, tb: f64, cap: f64) -> (f64, f64) {
+        self.range_on_segment_capped(list.at(ta), list.at(tb), cap)
+    }
+    /// [`Field::values`] at points of the ray `list` was prepared for, whose parameters lie in
+    /// `span`: the same bits.
+    fn values_along(&self, _list: &RayList, _span: (f64, f64), xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        self.values(xs, ys, zs, out)
     }
     /// Values at points given as structure-of-arrays; `out.len() == xs.len()`.
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
@@ -279,6 +340,15 @@ macro_rules! forward_field {
             }
             fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
                 (**self).values(xs, ys, zs, out)
+            }
+            fn ray_list(&self, o: DVec3, d: DVec3, t0: f64, t1: f64, list: &mut RayList) -> bool {
+                (**self).ray_list(o, d, t0, t1, list)
+            }
+            fn range_along(&self, list: &RayList, ta: f64, tb: f64, cap: f64) -> (f64, f64) {
+                (**self).range_along(list, ta, tb, cap)
+            }
+            fn values_along(&self, list: &RayList, span: (f64, f64), xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+                (**self).values_along(list, span, xs, ys, zs, out)
             }
             fn jets(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [Jet]) {
                 (**self).jets(xs, ys, zs, out)
@@ -380,7 +450,10 @@ impl<'a> Surface<'a> {
     /// widened by a relative 1e-9 so that rounding in the field's own sums (in another order
     /// than the bounds') cannot put a value outside them.
     pub fn phi_range(&self, a: DVec3, b: DVec3) -> (f64, f64) {
-        let (lo, hi) = self.field.range_on_segment(a, b);
+        self.oriented_range(self.field.range_on_segment(a, b))
+    }
+    /// [`Surface::phi_range`] from bounds of `f`.
+    fn oriented_range(&self, (lo, hi): (f64, f64)) -> (f64, f64) {
         let (lo, hi) = if self.sign > 0.0 { (lo - self.iso, hi - self.iso) } else { (self.iso - hi, self.iso - lo) };
         let m = 1e-9 * (lo.abs().max(hi.abs()) + self.iso.abs());
         (lo - m, hi + m)
@@ -390,13 +463,38 @@ impl<'a> Surface<'a> {
     /// solid is the field above its iso-value (BlobTrees), only the upper bound is asked for,
     /// capped at the iso-value.
     pub fn clear_outside(&self, a: DVec3, b: DVec3) -> bool {
+        self.clear_by(|cap| self.field.range_on_segment_capped(a, b, cap))
+    }
+    /// [`Surface::clear_outside`] given the field's capped segment bounds.
+    fn clear_by(&self, range: impl Fn(f64) -> (f64, f64)) -> bool {
         let m = 1e-9;
         if self.sign < 0.0 {
             let cap = self.iso - m * (self.iso.abs() + 1e-300);
-            let (_, hi) = self.field.range_on_segment_capped(a, b, cap);
+            let (_, hi) = range(cap);
             hi + m * hi.abs() < cap
         } else {
-            self.phi_range(a, b).0 > 0.0
+            self.oriented_range(range(f64::INFINITY)).0 > 0.0
+        }
+    }
+    /// Prepare `list` for the ray `o + t·d`, `t ∈ [t0, t1]` ([`Field::ray_list`]); false when
+    /// the field does without (the `_along` methods then query it point by point).
+    pub fn ray_list(&self, o: DVec3, d: DVec3, t0: f64, t1: f64, list: &mut RayList) -> bool {
+        list.reset(o, d);
+        self.field.ray_list(o, d, t0, t1, list)
+    }
+    /// [`Surface::phi_range`] over the stretch `[ta, tb]` of `list`'s ray.
+    pub fn phi_range_along(&self, list: &RayList, ta: f64, tb: f64) -> (f64, f64) {
+        self.oriented_range(self.field.range_along(list, ta, tb, f64::INFINITY))
+    }
+    /// [`Surface::clear_outside`] over the stretch `[ta, tb]` of `list`'s ray.
+    pub fn clear_outside_along(&self, list: &RayList, ta: f64, tb: f64) -> bool {
+        self.clear_by(|cap| self.field.range_along(list, ta, tb, cap))
+    }
+    /// [`Surface::phis`] at points of `list`'s ray with parameters in `span`: the same bits.
+    pub fn phis_along(&self, list: &RayList, span: (f64, f64), xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        self.field.values_along(list, span, xs, ys, zs, out);
+        for v in out.iter_mut() {
+            *v = self.sign * (*v - self.iso);
         }
     }
     /// Whether [`Surface::phi_range`] beats Lipschitz strides ([`Field::has_ranges`]).

@@ -16,7 +16,7 @@
 //! warp's box is estimated by mapping samples of its child's box (documented on [`Warp::Bend`]).
 
 use crate::bvh::Bvh;
-use crate::field::{Aabb, Field, Inside, LANES};
+use crate::field::{Aabb, Field, Inside, RayList, LANES};
 use crate::jet::{affine_c, dot_c, len2, sub_c, Jet, Jet1, Num, P3};
 use glam::{DMat3, DVec3};
 
@@ -1462,6 +1462,15 @@ pub struct Model {
 }
 
 impl Model {
+    /// The root's BVH when the model is one blend of primitives of non-negative strength (the
+    /// seashell's and the stalagmite's case), which [`Field::ray_list`] serves.
+    fn flat_blend(&self) -> Option<&Bvh> {
+        match &self.root {
+            Node::Op { op: Op::Blend, bvh: Some(bvh), .. } if self.family == Family::Blob && bvh.nonneg() => Some(bvh),
+            _ => None,
+        }
+    }
+
     /// A model from a tree. BlobTree iso defaults to 0.5, SDF iso to 0.
     pub fn new(root: Node, family: Family, iso: Option<f64>) -> Model {
         let iso = iso.unwrap_or(match family {
@@ -1598,6 +1607,83 @@ impl Field for Model {
     }
     fn has_ranges(&self) -> bool {
         self.ranges
+    }
+    fn ray_list(&self, o: DVec3, d: DVec3, t0: f64, t1: f64, list: &mut RayList) -> bool {
+        let Some(bvh) = self.flat_blend() else { return false };
+        if !(t0 < t1 && t0.is_finite() && t1.is_finite()) {
+            return false;
+        }
+        // Far above the rounding of `o + d·t` and of the slab test, in ray parameter.
+        let margin = 1e-9 * (t0.abs() + t1.abs() + o.abs().max_element() / d.abs().max_element().max(1e-300));
+        let inv = d.recip();
+        // The slab test. An axis the ray does not move along gives ±∞ (all of the ray or none
+        // of it), or NaN where the ray runs along a face: read as all of it.
+        let slab = |b: &Aabb| {
+            let nan = |v: DVec3, x: f64| DVec3::select(v.is_nan_mask(), DVec3::splat(x), v);
+            let (ta, tb) = (nan((b.min - o) * inv, f64::NEG_INFINITY), nan((b.max - o) * inv, f64::INFINITY));
+            (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
+        };
+        let (lo, hi) = (t0 - margin, t1 + margin);
+        bvh.query_tree(
+            |b| {
+                let (a, c) = slab(b);
+                a.max(lo) <= c.min(hi)
+            },
+            |k, _| {
+                let (a, c) = slab(bvh.box_at(k));
+                list.ks.push(k as u32);
+                list.tin.push(a);
+                list.tout.push(c);
+            },
+        );
+        true
+    }
+    fn range_along(&self, list: &RayList, ta: f64, tb: f64, cap: f64) -> (f64, f64) {
+        let Some(bvh) = self.flat_blend() else {
+            return self.range_on_segment_capped(list.at(ta), list.at(tb), cap);
+        };
+        // [`Node::range_seg`]'s flat-blend sum over the listed children that meet the stretch
+        // (a superset of those whose boxes the segment meets: the others bound to 0).
+        let seg = Seg::new(list.at(ta), list.at(tb));
+        let capped = cap < f64::INFINITY;
+        let (mut lo, mut hi) = (0.0, 0.0);
+        for j in 0..list.ks.len() {
+            if list.tin[j] > tb || list.tout[j] < ta {
+                continue;
+            }
+            let Some(b) = bvh.blob_at(list.ks[j] as usize) else { continue };
+            let (l, h) = if capped { (0.0, b.upper_on(&seg)) } else { b.range_on(&seg) };
+            lo += l;
+            hi += h;
+            if hi > cap {
+                return (f64::NEG_INFINITY, f64::INFINITY);
+            }
+        }
+        (if capped { f64::NEG_INFINITY } else { lo }, hi)
+    }
+    fn values_along(&self, list: &RayList, (ta, tb): (f64, f64), xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
+        let Some(bvh) = self.flat_blend() else { return self.values(xs, ys, zs, out) };
+        let mut pts = [[0.0; 3]; LANES];
+        let mut tmp = [0.0; LANES];
+        for (c, chunk) in out.chunks_mut(LANES).enumerate() {
+            let (o, n) = (c * LANES, chunk.len());
+            for (l, p) in pts.iter_mut().enumerate().take(n) {
+                *p = [xs[o + l], ys[o + l], zs[o + l]];
+            }
+            // [`Node::eval_chunk`]'s blend over a superset of the children whose boxes hold a
+            // point, in the same ascending order: the others add exact zeros (a primitive is 0
+            // outside its support, and its support inside its box), so the bits are the same.
+            let mut acc = LaneAcc::new(Op::Blend, self.family, self.iso);
+            for j in 0..list.ks.len() {
+                if list.tin[j] > tb || list.tout[j] < ta {
+                    continue;
+                }
+                let Some(b) = bvh.blob_at(list.ks[j] as usize) else { continue };
+                <f64 as Lanes>::blob_lanes(b, &pts[..n], &mut tmp[..n], true);
+                acc.push(&tmp[..n]);
+            }
+            acc.finish(chunk);
+        }
     }
     fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
         let mut pts = [[0.0; 3]; LANES];

@@ -679,3 +679,78 @@ fn default_and_forwarded_grad() {
     let _ = counted.grad(p);
     assert_eq!(counted.0.load(std::sync::atomic::Ordering::Relaxed), 1, "default grad calls jet once");
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(100))]
+    /// A ray's candidate list ([`nib_field::RayList`]) answers as the BVH does: samples along
+    /// the ray have the same bits as [`Field::values`], and bounds over its stretches are those
+    /// of [`Field::range_on_segment`] (up to the order of the sum), capped ones included. Axis-
+    /// parallel rays, some in the plane of a support box's face, are among those tried.
+    #[test]
+    fn ray_lists_answer_as_the_bvh_does(
+        x in -2.0f64..2.0, y in -2.0f64..2.0, z in -2.0f64..2.0,
+        th in 0.0f64..3.2, ph in 0.0f64..6.3, seed in 0u64..50, axis in 0usize..6,
+    ) {
+        let mut st = seed.wrapping_mul(2_654_435_761).wrapping_add(7);
+        let mut rnd = move || {
+            st = st.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            (st >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut pt = || DVec3::new(rnd() * 3.0 - 1.5, rnd() * 3.0 - 1.5, rnd() * 3.0 - 1.5);
+        let centres: Vec<DVec3> = (0..60).map(|_| pt()).collect();
+        let kids: Vec<Node> = centres
+            .iter()
+            .enumerate()
+            .map(|(i, &c)| if i % 3 == 0 { blob(Skeleton::Segment(c, pt()), 0.4) } else { blob(Skeleton::Point(c), 0.5) })
+            .collect();
+        let m = Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None);
+        let (mut o, d) = if axis < 3 {
+            // Along an axis, in the plane of the face of the second child's support box.
+            let mut o = DVec3::new(x, y, z);
+            o[(axis + 1) % 3] = centres[1][(axis + 1) % 3] + 0.5;
+            (o, DVec3::AXES[axis])
+        } else {
+            (DVec3::new(x, y, z), DVec3::new(th.sin() * ph.cos(), th.sin() * ph.sin(), th.cos()))
+        };
+        o -= 3.0 * d;
+        let (t0, t1) = (0.5, 6.0);
+        let s = Surface::new(&m);
+        let mut list = nib_field::RayList::default();
+        prop_assert!(s.ray_list(o, d, t0, t1, &mut list));
+        for k in 0..12 {
+            let (u, v) = (rnd(), rnd());
+            let (ta, tb) = (t0 + (t1 - t0) * u.min(v), t0 + (t1 - t0) * u.max(v));
+            let (a, b) = (o + d * ta, o + d * tb);
+            let (lo, hi) = m.range_on_segment(a, b);
+            let (la, ha) = m.range_along(&list, ta, tb, f64::INFINITY);
+            let tol = 1e-12 * (1.0 + hi.abs());
+            prop_assert!((lo - la).abs() <= tol && (hi - ha).abs() <= tol, "{k}: [{la}, {ha}] vs [{lo}, {hi}]");
+            let cap = 0.5 * hi;
+            let capped = m.range_along(&list, ta, tb, cap).1;
+            let agrees = if hi > cap * (1.0 + 1e-9) { capped > cap } else { (capped - hi).abs() <= tol };
+            prop_assert!(agrees, "{k}: capped at {cap}: {capped} vs {hi}");
+            prop_assert_eq!(s.clear_outside(a, b), s.clear_outside_along(&list, ta, tb));
+            let ts: Vec<f64> = (0..8).map(|i| ta + (tb - ta) * i as f64 / 7.0).collect();
+            let p: Vec<DVec3> = ts.iter().map(|&t| o + d * t).collect();
+            let (xs, ys, zs): (Vec<f64>, Vec<f64>, Vec<f64>) = (p.iter().map(|p| p.x).collect(), p.iter().map(|p| p.y).collect(), p.iter().map(|p| p.z).collect());
+            let (mut want, mut got) = ([0.0; 8], [0.0; 8]);
+            m.values(&xs, &ys, &zs, &mut want);
+            m.values_along(&list, (ta, tb), &xs, &ys, &zs, &mut got);
+            prop_assert_eq!(want.map(f64::to_bits), got.map(f64::to_bits), "{}: samples differ", k);
+        }
+    }
+}
+
+/// Only a blend of primitives lists rays: a CSG model, whose bounds are not sums, answers
+/// through its segment bounds and point queries.
+#[test]
+fn csg_models_do_not_list_rays() {
+    let a = || blob(Skeleton::Point(DVec3::new(-0.3, 0.0, 0.0)), 1.0);
+    let kids: Vec<Node> = (0..20).map(|_| a()).collect();
+    let m = Model::new(Node::op(Op::Union, kids, Family::Blob), Family::Blob, None);
+    let mut list = nib_field::RayList::default();
+    assert!(!Surface::new(&m).ray_list(DVec3::new(-3.0, 0.0, 0.0), DVec3::X, 0.0, 6.0, &mut list));
+    let blend = Model::new(Node::op(Op::Blend, (0..20).map(|_| a()).collect(), Family::Blob), Family::Blob, None);
+    assert!(Surface::new(&blend).ray_list(DVec3::new(-3.0, 0.0, 0.0), DVec3::X, 0.0, 6.0, &mut list));
+    assert_eq!(list.len(), 20, "every support on the ray is listed");
+}

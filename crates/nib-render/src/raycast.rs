@@ -7,11 +7,12 @@
 //! batch call. A solid thinner than that step can be missed there; the step is a documented
 //! tolerance ([`MarchConfig::step`]), by default 1/400 of the model's diagonal. Fields that
 //! bound their value over a segment ([`nib_field::Field::has_ranges`]: large blends) skip
-//! whole stretches that cannot hold a crossing instead, and sample only the rest. Sign changes
-//! are refined by bisection.
+//! whole stretches that cannot hold a crossing instead, and sample only the rest; a large blend
+//! lists the supports along the part of the ray being walked once (`RayWindow`), for all of
+//! that part's bounds and samples. Sign changes are refined by bisection.
 
 use glam::DVec3;
-use nib_field::{Aabb, Surface, LANES};
+use nib_field::{Aabb, RayList, Surface, LANES};
 
 /// Ray-marching tolerances.
 #[derive(Clone, Copy, Debug)]
@@ -108,7 +109,7 @@ fn walk(
             }
         }
         if t < end {
-            match walk_fixed(s, o, d, t, f, end, step, grow, &mut on) {
+            match walk_fixed(s, None, o, d, t, f, end, step, grow, &mut on) {
                 Ok(()) => (t, f) = (end, s.phi(o + d * end)),
                 Err(()) => return true,
             }
@@ -148,14 +149,22 @@ fn walk_ranges(
     let sample = RANGE_SAMPLE_STEPS * step;
     let mut h = 2.0 * sample;
     let mut tests = 0;
+    let mut win = RayWindow::new(t1, WINDOW_SAMPLES * sample);
     while t < t1 {
         if tests >= MAX_RANGE_TESTS {
             let ft = f.unwrap_or_else(|| s.phi(at(t)));
-            return walk_fixed(s, o, d, t, ft, t1, step, grow, &mut on).is_err();
+            let ray = win.cover(s, o, d, t, t1);
+            return walk_fixed(s, ray, o, d, t, ft, t1, step, grow, &mut on).is_err();
         }
         tests += 1;
         let e = (t + h).min(t1);
-        let clear = if inside { s.phi_range(at(t), at(e)).1 < 0.0 } else { s.clear_outside(at(t), at(e)) };
+        let ray = win.cover(s, o, d, t, e);
+        let clear = match (ray, inside) {
+            (Some(r), true) => s.phi_range_along(r, t, e).1 < 0.0,
+            (Some(r), false) => s.clear_outside_along(r, t, e),
+            (None, true) => s.phi_range(at(t), at(e)).1 < 0.0,
+            (None, false) => s.clear_outside(at(t), at(e)),
+        };
         if clear {
             t = e;
             f = None;
@@ -167,12 +176,13 @@ fn walk_ranges(
         let e = (t + sample).min(t1);
         h = (0.5 * h).max(sample);
         let ft = f.unwrap_or_else(|| s.phi(at(t)));
+        let ray = win.cover(s, o, d, t, e);
         let mut last = ft;
         let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
             last = fb;
             on(ta, fa, tb, fb)
         };
-        if walk_fixed(s, o, d, t, ft, e, step, grow, &mut track).is_err() {
+        if walk_fixed(s, ray, o, d, t, ft, e, step, grow, &mut track).is_err() {
             return true;
         }
         t = e;
@@ -182,15 +192,53 @@ fn walk_ranges(
     false
 }
 
+/// The candidate list ([`RayList`]) of the part of a ray a walk is in: built over a window
+/// ahead of the walk, and built again, over a window twice as long, when the walk needs past
+/// it. Most walks stop at a crossing part way: the scan's first hits, and the visibility rays
+/// of hidden points. Listing the whole ray up front spent a tenth of the stalagmite's frame in
+/// the BVH for supports behind the crossing.
+struct RayWindow {
+    list: RayList,
+    /// Whether the field lists rays at all (known after the first try).
+    listed: bool,
+    /// The stretch of the ray the list holds, and the length of the next one.
+    lo: f64,
+    hi: f64,
+    len: f64,
+    t1: f64,
+}
+
+impl RayWindow {
+    fn new(t1: f64, len: f64) -> RayWindow {
+        RayWindow { list: RayList::default(), listed: true, lo: f64::INFINITY, hi: f64::NEG_INFINITY, len, t1 }
+    }
+    /// The list covering `[a, b]` (`a` where the walk is, `b ≤ t1`), or `None` where the field
+    /// does without.
+    fn cover(&mut self, s: &Surface, o: DVec3, d: DVec3, a: f64, b: f64) -> Option<&RayList> {
+        if self.listed && (a < self.lo || b > self.hi) {
+            let hi = (a + self.len).max(b).min(self.t1);
+            self.listed = s.ray_list(o, d, a, hi, &mut self.list);
+            (self.lo, self.hi) = (a, hi);
+            self.len *= 2.0;
+        }
+        self.listed.then_some(&self.list)
+    }
+}
+
+/// The first window of [`RayWindow`], in sampled stretches of [`walk_ranges`].
+const WINDOW_SAMPLES: f64 = 2.0;
+
 /// Fixed steps per sampled stretch of [`walk_ranges`] (the least stretch it bounds).
 const RANGE_SAMPLE_STEPS: f64 = 8.0;
 /// Cap on range tests per walk ([`walk_ranges`]).
 const MAX_RANGE_TESTS: usize = 20_000;
 
 /// Fixed-step sampling of `[t0, t1]` in batches of eight; `Err` when `on` stopped the walk.
+/// With the ray's [`RayList`], batches are evaluated through it (the same bits).
 #[allow(clippy::too_many_arguments)]
 fn walk_fixed(
     s: &Surface,
+    ray: Option<&RayList>,
     o: DVec3,
     d: DVec3,
     t0: f64,
@@ -219,7 +267,13 @@ fn walk_fixed(
             ys[l] = p.y;
             zs[l] = p.z;
         }
-        s.phis(&xs[..m], &ys[..m], &zs[..m], &mut out[..m]);
+        match ray {
+            Some(r) => {
+                let (ta, tb) = (t0 + dt * i as f64, t0 + dt * (i + m - 1) as f64);
+                s.phis_along(r, (ta, tb), &xs[..m], &ys[..m], &zs[..m], &mut out[..m]);
+            }
+            None => s.phis(&xs[..m], &ys[..m], &zs[..m], &mut out[..m]),
+        }
         for (l, &v) in out[..m].iter().enumerate() {
             let t = t0 + dt * (i + l) as f64;
             if on(prev_t, prev, t, v) {
