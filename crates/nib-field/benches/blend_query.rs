@@ -125,6 +125,44 @@ fn bench(c: &mut Criterion) {
             })
         });
     }
+    // One ray's worth of march work from each surface point outward, as `walk_ranges` asks it:
+    // four capped bounds over 16-step stretches and a batch of 8 samples in the first, through
+    // the BVH's segment and point queries, or through the ray's candidate list built once.
+    let step = diag / 400.0;
+    let walk_bvh = |p: DVec3| {
+        let mut acc = 0.0;
+        for k in 0..4 {
+            let (a, e) = (p + dir * (16.0 * step * k as f64), p + dir * (16.0 * step * (k + 1) as f64));
+            acc += m.range_on_segment_capped(a, e, 0.5).1.min(1.0);
+        }
+        let q: Vec<DVec3> = (1..=8).map(|i| p + dir * (step * i as f64)).collect();
+        let (xs, ys, zs): ([f64; 8], [f64; 8], [f64; 8]) =
+            (std::array::from_fn(|i| q[i].x), std::array::from_fn(|i| q[i].y), std::array::from_fn(|i| q[i].z));
+        let mut out = [0.0; 8];
+        m.values(&xs, &ys, &zs, &mut out);
+        acc + out.iter().sum::<f64>()
+    };
+    let mut list = nib_field::RayList::default();
+    let s = nib_field::Surface::new(&m);
+    let mut walk_list = |p: DVec3| {
+        s.ray_list(p, dir, 0.0, 64.0 * step, &mut list);
+        let mut acc = 0.0;
+        for k in 0..4 {
+            acc += m.range_along(&list, 16.0 * step * k as f64, 16.0 * step * (k + 1) as f64, 0.5).1.min(1.0);
+        }
+        let q: Vec<DVec3> = (1..=8).map(|i| p + dir * (step * i as f64)).collect();
+        let (xs, ys, zs): ([f64; 8], [f64; 8], [f64; 8]) =
+            (std::array::from_fn(|i| q[i].x), std::array::from_fn(|i| q[i].y), std::array::from_fn(|i| q[i].z));
+        let mut out = [0.0; 8];
+        m.values_along(&list, (step, 8.0 * step), &xs, &ys, &zs, &mut out);
+        acc + out.iter().sum::<f64>()
+    };
+    c.bench_function("stalagmite ray walk x1024, BVH queries", |b| {
+        b.iter(|| pts.iter().map(|&p| walk_bvh(black_box(p))).sum::<f64>())
+    });
+    c.bench_function("stalagmite ray walk x1024, ray list", |b| {
+        b.iter(|| pts.iter().map(|&p| walk_list(black_box(p))).sum::<f64>())
+    });
     c.bench_function("stalagmite value x1024", |b| b.iter(|| pts.iter().map(|&p| m.value(black_box(p))).sum::<f64>()));
     c.bench_function("stalagmite jet x1024", |b| b.iter(|| pts.iter().map(|&p| m.jet(black_box(p)).v).sum::<f64>()));
 }
