@@ -22,7 +22,7 @@
 //! boxes they are made once, when the node is built.
 
 use crate::field::Aabb;
-use crate::model::{BlobPrim, Node};
+use crate::model::{BlobPrim, Falloff, Node, Skeleton};
 use glam::DVec3;
 
 /// Leaves hold at most this many children.
@@ -53,6 +53,22 @@ pub struct Bvh {
     /// Whether every attached child is a primitive of non-negative strength (so a sum over the
     /// children only grows as more are added).
     nonneg: bool,
+    /// By leaf position: the attached child as a point or segment primitive of Wyvill falloff,
+    /// where it is one (empty when none is): the compact form the blend's grid sum reads
+    /// (`model::blend_grid`).
+    points: Vec<Option<WyvillPoint>>,
+}
+
+/// A point or segment primitive of Wyvill falloff: skeleton ends (`a == e` for a point, whose
+/// distance is the point's, not the degenerate segment's), `R²`, `1/R²` and strength.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct WyvillPoint {
+    pub(crate) a: DVec3,
+    pub(crate) e: DVec3,
+    pub(crate) segment: bool,
+    pub(crate) r2: f64,
+    pub(crate) inv: f64,
+    pub(crate) k: f64,
 }
 
 impl Bvh {
@@ -67,7 +83,7 @@ impl Bvh {
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
         let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
         let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
-        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false }
+        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false, points: vec![] }
     }
 
     /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
@@ -82,6 +98,34 @@ impl Bvh {
             })
             .collect();
         self.nonneg = self.blobs.iter().all(|b| b.as_ref().is_some_and(|b| b.strength >= 0.0));
+        let points: Vec<Option<WyvillPoint>> = self
+            .blobs
+            .iter()
+            .map(|b| {
+                let b = b.as_ref().filter(|b| b.falloff == Falloff::Wyvill)?;
+                let (a, e, segment) = match b.skeleton {
+                    Skeleton::Point(c) => (c, c, false),
+                    Skeleton::Segment(a, e) => (a, e, true),
+                    _ => return None,
+                };
+                let r2 = b.radius * b.radius;
+                Some(WyvillPoint { a, e, segment, r2, inv: 1.0 / r2, k: b.strength })
+            })
+            .collect();
+        self.points = if points.iter().any(Option::is_some) { points } else { vec![] };
+    }
+
+    /// The child at leaf position `k` as a point or segment primitive of Wyvill falloff, if it
+    /// is one.
+    #[inline]
+    pub(crate) fn point_at(&self, k: usize) -> Option<&WyvillPoint> {
+        self.points.get(k).and_then(Option::as_ref)
+    }
+
+    /// Whether some attached child is a point or segment primitive of Wyvill falloff.
+    #[inline]
+    pub(crate) fn has_points(&self) -> bool {
+        !self.points.is_empty()
     }
 
     /// Number of (non-empty) boxes.
@@ -104,6 +148,19 @@ impl Bvh {
     #[inline]
     pub(crate) fn blob_at(&self, k: usize) -> Option<&BlobPrim> {
         self.blobs.get(k).and_then(Option::as_ref)
+    }
+
+    /// The leaf positions listed in `p`'s grid cell, ascending (`None` without a grid): a
+    /// superset of the boxes holding `p`, in the order [`Bvh::query_point_at`] visits them.
+    #[inline]
+    pub(crate) fn grid_cell(&self, p: DVec3) -> Option<&[u32]> {
+        self.grid.as_ref().map(|g| g.cell(p))
+    }
+
+    /// The child index of leaf position `k`.
+    #[inline]
+    pub(crate) fn order_at(&self, k: usize) -> usize {
+        self.order[k] as usize
     }
 
     /// Calls `visit(i)` for every box that contains `p`, in a fixed order.

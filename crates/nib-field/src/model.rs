@@ -313,6 +313,11 @@ impl Node {
                     Some(bvh) => {
                         let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
                         let coords = T::is_coords(&p);
+                        if *op == Op::Blend && family == Family::Blob && coords {
+                            if let Some(v) = blend_grid(bvh, kids, family, iso, &p, pv) {
+                                return v;
+                            }
+                        }
                         // A primitive child's copy by leaf position is the same computation as
                         // `kids[i].eval`, read from memory laid out in visiting order.
                         bvh.query_point_at(pv, |k, i| {
@@ -556,6 +561,70 @@ pub trait Lanes: Num {
             *o = b.eval_at(p, coords);
         }
     }
+    /// `if c { a } else { b }`, written so that it compiles to a select, not a branch.
+    #[inline(always)]
+    fn pick(c: bool, a: Self, b: Self) -> Self {
+        if c {
+            a
+        } else {
+            b
+        }
+    }
+}
+
+/// A blend's sum at `p` (which [`Lanes::is_coords`]) through its BVH's grid, in the order and
+/// with the bits of [`Node::eval`]'s query: `None` without a grid or without point or segment
+/// primitives of Wyvill falloff.
+///
+/// Every child listed in `p`'s cell is visited. A Wyvill point's or segment's term is computed whether or
+/// not `p` is in its box and support, then selected: its falloff inside the support, `+0` in
+/// its box outside the support (what `BlobPrim::falloff` returns there), and `−0`, the identity
+/// of IEEE addition, outside its box (so it is as if never visited). On the stalagmite a point
+/// is in some fifty boxes of the hundred its cell lists and in about half of those supports:
+/// two tests per child that were each a coin toss for branch prediction cost more than the
+/// term. Other children are evaluated where their box holds `p`, as before.
+#[inline(always)]
+fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &P3<T>, pv: DVec3) -> Option<T> {
+    if !bvh.has_points() {
+        return None;
+    }
+    let cell = bvh.grid_cell(pv)?;
+    let (neg, pos) = (T::cst(-0.0), T::cst(0.0));
+    let mut acc = neg;
+    let mut any = false;
+    for &k in cell {
+        let k = k as usize;
+        let b = bvh.box_at(k);
+        let inside = (pv.cmpge(b.min) & pv.cmple(b.max)).all();
+        any |= inside;
+        match bvh.point_at(k) {
+            Some(w) => {
+                let d2 = if w.segment { T::coords_segment_d2(p, w.a, w.e) } else { T::coords_d2(p, w.a) };
+                let term = T::pick(d2.val() < w.r2, wyvill(d2, w.r2, w.inv, w.k), pos);
+                acc = acc + T::pick(inside, term, neg);
+            }
+            None if inside => {
+                acc = acc
+                    + match bvh.blob_at(k) {
+                        Some(prim) => prim.eval_at(p, true),
+                        None => kids[bvh.order_at(k)].eval(family, iso, *p),
+                    };
+            }
+            None => {}
+        }
+    }
+    Some(if any { acc } else { pos })
+}
+
+/// The Wyvill falloff `(1 − d²/R²)³` times the strength `k`, applied to the jet of `d2` in one
+/// chain-rule step, for `d2` inside the support (`BlobPrim::falloff` tests that first);
+/// `inv = 1/R²`.
+#[inline(always)]
+fn wyvill<T: Num>(d2: T, r2: f64, inv: f64, k: f64) -> T {
+    let s = d2.val() * inv;
+    let t = -s + 1.0;
+    let (w, dw, ddw) = (t * t * t, -3.0 * t * t, 6.0 * t);
+    d2.chain(w * k, dw * (k / r2), ddw * (k / (r2 * r2)))
 }
 
 impl Lanes for Jet {
@@ -840,27 +909,32 @@ impl BlobPrim {
         if d2.val() >= r2 {
             return T::cst(0.0);
         }
+        self.falloff_within(d2)
+    }
+
+    /// [`BlobPrim::falloff`] for `d2` inside the support (`d2 < R²`; outside it the polynomial
+    /// is not the field), without the test.
+    #[inline(always)]
+    fn falloff_within<T: Num>(&self, d2: T) -> T {
         // The falloff is a polynomial in s = d²/R²: its value and first two derivatives in s
         // are applied to the jet of d² in one chain-rule step, where jet arithmetic on s (a
         // scale, two or three jet products, the sums) cost several times as much. The value is
         // the same scalar arithmetic as before, bit for bit.
-        let s = d2.val() * (1.0 / r2);
-        let (w, dw, ddw) = match self.falloff {
-            Falloff::Wyvill => {
-                let t = -s + 1.0;
-                (t * t * t, -3.0 * t * t, 6.0 * t)
-            }
+        let r2 = self.radius * self.radius;
+        let k = self.strength;
+        match self.falloff {
+            Falloff::Wyvill => wyvill(d2, r2, 1.0 / r2, k),
             Falloff::Soft => {
+                let s = d2.val() * (1.0 / r2);
                 let s2 = s * s;
-                (
+                let (w, dw, ddw) = (
                     -(s2 * s) * (4.0 / 9.0) + s2 * (17.0 / 9.0) - s * (22.0 / 9.0) + 1.0,
                     -s2 * (4.0 / 3.0) + s * (34.0 / 9.0) - 22.0 / 9.0,
                     -s * (8.0 / 3.0) + 34.0 / 9.0,
-                )
+                );
+                d2.chain(w * k, dw * (k / r2), ddw * (k / (r2 * r2)))
             }
-        };
-        let k = self.strength;
-        d2.chain(w * k, dw * (k / r2), ddw * (k / (r2 * r2)))
+        }
     }
 
     /// The bound of the gradient norm anywhere (what [`Node::lipschitz`] returns for a box that

@@ -754,3 +754,65 @@ fn csg_models_do_not_list_rays() {
     assert!(Surface::new(&blend).ray_list(DVec3::new(-3.0, 0.0, 0.0), DVec3::X, 0.0, 6.0, &mut list));
     assert_eq!(list.len(), 20, "every support on the ray is listed");
 }
+
+/// A blend large enough for a grid, of every kind of child: Wyvill points and segments (the
+/// branchless grid sum), soft points, rings, a negative strength and a nested blend.
+fn mixed_blend(seed: u64) -> Model {
+    let mut rng = fastish(seed);
+    let mut pt = || DVec3::new(rng() * 2.0 - 1.0, rng() * 2.0 - 1.0, rng() * 2.0 - 1.0);
+    let kids: Vec<Node> = (0..48)
+        .map(|i| {
+            let c = pt();
+            let mk = |skeleton, radius, strength, falloff| Node::Blob(BlobPrim { skeleton, radius, strength, falloff });
+            match i % 6 {
+                0 | 1 => mk(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
+                2 => mk(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
+                3 => mk(Skeleton::Point(c), 0.4, 1.0, Falloff::Soft),
+                4 if i % 12 == 4 => {
+                    mk(Skeleton::Ring { center: c, normal: DVec3::Y, radius: 0.2 }, 0.3, 1.0, Falloff::Wyvill)
+                }
+                4 => mk(Skeleton::Point(c), 0.3, -0.4, Falloff::Wyvill),
+                _ => Node::op(
+                    Op::Blend,
+                    vec![blob(Skeleton::Point(c), 0.3), blob(Skeleton::Point(c + 0.1 * pt()), 0.3)],
+                    Family::Blob,
+                ),
+            }
+        })
+        .collect();
+    Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// A blend's single-point value, gradient and jet (its grid's branchless sum over Wyvill
+    /// points and segments) are bit for bit those of a one-point batch, which sums the children
+    /// whose boxes hold the point, in the same order, testing each (signs of zeros included).
+    #[test]
+    fn single_point_blend_sums_are_bitwise_the_batch_sums(seed in 0u64..8, x in -1.2f64..1.2, y in -1.2f64..1.2, z in -1.2f64..1.2) {
+        let mixed = mixed_blend(seed);
+        let models: [(&str, &Model); 2] = [("mixed", &mixed), ("stalagmite", stalagmite())];
+        for (name, m) in models {
+            let c = m.bounds().center();
+            let p0 = c + DVec3::new(x, y, z) * (0.5 * m.bounds().size().max_element());
+            let mut pts = near_surface(m, p0, 0.05);
+            pts.push(p0);
+            for p in pts {
+                let (xs, ys, zs) = ([p.x], [p.y], [p.z]);
+                let (mut v, mut j, mut g, mut gv) = ([0.0], [nib_field::Jet::default()], [DVec3::ZERO], [0.0]);
+                m.values(&xs, &ys, &zs, &mut v);
+                m.jets(&xs, &ys, &zs, &mut j);
+                m.grads(&xs, &ys, &zs, &mut gv, &mut g);
+                let bits = |a: &[f64]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                prop_assert_eq!(m.value(p).to_bits(), v[0].to_bits(), "{}: value at {}", name, p);
+                let (jp, jb) = (m.jet(p), j[0]);
+                prop_assert_eq!(bits(&[jp.v]), bits(&[jb.v]), "{}: jet value at {}", name, p);
+                prop_assert_eq!(bits(&jp.g), bits(&jb.g), "{}: jet gradient at {}", name, p);
+                prop_assert_eq!(bits(&jp.h), bits(&jb.h), "{}: jet Hessian at {}", name, p);
+                let (gv1, g1) = m.grad(p);
+                prop_assert_eq!(gv1.to_bits(), gv[0].to_bits(), "{}: grad value at {}", name, p);
+                prop_assert_eq!(bits(&g1.to_array()), bits(&g[0].to_array()), "{}: gradient at {}", name, p);
+            }
+        }
+    }
+}
