@@ -265,7 +265,8 @@ impl Bvh {
     }
 
     /// Calls `visit(k, i)` for every box that `hit` accepts (and every node box holding one),
-    /// by the tree, in ascending leaf position `k`.
+    /// by the tree, in ascending leaf position `k`; `visit(k, i)` comes right after the call of
+    /// `hit` that accepted box `k` (a caller may keep what `hit` computed for it).
     #[inline]
     pub(crate) fn query_tree(&self, hit: impl Fn(&Aabb) -> bool, mut visit: impl FnMut(usize, usize)) {
         self.query(hit, &mut visit);

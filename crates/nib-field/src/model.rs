@@ -616,6 +616,28 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
     Some(if any { acc } else { pos })
 }
 
+/// Lists in `list` the children of `bvh` whose boxes meet the ray's stretch `[lo, hi]`, by the
+/// ray-parameter interval `slab` gives a box (widened by the caller's margin): the tree's boxes
+/// are tested by it, and a leaf box it accepts is listed with the interval just computed.
+#[inline(always)]
+fn list_ray(bvh: &Bvh, list: &mut RayList, (lo, hi): (f64, f64), slab: impl Fn(&Aabb) -> (f64, f64)) {
+    let last = std::cell::Cell::new((0.0, 0.0));
+    bvh.query_tree(
+        |b| {
+            let (a, c) = slab(b);
+            last.set((a, c));
+            a.max(lo) <= c.min(hi)
+        },
+        |k, _| {
+            // `query_tree` visits a leaf box right after `hit` accepted it.
+            let (a, c) = last.get();
+            list.ks.push(k as u32);
+            list.tin.push(a);
+            list.tout.push(c);
+        },
+    );
+}
+
 /// The Wyvill falloff `(1 − d²/R²)³` times the strength `k`, applied to the jet of `d2` in one
 /// chain-rule step, for `d2` inside the support (`BlobPrim::falloff` tests that first);
 /// `inv = 1/R²`.
@@ -1690,26 +1712,22 @@ impl Field for Model {
         // Far above the rounding of `o + d·t` and of the slab test, in ray parameter.
         let margin = 1e-9 * (t0.abs() + t1.abs() + o.abs().max_element() / d.abs().max_element().max(1e-300));
         let inv = d.recip();
-        // The slab test. An axis the ray does not move along gives ±∞ (all of the ray or none
-        // of it), or NaN where the ray runs along a face: read as all of it.
-        let slab = |b: &Aabb| {
-            let nan = |v: DVec3, x: f64| DVec3::select(v.is_nan_mask(), DVec3::splat(x), v);
-            let (ta, tb) = (nan((b.min - o) * inv, f64::NEG_INFINITY), nan((b.max - o) * inv, f64::INFINITY));
-            (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
-        };
         let (lo, hi) = (t0 - margin, t1 + margin);
-        bvh.query_tree(
-            |b| {
-                let (a, c) = slab(b);
-                a.max(lo) <= c.min(hi)
-            },
-            |k, _| {
-                let (a, c) = slab(bvh.box_at(k));
-                list.ks.push(k as u32);
-                list.tin.push(a);
-                list.tout.push(c);
-            },
-        );
+        if inv.is_finite() {
+            // The ray moves along every axis: no slab value can be NaN.
+            list_ray(bvh, list, (lo, hi), |b| {
+                let (ta, tb) = ((b.min - o) * inv, (b.max - o) * inv);
+                (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
+            });
+        } else {
+            // An axis the ray does not move along gives ±∞ (all of the ray or none of it), or
+            // NaN where the ray runs along a face: read as all of it.
+            list_ray(bvh, list, (lo, hi), |b| {
+                let nan = |v: DVec3, x: f64| DVec3::select(v.is_nan_mask(), DVec3::splat(x), v);
+                let (ta, tb) = (nan((b.min - o) * inv, f64::NEG_INFINITY), nan((b.max - o) * inv, f64::INFINITY));
+                (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
+            });
+        }
         true
     }
     fn range_along(&self, list: &RayList, ta: f64, tb: f64, cap: f64) -> (f64, f64) {
