@@ -1770,8 +1770,23 @@ impl Field for Model {
                 if list.tin[j] > tb || list.tout[j] < ta {
                     continue;
                 }
-                let Some(b) = bvh.blob_at(list.ks[j] as usize) else { continue };
-                <f64 as Lanes>::blob_lanes(b, &pts[..n], &mut tmp[..n], true);
+                let k = list.ks[j] as usize;
+                match bvh.point_at(k) {
+                    // Wyvill points and segments (all of the seashell's and the stalagmite's
+                    // children) in one lane loop with the support test as a select: the
+                    // operations of `BlobPrim::falloff`, so the same bits.
+                    Some(w) => {
+                        for (v, p) in tmp[..n].iter_mut().zip(&pts[..n]) {
+                            let d2 = if w.segment { segment_d2::<f64>(p, w.a, w.e) } else { len2(&sub_c(p, w.a)) };
+                            let f = wyvill(d2, w.r2, w.inv, w.k);
+                            *v = if d2 >= w.r2 { 0.0 } else { f };
+                        }
+                    }
+                    None => {
+                        let Some(b) = bvh.blob_at(k) else { continue };
+                        <f64 as Lanes>::blob_lanes(b, &pts[..n], &mut tmp[..n], true);
+                    }
+                }
                 acc.push(&tmp[..n]);
             }
             acc.finish(chunk);
