@@ -56,13 +56,13 @@ pub struct Bvh {
     /// By leaf position: the attached child as a point or segment primitive of Wyvill falloff,
     /// where it is one (empty when none is): the compact form the blend's grid sum reads
     /// (`model::blend_grid`).
-    points: Vec<Option<WyvillPoint>>,
+    wyvill: Vec<Option<WyvillPrim>>,
 }
 
 /// A point or segment primitive of Wyvill falloff: skeleton ends (`a == e` for a point, whose
 /// distance is the point's, not the degenerate segment's), `R²`, `1/R²` and strength.
 #[derive(Clone, Copy, Debug)]
-pub(crate) struct WyvillPoint {
+pub(crate) struct WyvillPrim {
     pub(crate) a: DVec3,
     pub(crate) e: DVec3,
     pub(crate) segment: bool,
@@ -83,7 +83,7 @@ impl Bvh {
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
         let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
         let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
-        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false, points: vec![] }
+        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false, wyvill: vec![] }
     }
 
     /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
@@ -98,7 +98,7 @@ impl Bvh {
             })
             .collect();
         self.nonneg = self.blobs.iter().all(|b| b.as_ref().is_some_and(|b| b.strength >= 0.0));
-        let points: Vec<Option<WyvillPoint>> = self
+        let wyvill: Vec<Option<WyvillPrim>> = self
             .blobs
             .iter()
             .map(|b| {
@@ -109,23 +109,23 @@ impl Bvh {
                     _ => return None,
                 };
                 let r2 = b.radius * b.radius;
-                Some(WyvillPoint { a, e, segment, r2, inv: 1.0 / r2, k: b.strength })
+                Some(WyvillPrim { a, e, segment, r2, inv: 1.0 / r2, k: b.strength })
             })
             .collect();
-        self.points = if points.iter().any(Option::is_some) { points } else { vec![] };
+        self.wyvill = if wyvill.iter().any(Option::is_some) { wyvill } else { vec![] };
     }
 
     /// The child at leaf position `k` as a point or segment primitive of Wyvill falloff, if it
     /// is one.
     #[inline]
-    pub(crate) fn point_at(&self, k: usize) -> Option<&WyvillPoint> {
-        self.points.get(k).and_then(Option::as_ref)
+    pub(crate) fn wyvill_at(&self, k: usize) -> Option<&WyvillPrim> {
+        self.wyvill.get(k).and_then(Option::as_ref)
     }
 
     /// Whether some attached child is a point or segment primitive of Wyvill falloff.
     #[inline]
-    pub(crate) fn has_points(&self) -> bool {
-        !self.points.is_empty()
+    pub(crate) fn has_wyvill(&self) -> bool {
+        !self.wyvill.is_empty()
     }
 
     /// Number of (non-empty) boxes.

@@ -561,15 +561,6 @@ pub trait Lanes: Num {
             *o = b.eval_at(p, coords);
         }
     }
-    /// `if c { a } else { b }`, written so that it compiles to a select, not a branch.
-    #[inline(always)]
-    fn pick(c: bool, a: Self, b: Self) -> Self {
-        if c {
-            a
-        } else {
-            b
-        }
-    }
 }
 
 /// A blend's sum at `p` (which [`Lanes::is_coords`]) through its BVH's grid, in the order and
@@ -585,7 +576,7 @@ pub trait Lanes: Num {
 /// term. Other children are evaluated where their box holds `p`, as before.
 #[inline(always)]
 fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &P3<T>, pv: DVec3) -> Option<T> {
-    if !bvh.has_points() {
+    if !bvh.has_wyvill() {
         return None;
     }
     let cell = bvh.grid_cell(pv)?;
@@ -597,11 +588,13 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
         let b = bvh.box_at(k);
         let inside = (pv.cmpge(b.min) & pv.cmple(b.max)).all();
         any |= inside;
-        match bvh.point_at(k) {
+        match bvh.wyvill_at(k) {
             Some(w) => {
                 let d2 = if w.segment { T::coords_segment_d2(p, w.a, w.e) } else { T::coords_d2(p, w.a) };
-                let term = T::pick(d2.val() < w.r2, wyvill(d2, w.r2, w.inv, w.k), pos);
-                acc = acc + T::pick(inside, term, neg);
+                // Both terms computed first, so the compiler selects rather than branches.
+                let f = wyvill(d2, w.r2, w.inv, w.k);
+                let term = if d2.val() < w.r2 { f } else { pos };
+                acc = acc + if inside { term } else { neg };
             }
             None if inside => {
                 acc = acc
@@ -1771,7 +1764,7 @@ impl Field for Model {
                     continue;
                 }
                 let k = list.ks[j] as usize;
-                match bvh.point_at(k) {
+                match bvh.wyvill_at(k) {
                     // Wyvill points and segments (all of the seashell's and the stalagmite's
                     // children) in one lane loop with the support test as a select: the
                     // operations of `BlobPrim::falloff`, so the same bits.
