@@ -1008,9 +1008,15 @@ impl Coverage {
     ) -> Coverage {
         let mut c = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
         let vcfg = crate::visibility::VisibilityConfig::default();
-        // Every other point is tested (chain points are `step_px` apart, so tested ones are
-        // about a grid spacing apart); one between two tested points takes both their answers.
-        let tested = every_other_point(chains);
+        // The points the visibility stage tests are tested (every `vcfg.every`-th, and each
+        // chain's last); one between two tested points takes both their answers. So every ray
+        // cast here is one that stage reuses instead of casting ([`FallbackScan::visible`]).
+        // Testing every other point, as before, cast twice the rays for the same seeds (the
+        // orbit recall of the seashell, train and stalagmite unchanged): a point between two
+        // tested ones that disagree counts as hidden, so a pair it would cover is bisected and
+        // its seed then found covered by the chain, at the cost of a few rays.
+        let k = vcfg.every.max(1);
+        let tested = every_kth_point(chains, k);
         // Only points within two grid rows of a row being scanned can cover one of its pairs
         // (neighbouring tested points are about one row apart); the others count as hidden,
         // which leaves the pairs far from them unaffected and saves their visibility rays.
@@ -1028,10 +1034,10 @@ impl Coverage {
         let mut first = 0;
         for ch in chains {
             let n = ch.points.len();
-            let m = n.div_ceil(2) + usize::from(n > 1 && n % 2 == 0);
+            let m = kth_count(n, k);
             let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
             // The tested points whose answers point `i`'s visibility is made of.
-            let deps = |i: usize| if i % 2 == 0 { (i / 2, i / 2) } else { (i / 2, i / 2 + 1) };
+            let deps = |i: usize| if i % k == 0 { (i / k, i / k) } else { (i / k, i / k + 1) };
             let mut want = |i: usize| {
                 let (d0, d1) = deps(i);
                 wanted[first + d0] = true;
@@ -1064,10 +1070,10 @@ impl Coverage {
         let mut first = 0;
         for ch in chains {
             let n = ch.points.len();
-            let m = n.div_ceil(2) + usize::from(n > 1 && n % 2 == 0);
+            let m = kth_count(n, k);
             let t = &tv[first..first + m];
             first += m;
-            let vis: Vec<bool> = (0..n).map(|i| if i % 2 == 0 { t[i / 2] } else { t[i / 2] && t[i / 2 + 1] }).collect();
+            let vis: Vec<bool> = (0..n).map(|i| if i % k == 0 { t[i / k] } else { t[i / k] && t[i / k + 1] }).collect();
             let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
             let n = q.len();
             let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
@@ -1776,13 +1782,28 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
 
 /// Every other point of each chain, and its last, in chain order.
 fn every_other_point(chains: &[Chain]) -> Vec<DVec3> {
+    every_kth_point(chains, 2)
+}
+
+/// Every `k`-th point of each chain, and its last, in chain order: `kth_count(n, k)` points
+/// of a chain of `n`.
+fn every_kth_point(chains: &[Chain], k: usize) -> Vec<DVec3> {
     chains
         .iter()
         .flat_map(|c| {
             let n = c.points.len();
-            (0..n).filter(move |&i| i % 2 == 0 || i + 1 == n).map(|i| c.points[i])
+            (0..n).filter(move |&i| i % k == 0 || i + 1 == n).map(|i| c.points[i])
         })
         .collect()
+}
+
+/// How many points of a chain of `n` [`every_kth_point`] takes.
+fn kth_count(n: usize, k: usize) -> usize {
+    if n == 0 {
+        0
+    } else {
+        n.div_ceil(k) + usize::from((n - 1) % k != 0)
+    }
 }
 
 /// How near a traced chain must pass for a seed to count as covered.
