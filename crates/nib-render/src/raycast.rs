@@ -208,9 +208,18 @@ struct RayWindow {
     t1: f64,
 }
 
+thread_local! {
+    /// A list whose buffers the next [`RayWindow`] on this thread reuses: every ray of a large
+    /// blend builds one, and growing three fresh vectors to a hundred children each time made
+    /// the allocator 3 % of the seashell's CPU.
+    static SPARE_LIST: std::cell::Cell<Option<RayList>> = const { std::cell::Cell::new(None) };
+}
+
 impl RayWindow {
     fn new(t1: f64, len: f64) -> RayWindow {
-        RayWindow { list: RayList::default(), listed: true, lo: f64::INFINITY, hi: f64::NEG_INFINITY, len, t1 }
+        // A window opened while another is open on this thread finds no spare and starts empty.
+        let list = SPARE_LIST.with(|c| c.take()).unwrap_or_default();
+        RayWindow { list, listed: true, lo: f64::INFINITY, hi: f64::NEG_INFINITY, len, t1 }
     }
     /// The list covering `[a, b]` (`a` where the walk is, `b ≤ t1`), or `None` where the field
     /// does without.
@@ -222,6 +231,13 @@ impl RayWindow {
             self.len *= 2.0;
         }
         self.listed.then_some(&self.list)
+    }
+}
+
+impl Drop for RayWindow {
+    fn drop(&mut self) {
+        let list = std::mem::take(&mut self.list);
+        SPARE_LIST.with(|c| c.set(Some(list)));
     }
 }
 
