@@ -24,7 +24,7 @@
 //! thin sheet seen edge-on can hide lines just behind it, and a region with too few particles
 //! leaves holes through which hidden lines show. `nib eval` measures both effects.
 
-use crate::camera::Camera;
+use crate::camera::{Camera, CameraFrame};
 use crate::particles::Grid;
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -259,6 +259,7 @@ pub fn surfels(
     spacing: f64,
     feature_points: &[DVec3],
 ) -> Vec<Surfel> {
+    let frame = cam.frame();
     let base = cfg.radius_scale * spacing;
     let fgrid = (!feature_points.is_empty()).then(|| Grid::new(feature_points, base.max(1e-300)));
     particles
@@ -276,14 +277,14 @@ pub fn surfels(
                 r = r.min(d2.sqrt());
             }
             let sag = 0.5 * kmax * r * r;
-            let back = sag + cfg.offset_px * cam.world_per_px(x);
+            let back = sag + cfg.offset_px * frame.world_per_px(x);
             Some(Surfel { center: x - c.normal * back, normal: c.normal, radius: r })
         })
         .collect()
 }
 
 /// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image).
-fn footprint(cam: &Camera, sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
+fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
     let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
     let mut lo = DVec2::splat(f64::INFINITY);
     let mut hi = DVec2::splat(f64::NEG_INFINITY);
@@ -298,7 +299,7 @@ fn footprint(cam: &Camera, sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
         lo = lo.min(q.px);
         hi = hi.max(q.px);
     }
-    let (w, h) = (cam.width as f64, cam.height as f64);
+    let (w, h) = (w as f64, h as f64);
     let x0 = lo.x.floor().max(0.0);
     let y0 = lo.y.floor().max(0.0);
     let x1 = (hi.x.ceil() + 1.0).min(w);
@@ -312,11 +313,12 @@ impl ZBuffer {
     /// discs in input order.
     pub fn draw(cam: &Camera, discs: &[Surfel]) -> ZBuffer {
         let (w, h) = (cam.width, cam.height);
+        let frame = cam.frame();
         // rayon's collect keeps the input order.
         let kept: Vec<(Surfel, [u32; 4])> = discs
             .par_iter()
             .filter(|d| !(d.normal.dot(cam.view_dir(d.center)) > 0.0))
-            .filter_map(|d| footprint(cam, d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1])))
+            .filter_map(|d| footprint(&frame, (w, h), d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1])))
             .collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
         let mut tiles = vec![vec![]; tx * ty];
@@ -357,39 +359,45 @@ impl ZBuffer {
     /// `width` should stay under the narrowest part's image width: a ribbon wider than the part
     /// reaches past its far outline.
     pub fn add_contour_ribbons(&mut self, cam: &Camera, width: &(dyn Fn(DVec3) -> f64 + Sync), chains: &[RibbonChain]) {
-        let mut tris = vec![];
-        for RibbonChain { points: pts, normals, closed } in chains {
-            let n = pts.len();
-            let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
-            for i in 0..segs {
-                let j = (i + 1) % n;
-                let (Some(na), Some(nb)) = (normals[i], normals[j]) else { continue };
-                let (a, b) = (pts[i], pts[j]);
-                let (ia, ib) = (a - na * width(a), b - nb * width(b));
-                let z = |p: DVec3| cam.project(p).depth;
-                tris.push(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) });
-                tris.push(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) });
-            }
-        }
+        // One camera frame for all projections (the basis and the field of view's tangent were
+        // recomputed per point); triangles per chain in parallel, collected in chain order.
+        let frame = cam.frame();
         let (w, h) = (self.width as f64, self.height as f64);
-        let kept: Vec<(Tri, [u32; 4])> = tris
-            .into_iter()
-            .filter_map(|t| {
-                let mut lo = DVec2::splat(f64::INFINITY);
-                let mut hi = DVec2::splat(f64::NEG_INFINITY);
-                for c in [t.a, t.a + t.e1, t.a + t.e2] {
-                    let q = cam.project(c);
-                    if !(q.depth > 0.0) {
-                        return None;
-                    }
-                    lo = lo.min(q.px);
-                    hi = hi.max(q.px);
+        let per_chain: Vec<Vec<(Tri, [u32; 4])>> = chains
+            .par_iter()
+            .map(|RibbonChain { points: pts, normals, closed }| {
+                let mut tris = vec![];
+                let n = pts.len();
+                let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
+                for i in 0..segs {
+                    let j = (i + 1) % n;
+                    let (Some(na), Some(nb)) = (normals[i], normals[j]) else { continue };
+                    let (a, b) = (pts[i], pts[j]);
+                    let (ia, ib) = (a - na * width(a), b - nb * width(b));
+                    let z = |p: DVec3| frame.project(p).depth;
+                    tris.push(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) });
+                    tris.push(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) });
                 }
-                let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
-                let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
-                (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
+                tris.into_iter()
+                    .filter_map(|t| {
+                        let mut lo = DVec2::splat(f64::INFINITY);
+                        let mut hi = DVec2::splat(f64::NEG_INFINITY);
+                        for c in [t.a, t.a + t.e1, t.a + t.e2] {
+                            let q = frame.project(c);
+                            if !(q.depth > 0.0) {
+                                return None;
+                            }
+                            lo = lo.min(q.px);
+                            hi = hi.max(q.px);
+                        }
+                        let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
+                        let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
+                        (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
+                    })
+                    .collect()
             })
             .collect();
+        let kept: Vec<(Tri, [u32; 4])> = per_chain.into_iter().flatten().collect();
         let ty = (self.height.div_ceil(TILE)) as usize;
         let mut tiles = vec![vec![]; self.tiles_x * ty];
         for (i, (_, [x0, x1, y0, y1])) in kept.iter().enumerate() {
@@ -401,9 +409,9 @@ impl ZBuffer {
         }
         // Nearest first, so that a pixel's search stops at the first triangle that cannot be
         // nearer than what it has (`ribbon_depth_at`).
-        for list in &mut tiles {
+        tiles.par_iter_mut().for_each(|list| {
             list.sort_by(|&a, &b| kept[a as usize].0.zmin.total_cmp(&kept[b as usize].0.zmin).then(a.cmp(&b)));
-        }
+        });
         self.tris = kept;
         self.tri_tiles = tiles;
     }
@@ -503,7 +511,12 @@ impl ZBuffer {
     /// point. The neighbourhood keeps a contour visible and costs at most a pixel of hidden
     /// line next to an occluding outline.
     pub fn visible(&self, cam: &Camera, x: DVec3, tol: f64) -> bool {
-        let q = cam.project(x);
+        self.visible_in(&cam.frame(), x, tol)
+    }
+
+    /// [`ZBuffer::visible`] with the camera's frame computed once by the caller.
+    fn visible_in(&self, frame: &CameraFrame, x: DVec3, tol: f64) -> bool {
+        let q = frame.project(x);
         let (px, py) = (q.px.x.floor(), q.px.y.floor());
         if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
             return true;
@@ -534,8 +547,9 @@ pub fn chain_visibility(
     closed: bool,
 ) -> (Vec<DVec3>, Vec<bool>) {
     let n = pts.len();
-    let tol = |x: DVec3| cfg.tolerance_px * cam.world_per_px(x);
-    let vis: Vec<bool> = pts.iter().map(|&x| zb.visible(cam, x, tol(x))).collect();
+    let frame = cam.frame();
+    let tol = |x: DVec3| cfg.tolerance_px * frame.world_per_px(x);
+    let vis: Vec<bool> = pts.iter().map(|&x| zb.visible_in(&frame, x, tol(x))).collect();
     let segs = if closed { n } else { n.saturating_sub(1) };
     let mut out_p = Vec::with_capacity(n + 4);
     let mut out_v = Vec::with_capacity(n + 4);
@@ -547,7 +561,7 @@ pub fn chain_visibility(
             let (mut a, mut b) = (pts[i], pts[j]);
             for _ in 0..cfg.refine_iters {
                 let m = 0.5 * (a + b);
-                if zb.visible(cam, m, tol(m)) == vis[i] {
+                if zb.visible_in(&frame, m, tol(m)) == vis[i] {
                     a = m;
                 } else {
                     b = m;
@@ -569,9 +583,10 @@ pub fn particle_visibility(
     particles: &[DVec3],
     wanted: &[bool],
 ) -> Vec<bool> {
+    let frame = cam.frame();
     particles
         .par_iter()
         .zip(wanted)
-        .map(|(&x, &w)| w && zb.visible(cam, x, cfg.tolerance_px * cam.world_per_px(x)))
+        .map(|(&x, &w)| w && zb.visible_in(&frame, x, cfg.tolerance_px * frame.world_per_px(x)))
         .collect()
 }
