@@ -237,6 +237,12 @@ pub trait Field: Send + Sync {
     fn range_on_segment_capped(&self, a: DVec3, b: DVec3, _cap: f64) -> (f64, f64) {
         self.range_on_segment(a, b)
     }
+    /// A lower bound of the field over the segment from `a` to `b`, where the caller only asks
+    /// whether it exceeds `cap`: a large blend may stop summing once past it (returning a value
+    /// above `cap`). Default: [`Field::range_on_segment`]'s lower bound.
+    fn lower_on_segment_capped(&self, a: DVec3, b: DVec3, _cap: f64) -> f64 {
+        self.range_on_segment(a, b).0
+    }
     /// Whether [`Field::range_on_segment`] is tighter than its Lipschitz default (a model
     /// that bounds each primitive over a segment exactly), so ray marching should use it.
     fn has_ranges(&self) -> bool {
@@ -337,6 +343,9 @@ macro_rules! forward_field {
             }
             fn has_ranges(&self) -> bool {
                 (**self).has_ranges()
+            }
+            fn lower_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> f64 {
+                (**self).lower_on_segment_capped(a, b, cap)
             }
             fn values(&self, xs: &[f64], ys: &[f64], zs: &[f64], out: &mut [f64]) {
                 (**self).values(xs, ys, zs, out)
@@ -496,6 +505,17 @@ impl<'a> Surface<'a> {
         for v in out.iter_mut() {
             *v = self.sign * (*v - self.iso);
         }
+    }
+    /// Whether `φ < 0` (inside) at every point of the segment from `a` to `b`, proven by the
+    /// field's bounds with a margin of `2e-9` of the iso-value, far above their rounding. Where
+    /// the solid is the field above its iso-value (BlobTrees), only a lower bound of the field
+    /// is asked for ([`Field::lower_on_segment_capped`]).
+    pub fn inside_segment(&self, a: DVec3, b: DVec3) -> bool {
+        if self.sign > 0.0 {
+            return self.phi_range(a, b).1 < 0.0;
+        }
+        let cap = self.iso + 2e-9 * self.iso.abs();
+        self.field.lower_on_segment_capped(a, b, cap) > cap
     }
     /// Whether [`Surface::phi_range`] beats Lipschitz strides ([`Field::has_ranges`]).
     pub fn has_ranges(&self) -> bool {

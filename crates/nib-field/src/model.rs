@@ -1052,6 +1052,22 @@ impl BlobPrim {
         }
     }
 
+    /// The lower bound of [`BlobPrim::range_on`] alone, for a primitive of non-negative
+    /// strength: for a point or segment skeleton the falloff at the larger of the two ends'
+    /// squared distances (the squared distance to a point or a segment is convex along the
+    /// segment, so it is largest at an end, and the falloff decreases with it); others take
+    /// `range_on`. It skips the least distance, the costly part of `range_on` for segments.
+    #[inline]
+    fn lower_on(&self, a: DVec3, b: DVec3) -> f64 {
+        match &self.skeleton {
+            Skeleton::Point(_) | Skeleton::Segment(..) => {
+                let d2 = |x: DVec3| self.d2::<f64>(&x.to_array());
+                self.falloff::<f64>(d2(a).max(d2(b)))
+            }
+            _ => self.range_on(&Seg::new(a, b)).0,
+        }
+    }
+
     /// The least squared distance from the segment to a point or segment skeleton (`None` for
     /// other skeletons).
     #[inline]
@@ -1696,6 +1712,31 @@ impl Field for Model {
     }
     fn has_ranges(&self) -> bool {
         self.ranges
+    }
+    fn lower_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> f64 {
+        // A flat blend of non-negative primitives: only a primitive whose support holds both
+        // ends bounds the sum from below by more than 0 (the others' bound is exactly 0), and
+        // every such one is listed in `a`'s grid cell, in the BVH's order. The terms are not
+        // negative, so the sum may stop once past `cap`.
+        if let (Some(bvh), Node::Op { kids, .. }) = (self.flat_blend(), &self.root) {
+            if let Some(cell) = bvh.grid_cell(a) {
+                let mut lo = 0.0;
+                for &k in cell {
+                    let k = k as usize;
+                    lo += match bvh.blob_at(k) {
+                        Some(p) => p.lower_on(a, b),
+                        None => {
+                            kids[bvh.order_at(k)].range_seg(self.family, self.iso, &Seg::new(a, b), f64::INFINITY).0
+                        }
+                    };
+                    if lo > cap {
+                        break;
+                    }
+                }
+                return lo;
+            }
+        }
+        self.range_on_segment(a, b).0
     }
     fn ray_list(&self, o: DVec3, d: DVec3, t0: f64, t1: f64, list: &mut RayList) -> bool {
         let Some(bvh) = self.flat_blend() else { return false };

@@ -816,3 +816,100 @@ proptest! {
         }
     }
 }
+
+/// A blend of non-negative primitives like the seashell's: Wyvill and soft points and
+/// segments (64 children, BVH and grid).
+fn nonneg_blend(seed: u64) -> Model {
+    let mut rng = fastish(seed);
+    let mut pt = || DVec3::new(rng() * 2.0 - 1.0, rng() * 2.0 - 1.0, rng() * 2.0 - 1.0);
+    let kids: Vec<Node> = (0..64)
+        .map(|i| {
+            let c = pt();
+            let mk = |skeleton, radius, strength, falloff| Node::Blob(BlobPrim { skeleton, radius, strength, falloff });
+            match i % 4 {
+                0 => mk(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
+                1 => mk(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
+                2 => mk(Skeleton::Point(c), 0.4, 0.7, Falloff::Soft),
+                _ => mk(Skeleton::Segment(c, c + 0.2 * pt()), 0.3, 1.2, Falloff::Soft),
+            }
+        })
+        .collect();
+    Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// A blend's lower bound over a segment (`lower_on_segment_capped`: for a flat blend of
+    /// non-negative primitives, only the primitives of one end's grid cell, each at the farther
+    /// end's distance) is the lower bound of `range_on_segment`, bounds the field at points along
+    /// the segment, and decides `lower > cap` alike with and without the cap; a segment proven
+    /// inside (`Surface::inside_segment`) has φ < 0 at all its samples. On the stalagmite, the
+    /// seashell-like blend and a mixed blend (negative strengths, rings, a nested blend: the
+    /// default path). Segments start at a child's skeleton, so many lie inside.
+    #[test]
+    fn segment_lower_bounds_are_the_range_bounds(seed in 0u64..1_000, len in 0.0f64..0.15) {
+        let (nonneg, mixed) = (nonneg_blend(seed % 8), mixed_blend(seed % 8));
+        let models: [(&str, &Model, f64); 3] = [("stalagmite", stalagmite(), 0.03), ("nonneg", &nonneg, 0.3), ("mixed", &mixed, 0.3)];
+        let mut inside = 0;
+        for (name, m, spread) in models {
+            let s = Surface::new(m);
+            let mut rng = fastish(seed);
+            for _ in 0..16 {
+                // A point a little inside the surface, and a segment from it.
+                let c = m.bounds().center() + DVec3::new(rng() - 0.5, rng() - 0.5, rng() - 0.5) * m.bounds().size();
+                let p = s.project(c, 1e-9, 40, 0.3).0;
+                let dir = DVec3::new(rng() - 0.5, rng() - 0.5, rng() - 0.5).normalize_or(DVec3::X);
+                let a = p - s.normal(p).unwrap_or(DVec3::Y) * (spread * rng());
+                let b = a + dir * (len * rng());
+                let lo = m.lower_on_segment_capped(a, b, f64::INFINITY);
+                let (want, _) = m.range_on_segment(a, b);
+                prop_assert!((lo - want).abs() <= 1e-12 * (1.0 + want.abs()), "{name}: {lo} vs range {want}");
+                for k in 0..9 {
+                    let x = a.lerp(b, k as f64 / 8.0);
+                    prop_assert!(lo <= m.value(x) + 1e-12, "{name}: bound {lo} above the field {} at {x:?}", m.value(x));
+                }
+                let cap = 0.5;
+                prop_assert_eq!(m.lower_on_segment_capped(a, b, cap) > cap, lo > cap, "{}: capped decision", name);
+                if s.inside_segment(a, b) {
+                    inside += 1;
+                    for k in 0..9 {
+                        prop_assert!(s.phi(a.lerp(b, k as f64 / 8.0)) < 0.0, "{}: proven inside but not", name);
+                    }
+                }
+            }
+        }
+        // Not vacuous: some segments of each draw are proven inside (2 to 20 of the 48).
+        prop_assert!(inside > 0);
+    }
+}
+
+/// Known answer: twenty coincident Wyvill points of strength 0.05 and radius 1 (a flat blend
+/// with a grid, the fast path) sum to one of strength 1, `(1 − d²)³`, which is 0.5 (the iso-
+/// value) at d = 0.4542. A segment from d = 0.1 to 0.3 is bounded below by the falloff at its
+/// farther end, 0.91³ = 0.753571, and proven inside; one reaching d = 0.5 (0.75³ = 0.421875)
+/// is not, nor is one that passes the centre from d = 0.3 to 0.5 on the other side.
+#[test]
+fn segment_lower_bound_is_the_falloff_at_the_farther_end() {
+    let kids: Vec<Node> = (0..20)
+        .map(|_| {
+            Node::Blob(BlobPrim {
+                skeleton: Skeleton::Point(DVec3::ZERO),
+                radius: 1.0,
+                strength: 0.05,
+                falloff: Falloff::Wyvill,
+            })
+        })
+        .collect();
+    let m = Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None);
+    let s = Surface::new(&m);
+    let x = |d: f64| DVec3::new(d, 0.0, 0.0);
+    let lo = m.lower_on_segment_capped(x(0.1), x(0.3), f64::INFINITY);
+    assert!((lo - 0.91f64.powi(3)).abs() < 1e-12, "{lo}");
+    assert!(s.inside_segment(x(0.1), x(0.3)));
+    let lo = m.lower_on_segment_capped(x(0.1), x(0.5), f64::INFINITY);
+    assert!((lo - 0.421875).abs() < 1e-12, "{lo}");
+    assert!(!s.inside_segment(x(0.1), x(0.5)));
+    assert!(!s.inside_segment(x(0.3), x(-0.5)));
+    // Past the support the bound is exactly 0.
+    assert_eq!(m.lower_on_segment_capped(x(0.5), x(1.5), f64::INFINITY), 0.0);
+}

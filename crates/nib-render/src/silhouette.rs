@@ -1750,16 +1750,20 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
     // Every other point of each chain (and its last), in chain order; in parallel over points,
     // not chains, since one long chain held most of the points (the seashell's) and kept one core.
     let at = every_other_point(chains);
+    let frame = cam.frame();
     let found: Vec<Option<DVec3>> = at
         .par_iter()
         .map(|&x| {
             let n = s.normal(x)?;
-            let range = thin_px * cam.world_per_px(x);
+            let range = thin_px * frame.world_per_px(x);
             let t = |k: usize| range * k as f64 / SAMPLES as f64;
-            // Where the field bounds its values over a segment (large blends), a bound under 0
-            // from the second sample on shows the line stays inside (no seed, as the samples
-            // would find) for the cost of a few values; the first sample decides on its own.
-            if s.has_ranges() && s.phi_range(x - n * t(2), x - n * t(SAMPLES)).1 < 0.0 {
+            // Where the field bounds its values over a segment (large blends), a proof that the
+            // line stays inside from the second sample on (no seed, as the samples would find)
+            // costs less than the samples; the first sample decides on its own. Only a lower
+            // bound of the field is needed, from the primitives holding both ends: on the
+            // seashell this test answered for all but a dozen of the 3,300 points a frame, and
+            // with the full range bound it was 6 % of the frame.
+            if s.has_ranges() && s.inside_segment(x - n * t(2), x - n * t(SAMPLES)) {
                 return None;
             }
             // The samples in one batch (the field's values, bit for bit; on a thick part all
