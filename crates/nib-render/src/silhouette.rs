@@ -1664,8 +1664,10 @@ pub fn trace_silhouettes_beside<R: Send>(
             let mut stats = SilhouetteStats::default();
             let mut tr = Tracer::new(s, straddle, cam, cfg);
             // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
+            // The test in parallel (a normal per particle, in order): run on this core alone
+            // it held up the tracing that follows.
             let cands: Vec<DVec3> = particles
-                .iter()
+                .par_iter()
                 .copied()
                 .filter(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
                 .collect();
