@@ -121,10 +121,10 @@ pub enum PieceKey {
 }
 
 /// The surface point on the line `p + t·dir`, `|t| ≤ range`, nearest to `p`: a sign change of
-/// `φ` found by sampling outwards from `t = 0`, then refined to `1e-9·range` in `t`
+/// `φ` found by sampling outwards from `t = 0`, then refined to `tol` in `t`
 /// ([`crate::raycast::refine_sign_change`]). Unlike Newton's method this never ping-pongs
 /// between the two pieces of a sharp crease, whose gradients disagree.
-pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
+pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64, tol: f64) -> Option<DVec3> {
     let f0 = s.phi(p);
     if f0 == 0.0 {
         return Some(p);
@@ -136,7 +136,7 @@ pub fn project_along(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DV
         let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
         for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.2, prev.3, -t, fm)] {
             if (f0 < 0.0) != (f1 < 0.0) {
-                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), 1e-9 * range);
+                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), tol);
                 return Some(p + dir * t);
             }
         }
@@ -242,7 +242,15 @@ impl<'a> Straddle<'a> {
             }
             let l = (a - b).length();
             let n = (na + nb).normalize_or(na);
-            let Some(m) = project_along(self.s, 0.5 * (a + b), n, 2.0 * l + 1e-9 * diag) else { break };
+            // The midpoint onto the surface to a thousandth of the pair's final distance (or to
+            // 1e-9 of the search range where that is finer): the bisection only needs it far
+            // inside the bracket it halves, and `crease_point` takes the pair's residuals into
+            // account. To 1e-9 of the range at every step, these refinements were two fifths
+            // of the train's feature-line work.
+            let range = 2.0 * l + 1e-9 * diag;
+            let Some(m) = project_along(self.s, 0.5 * (a + b), n, range, (1e-3 * tol).max(1e-9 * range)) else {
+                break;
+            };
             // `on_side_of(m, a0, b0)` from the start points' keys.
             let km = self.key(m);
             let on_a = self.side_of_keys(km, ka, kb);
@@ -368,7 +376,7 @@ impl Tracker<'_> {
         }
         let place = |u: DVec3| {
             let p = xf + u * dist;
-            let p = project_along(self.s, p, n, 2.0 * dist).unwrap_or(p);
+            let p = project_along(self.s, p, n, 2.0 * dist, 1e-9 * (2.0 * dist)).unwrap_or(p);
             let k = self.st.key(p);
             (p, k, self.st.side_of_keys(k, ka, kb) == want_a)
         };
