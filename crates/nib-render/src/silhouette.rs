@@ -42,7 +42,7 @@
 //! - Every walk has a point cap ([`SilhouetteConfig::max_points`]); hitting it is reported.
 
 use crate::camera::{Camera, CameraFrame};
-use crate::feature_lines::Straddle;
+use crate::feature_lines::{PieceKey, Straddle};
 use crate::particles::{cells_within, segment_distance, CellMap};
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
@@ -417,6 +417,10 @@ impl<'a> Tracer<'a> {
         }
         // The jet at `x` when the corrector that found it already evaluated it.
         let mut at_x: Option<nib_field::Local> = None;
+        // `x`'s piece key for the straddle tests (`y`'s from the step before): one region
+        // evaluation a step instead of two, the same answers (on the train a twentieth of the
+        // frame's CPU went to these tests).
+        let mut key_x: Option<PieceKey> = None;
         let mut last_step = 0.0;
         for _ in 0..self.cfg.max_points {
             let l = at_x.take().unwrap_or_else(|| self.s.local(x));
@@ -466,8 +470,11 @@ impl<'a> Tracer<'a> {
                 // retrying the "stuck" end at a quarter step only failed again, a corrector
                 // run of up to 12 Hessians each time: on the train such ends cost four fifths
                 // of the corrector's work.
-                if h == 0 && self.straddle.straddles(x, x + t * (s / 32.0)) {
-                    return (pts, End::Junction);
+                if h == 0 {
+                    let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
+                    if self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
+                        return (pts, End::Junction);
+                    }
                 }
                 s *= 0.5;
             }
@@ -475,7 +482,9 @@ impl<'a> Tracer<'a> {
             if !bounds.contains(y) {
                 return (pts, End::Bounds);
             }
-            if self.straddle.straddles(x, y) {
+            let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
+            let ky = self.straddle.key(y);
+            if self.straddle.keys_straddle(kx, ky) {
                 // The silhouette of one piece ends at the crease: finish exactly on it so the
                 // chain meets the feature line there.
                 let (a, b) = self.straddle.tighten(x, y, 1e-6 * self.diag, 40);
@@ -546,6 +555,7 @@ impl<'a> Tracer<'a> {
             last_step = step;
             pts.push(y);
             x = y;
+            key_x = Some(ky);
         }
         stats.capped += 1;
         (pts, End::Cap)
