@@ -758,29 +758,38 @@ fn csg_models_do_not_list_rays() {
 /// A blend large enough for a grid, of every kind of child: Wyvill points and segments (the
 /// branchless grid sum), soft points, rings, a negative strength and a nested blend.
 fn mixed_blend(seed: u64) -> Model {
+    random_blend(seed, 48, |i, c, pt| match i % 6 {
+        0 | 1 => prim(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
+        2 => prim(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
+        3 => prim(Skeleton::Point(c), 0.4, 1.0, Falloff::Soft),
+        4 if i % 12 == 4 => {
+            prim(Skeleton::Ring { center: c, normal: DVec3::Y, radius: 0.2 }, 0.3, 1.0, Falloff::Wyvill)
+        }
+        4 => prim(Skeleton::Point(c), 0.3, -0.4, Falloff::Wyvill),
+        _ => Node::op(
+            Op::Blend,
+            vec![blob(Skeleton::Point(c), 0.3), blob(Skeleton::Point(c + 0.1 * pt()), 0.3)],
+            Family::Blob,
+        ),
+    })
+}
+
+/// A flat blend of `n` children centred at random points of `[-1, 1]³`: `child(i, centre, pt)`,
+/// where `pt` draws further random points.
+fn random_blend(seed: u64, n: usize, child: impl Fn(usize, DVec3, &mut dyn FnMut() -> DVec3) -> Node) -> Model {
     let mut rng = fastish(seed);
-    let mut pt = || DVec3::new(rng() * 2.0 - 1.0, rng() * 2.0 - 1.0, rng() * 2.0 - 1.0);
-    let kids: Vec<Node> = (0..48)
+    let mut pt = move || DVec3::new(rng() * 2.0 - 1.0, rng() * 2.0 - 1.0, rng() * 2.0 - 1.0);
+    let kids: Vec<Node> = (0..n)
         .map(|i| {
             let c = pt();
-            let mk = |skeleton, radius, strength, falloff| Node::Blob(BlobPrim { skeleton, radius, strength, falloff });
-            match i % 6 {
-                0 | 1 => mk(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
-                2 => mk(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
-                3 => mk(Skeleton::Point(c), 0.4, 1.0, Falloff::Soft),
-                4 if i % 12 == 4 => {
-                    mk(Skeleton::Ring { center: c, normal: DVec3::Y, radius: 0.2 }, 0.3, 1.0, Falloff::Wyvill)
-                }
-                4 => mk(Skeleton::Point(c), 0.3, -0.4, Falloff::Wyvill),
-                _ => Node::op(
-                    Op::Blend,
-                    vec![blob(Skeleton::Point(c), 0.3), blob(Skeleton::Point(c + 0.1 * pt()), 0.3)],
-                    Family::Blob,
-                ),
-            }
+            child(i, c, &mut pt)
         })
         .collect();
     Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
+}
+
+fn prim(skeleton: Skeleton, radius: f64, strength: f64, falloff: Falloff) -> Node {
+    Node::Blob(BlobPrim { skeleton, radius, strength, falloff })
 }
 
 proptest! {
@@ -820,21 +829,12 @@ proptest! {
 /// A blend of non-negative primitives like the seashell's: Wyvill and soft points and
 /// segments (64 children, BVH and grid).
 fn nonneg_blend(seed: u64) -> Model {
-    let mut rng = fastish(seed);
-    let mut pt = || DVec3::new(rng() * 2.0 - 1.0, rng() * 2.0 - 1.0, rng() * 2.0 - 1.0);
-    let kids: Vec<Node> = (0..64)
-        .map(|i| {
-            let c = pt();
-            let mk = |skeleton, radius, strength, falloff| Node::Blob(BlobPrim { skeleton, radius, strength, falloff });
-            match i % 4 {
-                0 => mk(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
-                1 => mk(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
-                2 => mk(Skeleton::Point(c), 0.4, 0.7, Falloff::Soft),
-                _ => mk(Skeleton::Segment(c, c + 0.2 * pt()), 0.3, 1.2, Falloff::Soft),
-            }
-        })
-        .collect();
-    Model::new(Node::op(Op::Blend, kids, Family::Blob), Family::Blob, None)
+    random_blend(seed, 64, |i, c, pt| match i % 4 {
+        0 => prim(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
+        1 => prim(Skeleton::Segment(c, c + 0.3 * pt()), 0.35, 0.8, Falloff::Wyvill),
+        2 => prim(Skeleton::Point(c), 0.4, 0.7, Falloff::Soft),
+        _ => prim(Skeleton::Segment(c, c + 0.2 * pt()), 0.3, 1.2, Falloff::Soft),
+    })
 }
 
 proptest! {

@@ -418,8 +418,8 @@ impl<'a> Tracer<'a> {
         // The jet at `x` when the corrector that found it already evaluated it.
         let mut at_x: Option<nib_field::Local> = None;
         // `x`'s piece key for the straddle tests (`y`'s from the step before): one region
-        // evaluation a step instead of two, the same answers (on the train a twentieth of the
-        // frame's CPU went to these tests).
+        // evaluation a step instead of two, the same answers (on the train 4 % of the frame's CPU
+        // samples went to these tests).
         let mut key_x: Option<PieceKey> = None;
         let mut last_step = 0.0;
         for _ in 0..self.cfg.max_points {
@@ -1761,7 +1761,7 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
     const SAMPLES: usize = 16;
     // Every other point of each chain (and its last), in chain order; in parallel over points,
     // not chains, since one long chain held most of the points (the seashell's) and kept one core.
-    let at = every_other_point(chains);
+    let at = every_kth_point(chains, 2);
     let frame = cam.frame();
     let found: Vec<Option<DVec3>> = at
         .par_iter()
@@ -1794,11 +1794,6 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
         })
         .collect();
     found.into_iter().flatten().collect()
-}
-
-/// Every other point of each chain, and its last, in chain order.
-fn every_other_point(chains: &[Chain]) -> Vec<DVec3> {
-    every_kth_point(chains, 2)
 }
 
 /// Every `k`-th point of each chain, and its last, in chain order: `kth_count(n, k)` points

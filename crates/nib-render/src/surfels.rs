@@ -363,10 +363,27 @@ impl ZBuffer {
         // recomputed per point); triangles per chain in parallel, collected in chain order.
         let frame = cam.frame();
         let (w, h) = (self.width as f64, self.height as f64);
+        // A triangle with its pixel rectangle, clipped to the image (none if off it or behind
+        // the eye).
+        let bin = |t: Tri| {
+            let mut lo = DVec2::splat(f64::INFINITY);
+            let mut hi = DVec2::splat(f64::NEG_INFINITY);
+            for c in [t.a, t.a + t.e1, t.a + t.e2] {
+                let q = frame.project(c);
+                if !(q.depth > 0.0) {
+                    return None;
+                }
+                lo = lo.min(q.px);
+                hi = hi.max(q.px);
+            }
+            let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
+            let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
+            (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
+        };
         let per_chain: Vec<Vec<(Tri, [u32; 4])>> = chains
             .par_iter()
             .map(|RibbonChain { points: pts, normals, closed }| {
-                let mut tris = vec![];
+                let mut kept = vec![];
                 let n = pts.len();
                 let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
                 for i in 0..segs {
@@ -375,26 +392,10 @@ impl ZBuffer {
                     let (a, b) = (pts[i], pts[j]);
                     let (ia, ib) = (a - na * width(a), b - nb * width(b));
                     let z = |p: DVec3| frame.project(p).depth;
-                    tris.push(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) });
-                    tris.push(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) });
+                    kept.extend(bin(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) }));
+                    kept.extend(bin(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) }));
                 }
-                tris.into_iter()
-                    .filter_map(|t| {
-                        let mut lo = DVec2::splat(f64::INFINITY);
-                        let mut hi = DVec2::splat(f64::NEG_INFINITY);
-                        for c in [t.a, t.a + t.e1, t.a + t.e2] {
-                            let q = frame.project(c);
-                            if !(q.depth > 0.0) {
-                                return None;
-                            }
-                            lo = lo.min(q.px);
-                            hi = hi.max(q.px);
-                        }
-                        let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
-                        let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
-                        (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
-                    })
-                    .collect()
+                kept
             })
             .collect();
         let kept: Vec<(Tri, [u32; 4])> = per_chain.into_iter().flatten().collect();
