@@ -66,6 +66,18 @@ impl Job {
         }
     }
 
+    /// Trace every hidden contour in full on every frame (for drawings that show hidden lines):
+    /// a scene's `prune_hidden_px` ends orbit frames' walks in hidden territory.
+    pub fn trace_hidden_in_full(&mut self) {
+        if let Job::Strokes(r) = self {
+            if r.scene().config.silhouette.prune_hidden_px > 0.0 {
+                let mut sc = r.scene().clone();
+                sc.config.silhouette.prune_hidden_px = 0.0;
+                **r = Renderer::new(sc);
+            }
+        }
+    }
+
     /// Draw one view.
     pub fn frame(&mut self, cam: &Camera, raster: bool) -> FrameOut {
         match self {

@@ -256,6 +256,9 @@ fn cmd_render(
     if let Some(s) = seed {
         job.set_seed(s);
     }
+    if hidden || ghost {
+        job.trace_hidden_in_full();
+    }
     let report_base = (scene_path.display().to_string(), nodes, seed.unwrap_or(scene_seed));
     let opts = WriteOptions { hidden, ghost, centerline, ..WriteOptions::default() };
     let bar = indicatif::ProgressBar::new(frames as u64);

@@ -18,6 +18,7 @@
 pub mod camera;
 pub mod drawing;
 pub mod feature_lines;
+pub mod hidden_stretches;
 pub mod interior;
 pub mod overdraw;
 pub mod particles;
@@ -248,6 +249,9 @@ pub struct Renderer {
     /// frame of a sequence seeds from the chains and scans only its share of the fallback grid.
     last: Option<(Vec<silhouette::Chain>, Camera)>,
     frames: usize,
+    /// Contour stretches the frames before found deep in hidden territory: the next frame's
+    /// walks end on them ([`hidden_stretches`]).
+    hidden: hidden_stretches::HiddenStretches,
 }
 
 impl Renderer {
@@ -261,6 +265,7 @@ impl Renderer {
             sides: Default::default(),
             last: None,
             frames: 0,
+            hidden: Default::default(),
         }
     }
 
@@ -298,13 +303,18 @@ impl Renderer {
         // The fallback scan also collects start pairs of visible creases for the feature stage.
         let want_pairs = cfg.features.enabled && cfg.features.image_seeds && s.has_creases();
         // A frame close to the one before (an orbit's next step) shares the fallback scan.
+        let frame_no = self.frames as u64;
+        let follows = self.last.as_ref().is_some_and(|(_, prev)| coherent(prev, cam));
         let (carried, part) = match self.last.take() {
-            Some((c, prev)) if cfg.silhouette.fallback_frames > 1 && coherent(&prev, cam) => {
+            Some((c, _)) if cfg.silhouette.fallback_frames > 1 && follows => {
                 let of = cfg.silhouette.fallback_frames;
                 (c, silhouette::ScanPart { index: self.frames % of, of })
             }
             _ => (vec![], silhouette::ScanPart::ALL),
         };
+        if !follows {
+            self.hidden = Default::default();
+        }
         let prev = (!parts.prev.is_empty()).then_some(&parts.prev[..]);
         // Reuse each line of earlier frames while its segments in the image stay under two
         // steps: each later frame only traces creases no earlier frame found, or found coarser.
@@ -337,6 +347,7 @@ impl Renderer {
         // The feature lines are traced from the scan's crease pairs while the silhouettes of
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
         let memo = &mut self.memo;
+        let hidden = follows.then_some((&self.hidden, frame_no));
         let (chains, sil, (features, fst, t_features), known) = silhouette::trace_silhouettes_beside(
             &s,
             &straddle,
@@ -347,6 +358,7 @@ impl Renderer {
             &carried,
             part,
             want_pairs,
+            hidden,
             |crease_pairs| {
                 let t = Instant::now();
                 let (features, fst) = feature_lines::trace_features_seeded(
@@ -516,6 +528,34 @@ impl Renderer {
             }
         }
         st.agreement = agreement;
+        if cfg.silhouette.prune_hidden_px > 0.0 {
+            let seen: Vec<hidden_stretches::SeenChain> = strokes
+                .iter()
+                .zip(&chains)
+                .map(|(st, c)| hidden_stretches::SeenChain {
+                    points3: &st.points3,
+                    points: &st.points,
+                    visible: &st.visible,
+                    closed: c.closed,
+                    hidden_ends: c.ends.map(|e| e == silhouette::End::Hidden),
+                })
+                .collect();
+            // Old points where this frame saw the contour visible are out of date; where it saw
+            // it hidden they still hold (dropping those too, each frame's walks ended a little
+            // further on, where the margin left no new points, and every other frame traced all).
+            let seen_visible: Vec<DVec3> = seen
+                .iter()
+                .flat_map(|c| c.points3.iter().zip(c.visible).filter(|(_, &v)| v).map(|(&x, _)| x))
+                .collect();
+            let cell = 2.0 * cfg.silhouette.step_px * scale;
+            // Visible ink: a hidden point near it may come into view as the ink's outline moves.
+            let ink: Vec<DVec2> = strokes
+                .iter()
+                .flat_map(|st| st.points.iter().zip(&st.visible).filter(|(_, &v)| v).map(|(&q, _)| q))
+                .collect();
+            let margin = cfg.silhouette.prune_hidden_px;
+            self.hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| cam.project(x).px);
+        }
         st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
 
         let t = Instant::now();

@@ -43,6 +43,7 @@
 
 use crate::camera::{Camera, CameraFrame};
 use crate::feature_lines::{PieceKey, Straddle};
+use crate::hidden_stretches::HiddenStretches;
 use crate::particles::{cells_within, segment_distance, CellMap};
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
@@ -67,6 +68,11 @@ pub const NEWTON_ACCEPT: f64 = 1e-3;
 /// piece across a crease) and ran to its cap of 12 unconverged: on the train a third of the
 /// walk's corrector iterations. The walk then halves its step as it did after the cap.
 const GIVE_UP_AFTER: usize = 6;
+
+/// A walk's point matches a remembered hidden stretch's point within this many steps
+/// ([`crate::hidden_stretches`]). The contour moves over the surface between orbit frames; a
+/// point it moved farther from only costs the tracing the memory would have saved.
+pub const HIDDEN_MATCH: f64 = 1.5;
 
 /// Silhouette settings.
 #[derive(Clone, Copy, Debug)]
@@ -98,6 +104,12 @@ pub struct SilhouetteConfig {
     /// Parts thinner than this many pixels get the contour on their far side seeded from each
     /// traced one ([`thin_part_seeds`]; 0 disables).
     pub thin_px: f64,
+    /// On the frames of a camera sequence, a walk ends once it reaches a contour stretch that
+    /// the frames before found hidden at least this many pixels of contour from any visible
+    /// point ([`crate::hidden_stretches`]; 24 is a good value); 0, the default, traces every
+    /// hidden contour in full. A preview setting: faster orbits on large models for a little
+    /// recall. Single views always trace in full.
+    pub prune_hidden_px: f64,
 }
 
 impl Default for SilhouetteConfig {
@@ -114,6 +126,7 @@ impl Default for SilhouetteConfig {
             retries: 2,
             junctions: true,
             thin_px: 4.0,
+            prune_hidden_px: 0.0,
         }
     }
 }
@@ -133,6 +146,9 @@ pub enum End {
     Bounds,
     /// It hit the point cap.
     Cap,
+    /// It reached a stretch the frames before found deep in hidden territory
+    /// ([`crate::hidden_stretches`]): the contour goes on, hidden.
+    Hidden,
 }
 
 /// Which seeding found a chain.
@@ -195,6 +211,15 @@ pub struct SilhouetteStats {
     pub thin_seeds: usize,
     /// Chains traced from those points (the far contour of a part thinner than the scan grid).
     pub thin_chains: usize,
+    /// Walks that ended on a stretch remembered hidden ([`End::Hidden`]).
+    pub hidden_ends: usize,
+    /// Of those, ends found visible after all and walked on in full.
+    pub hidden_resumed: usize,
+    /// Seeds where a remembered hidden stretch comes near the last frame's visible ink
+    /// ([`HiddenStretches::seeds`]).
+    pub hidden_boundary_seeds: usize,
+    /// Particle, carried and thin-part seeds skipped on a stretch remembered hidden.
+    pub hidden_seeds: usize,
 }
 
 /// Context for tracing in one view.
@@ -211,6 +236,8 @@ pub struct Tracer<'a> {
     nominal: f64,
     grid: CellMap<(i64, i64, i64), Vec<(u32, u32)>>,
     chains: Vec<Chain>,
+    /// Stretches remembered hidden and the frame's number, when walks may end on them.
+    hidden: Option<(&'a HiddenStretches, u64)>,
 }
 
 impl<'a> Tracer<'a> {
@@ -237,7 +264,15 @@ impl<'a> Tracer<'a> {
             nominal,
             grid: CellMap::default(),
             chains: vec![],
+            hidden: None,
         }
+    }
+
+    /// A remembered hidden stretch's point within [`HIDDEN_MATCH`] steps of `x` on a sheet
+    /// facing the way `nrm` does.
+    fn remembered_hidden(&self, x: DVec3, step: f64, nrm: DVec3) -> bool {
+        self.hidden
+            .is_some_and(|(h, frame)| h.near(frame, x, HIDDEN_MATCH * step, |p| self.facing_alike(p, nrm)).is_some())
     }
 
     fn step_at(&self, x: DVec3) -> f64 {
@@ -551,6 +586,11 @@ impl<'a> Tracer<'a> {
             if self.near_other(y, 0.75 * step, Some(own), ny) {
                 return (pts, End::Joined);
             }
+            if self.remembered_hidden(y, step, ny) {
+                pts.push(y);
+                stats.hidden_ends += 1;
+                return (pts, End::Hidden);
+            }
             prev_t = Some((y - x) / step);
             last_step = step;
             pts.push(y);
@@ -647,6 +687,12 @@ impl<'a> Tracer<'a> {
         }
     }
     fn retry_end(&mut self, id: usize, end: usize, stats: &mut SilhouetteStats) {
+        self.extend_end(id, end, 0.25, stats);
+        stats.retries += 1;
+    }
+
+    /// Walk on from one end of chain `id` (0 = start, 1 = end) at `scale` times the step.
+    fn extend_end(&mut self, id: usize, end: usize, scale: f64, stats: &mut SilhouetteStats) {
         let c = &self.chains[id];
         if c.closed || c.points.len() < 2 {
             return;
@@ -664,8 +710,7 @@ impl<'a> Tracer<'a> {
         // The rest of the chain, but for the points next to the end the walk leaves from.
         let n = c.points.len();
         let prior = if end == 1 { &c.points[..n.saturating_sub(NEAR_OWN)] } else { &c.points[NEAR_OWN.min(n)..] };
-        let (more, e) = self.walk(x, dir, id as u32, start, 0.25, prior, stats);
-        stats.retries += 1;
+        let (more, e) = self.walk(x, dir, id as u32, start, scale, prior, stats);
         let c = &mut self.chains[id];
         let old = c.points.len();
         if e == End::Loop {
@@ -687,6 +732,44 @@ impl<'a> Tracer<'a> {
             self.unindex(id as u32, &moved);
             self.index(id as u32);
         }
+    }
+
+    /// Cast a visibility ray from every [`End::Hidden`] end of the chains from `from` on and walk
+    /// on, without the remembered stretches, from each that is visible after all (a visibility
+    /// change that moved past the margin since the frames before). Records the answers in
+    /// `known` for the visibility stage.
+    fn resume_visible_hidden_ends(
+        &mut self,
+        from: usize,
+        march: &MarchConfig,
+        known: &mut crate::visibility::KnownVisibility,
+        stats: &mut SilhouetteStats,
+    ) {
+        let ends: Vec<(usize, usize)> = (from..self.chains.len())
+            .flat_map(|i| (0..2).map(move |e| (i, e)))
+            .filter(|&(i, e)| !self.chains[i].closed && self.chains[i].ends[e] == End::Hidden)
+            .collect();
+        if ends.is_empty() {
+            return;
+        }
+        let vcfg = crate::visibility::VisibilityConfig::default();
+        let (s, cam) = (self.s, self.cam);
+        let points: Vec<DVec3> = ends.iter().map(|&(i, e)| end_point(&self.chains[i], e)).collect();
+        // An end checked before (the pass after the fallback seeds) keeps its answer.
+        let vis: Vec<bool> = points
+            .par_iter()
+            .map(|&x| known.get(x).unwrap_or_else(|| crate::visibility::point_visible(s, cam, march, &vcfg, x)))
+            .collect();
+        let hidden = self.hidden.take();
+        for ((&(i, e), &x), &v) in ends.iter().zip(&points).zip(&vis) {
+            known.insert(x, v);
+            // A walk from the other end may have closed or joined the chain meanwhile.
+            if v && !self.chains[i].closed && self.chains[i].ends[e] == End::Hidden {
+                stats.hidden_resumed += 1;
+                self.extend_end(i, e, 1.0, stats);
+            }
+        }
+        self.hidden = hidden;
     }
 
     /// Link open chain ends closer than `link_px` (greedy, closest pairs first).
@@ -1640,7 +1723,9 @@ pub fn trace_silhouettes_frame(
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
     let (chains, stats, pairs, _) =
-        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, |p| p.to_vec());
+        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, None, |p| {
+            p.to_vec()
+        });
     (chains, stats, pairs)
 }
 
@@ -1666,13 +1751,16 @@ pub fn trace_silhouettes_beside<R: Send>(
     carried: &[Chain],
     part: ScanPart,
     crease_pairs: bool,
+    hidden: Option<(&HiddenStretches, u64)>,
     beside: impl FnOnce(&[(DVec3, DVec3)]) -> R + Send,
 ) -> (Vec<Chain>, SilhouetteStats, R, crate::visibility::KnownVisibility) {
     let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
-    let ((mut tr, mut stats), (rays, r)) = rayon::join(
+    let hidden = hidden.filter(|(h, _)| cfg.prune_hidden_px > 0.0 && !h.is_empty());
+    let ((mut tr, mut stats, ends_known), (rays, r)) = rayon::join(
         || {
             let mut stats = SilhouetteStats::default();
             let mut tr = Tracer::new(s, straddle, cam, cfg);
+            tr.hidden = hidden;
             // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
             // The test in parallel (a normal per particle, in order): run on this core alone
             // it held up the tracing that follows.
@@ -1683,7 +1771,7 @@ pub fn trace_silhouettes_beside<R: Send>(
                 .collect();
             stats.particle_seeds = cands.len();
             let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
-            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, &mut stats);
+            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, &mut stats);
             // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within
             // three tracing steps (a wider reach lets seeds of a small contour jump onto a
             // neighbouring one). They count as covered by any traced point within two steps, as
@@ -1701,8 +1789,17 @@ pub fn trace_silhouettes_beside<R: Send>(
                 .map(|x| (x, 3.0 * tr.step_at(x), near))
                 .collect();
             stats.carried_seeds = seeds.len();
-            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, &mut stats);
-            (tr, stats)
+            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, &mut stats);
+            // Where a remembered stretch comes near the ink, past the points the walks end on.
+            if let Some((h, _)) = hidden {
+                let seeds: Vec<_> = h.seeds().iter().map(|&x| (x, 3.0 * tr.step_at(x), near)).collect();
+                stats.hidden_boundary_seeds = seeds.len();
+                stats.carried_chains += trace_seeds(&mut tr, &seeds, Seeding::Carried, false, &mut stats);
+            }
+            // Before the fallback scan's coverage test, which then sees the chains walked on.
+            let mut known = crate::visibility::KnownVisibility::default();
+            tr.resume_visible_hidden_ends(0, march, &mut known, &mut stats);
+            (tr, stats, known)
         },
         || {
             let rays = ScanRays::cast(s, cam, march, cfg.fallback_px, crease_pairs.then_some(straddle), part);
@@ -1712,20 +1809,22 @@ pub fn trace_silhouettes_beside<R: Send>(
     );
     // Fallback seeds: only those not already covered start new chains.
     let scan = rays.seeds(s, cam, &tr.chains);
-    let visible = scan.visible;
+    let mut visible = scan.visible;
+    visible.merge(ends_known);
     let fb = scan.seeds;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<_> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x), through)).collect();
-    stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
+    stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, false, &mut stats);
     if cfg.thin_px > 0.0 {
         let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px);
         stats.thin_seeds = thin.len();
         let seeds: Vec<_> = thin.iter().map(|&x| (x, tr.step_at(x), through)).collect();
-        stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, &mut stats);
+        stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, true, &mut stats);
     }
     tr.retry_stuck(0, cfg.retries, &mut stats);
+    tr.resume_visible_hidden_ends(0, march, &mut visible, &mut stats);
     tr.link(&mut stats);
     (tr.chains, stats, r, visible)
 }
@@ -1733,13 +1832,40 @@ pub fn trace_silhouettes_beside<R: Send>(
 /// Seeds corrected onto the silhouette in parallel (each within its reach), then traced in
 /// order, each counting as covered by the chains within its `Reach`; returns how many started a
 /// new chain.
-fn trace_seeds(tr: &mut Tracer, seeds: &[(DVec3, f64, Reach)], how: Seeding, stats: &mut SilhouetteStats) -> usize {
-    let corrected: Vec<Option<DVec3>> = seeds.par_iter().map(|&(x, reach, _)| tr.correct(x, reach)).collect();
+///
+/// With `skip_hidden`, a seed on a stretch remembered hidden and clear of the ink
+/// ([`crate::hidden_stretches`]) is skipped: a walk from it would end at once. (A visibility
+/// ray per such seed, to trace those visible after all, kept the stalagmite's orbit recall at
+/// 99.45 % instead of 99.39 %, but its 200–460 rays a frame took most of the time saved.) The
+/// fallback scan's seeds are never skipped: the scan saw them visible.
+fn trace_seeds(
+    tr: &mut Tracer,
+    seeds: &[(DVec3, f64, Reach)],
+    how: Seeding,
+    skip_hidden: bool,
+    stats: &mut SilhouetteStats,
+) -> usize {
+    let corrected: Vec<Result<DVec3, Option<DVec3>>> = seeds
+        .par_iter()
+        .map(|&(x, reach, _)| {
+            let x = tr.correct(x, reach).ok_or(None)?;
+            let skip = skip_hidden && tr.hidden.is_some() && {
+                let n = tr.s.normal(x).unwrap_or(DVec3::ZERO);
+                tr.remembered_hidden(x, tr.step_at(x), n)
+            };
+            if skip {
+                Err(Some(x))
+            } else {
+                Ok(x)
+            }
+        })
+        .collect();
     let mut chains = 0;
     for (c, &(_, _, cover)) in corrected.into_iter().zip(seeds) {
         match c {
-            Some(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
-            None => stats.seed_failures += 1,
+            Ok(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
+            Err(Some(_)) => stats.hidden_seeds += 1,
+            Err(None) => stats.seed_failures += 1,
         }
     }
     chains

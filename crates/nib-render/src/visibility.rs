@@ -77,6 +77,11 @@ impl KnownVisibility {
         self.map.get(&bits(x)).copied()
     }
 
+    /// Take over every answer of `other`.
+    pub fn merge(&mut self, other: KnownVisibility) {
+        self.map.extend(other.map);
+    }
+
     /// Number of answers kept.
     pub fn len(&self) -> usize {
         self.map.len()

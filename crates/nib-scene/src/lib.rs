@@ -441,6 +441,7 @@ const SCENE_KEYS: &[&str] = &[
     "step_px",
     "fallback_px",
     "fallback_frames",
+    "prune_hidden_px",
     "junctions",
     "link_px",
     "width",
@@ -597,6 +598,13 @@ fn scene(m: &Map) -> R<SceneSpec> {
                 cfg.silhouette.fallback_px = f;
             }
             "fallback_frames" => cfg.silhouette.fallback_frames = int(v, &what, 1, 1_000)? as usize,
+            "prune_hidden_px" => {
+                let f = num(v, &what)?;
+                if f.is_nan() || f < 0.0 {
+                    return err(format!("{what}: expected ≥ 0 (0 traces every hidden contour), found {f}"));
+                }
+                cfg.silhouette.prune_hidden_px = f;
+            }
             "junctions" => {
                 cfg.silhouette.junctions = v.as_bool().or_else(|_| err(format!("{what}: expected true or false")))?
             }
@@ -1180,6 +1188,11 @@ mod tests {
         assert!(d.junctions);
         let s = load(&src(", fallback_frames: 1, junctions: false")).unwrap().config.silhouette;
         assert_eq!(s.fallback_frames, 1);
+        assert_eq!(d.prune_hidden_px, 0.0);
+        let p = load(&src(", prune_hidden_px: 24")).unwrap().config.silhouette;
+        assert_eq!(p.prune_hidden_px, 24.0);
+        let e = load(&src(", prune_hidden_px: -1")).unwrap_err();
+        assert!(e.message.contains("scene.prune_hidden_px"), "{e}");
         assert!(!s.junctions);
         let e = load(&src(", fallback_frames: 0")).unwrap_err();
         assert!(e.message.contains("scene.fallback_frames"), "{e}");
