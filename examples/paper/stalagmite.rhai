@@ -20,4 +20,7 @@ scene(#{
     camera: camera(#{ eye: [0.6, 0.9, 6.5], target: [0, 0, 0], fov: 35, width: 600, height: 800 }),
     lights: [light([3, 4, 5])],
     seed: 13,
+    // Orbit frames end their walks on hidden contour stretches far from visible ink
+    // (docs/scene-format.md): its fold contours are long and mostly hidden.
+    prune_hidden_px: 24,
 })
