@@ -107,8 +107,9 @@ pub struct SilhouetteConfig {
     /// On the frames of a camera sequence, a walk ends once it reaches a contour stretch that
     /// the frames before found hidden at least this many pixels of contour from any visible
     /// point ([`crate::hidden_stretches`]; 24 is a good value); 0, the default, traces every
-    /// hidden contour in full. A preview setting: faster orbits on large models for a little
-    /// recall. Single views always trace in full.
+    /// hidden contour in full. It pays where hidden contours are long and far from visible ink
+    /// (the stalagmite's orbit frames: 0.75 of the time), not on the seashell or the train.
+    /// Single views always trace in full.
     pub prune_hidden_px: f64,
 }
 
@@ -687,15 +688,17 @@ impl<'a> Tracer<'a> {
         }
     }
     fn retry_end(&mut self, id: usize, end: usize, stats: &mut SilhouetteStats) {
-        self.extend_end(id, end, 0.25, stats);
-        stats.retries += 1;
+        if self.extend_end(id, end, 0.25, stats) {
+            stats.retries += 1;
+        }
     }
 
-    /// Walk on from one end of chain `id` (0 = start, 1 = end) at `scale` times the step.
-    fn extend_end(&mut self, id: usize, end: usize, scale: f64, stats: &mut SilhouetteStats) {
+    /// Walk on from one end of chain `id` (0 = start, 1 = end) at `scale` times the step;
+    /// false if the chain is closed or has fewer than two points (no walk).
+    fn extend_end(&mut self, id: usize, end: usize, scale: f64, stats: &mut SilhouetteStats) -> bool {
         let c = &self.chains[id];
         if c.closed || c.points.len() < 2 {
-            return;
+            return false;
         }
         let (x, prev) = if end == 1 {
             (c.points[c.points.len() - 1], c.points[c.points.len() - 2])
@@ -732,6 +735,7 @@ impl<'a> Tracer<'a> {
             self.unindex(id as u32, &moved);
             self.index(id as u32);
         }
+        true
     }
 
     /// Cast a visibility ray from every [`End::Hidden`] end of the chains from `from` on and walk
