@@ -313,6 +313,11 @@ mod tests {
         (p3, p2)
     }
 
+    /// A chain of hidden points, both ends hidden ends.
+    fn hidden_line<'a>(p3: &'a [DVec3], p2: &'a [DVec2], vis: &'a [bool]) -> SeenChain<'a> {
+        SeenChain { points3: p3, points: p2, visible: vis, closed: false, hidden_ends: [true, true] }
+    }
+
     #[test]
     fn deep_points_are_the_margin_away_from_visible_ones_and_plain_ends() {
         // 2 px apart; visible at 0..=2; the rest hidden; the far end a hidden end.
@@ -350,7 +355,7 @@ mod tests {
         // 8 px of it (|2i − 20|² + 9 < 64).
         let vis = vec![false; 20];
         let (p3, p2) = line(&vis);
-        let c = SeenChain { points3: &p3, points: &p2, visible: &vis, closed: false, hidden_ends: [true, true] };
+        let c = hidden_line(&p3, &p2, &vis);
         let mut m = HiddenStretches::default();
         m.update(0, 1.0, &[], &[c], 1.0, &[DVec2::new(20.0, 3.0)], &|p: DVec3| 2.0 * p.truncate());
         let all = |_| true;
@@ -365,7 +370,7 @@ mod tests {
     fn points_expire_and_traced_cells_are_refuted() {
         let vis = vec![false; 20];
         let (p3, p2) = line(&vis);
-        let c = SeenChain { points3: &p3, points: &p2, visible: &vis, closed: false, hidden_ends: [true, true] };
+        let c = hidden_line(&p3, &p2, &vis);
         let mut m = HiddenStretches::default();
         m.update(10, 1.0, &[], &[c], 1.0, &[], &|p: DVec3| 2.0 * p.truncate());
         assert_eq!(m.len(), 20);

@@ -675,10 +675,7 @@ impl<'a> Tracer<'a> {
     /// from `from` on (a retry may leave new stuck ends).
     fn retry_stuck(&mut self, from: usize, rounds: usize, stats: &mut SilhouetteStats) {
         for _ in 0..rounds {
-            let stuck: Vec<(usize, usize)> = (from..self.chains.len())
-                .flat_map(|i| (0..2).map(move |e| (i, e)))
-                .filter(|&(i, e)| !self.chains[i].closed && self.chains[i].ends[e] == End::Stuck)
-                .collect();
+            let stuck = self.open_ends(from, End::Stuck);
             if stuck.is_empty() {
                 break;
             }
@@ -687,6 +684,14 @@ impl<'a> Tracer<'a> {
             }
         }
     }
+    /// The (chain, end) pairs of the open chains from `from` on whose end came about as `how`.
+    fn open_ends(&self, from: usize, how: End) -> Vec<(usize, usize)> {
+        (from..self.chains.len())
+            .flat_map(|i| (0..2).map(move |e| (i, e)))
+            .filter(|&(i, e)| !self.chains[i].closed && self.chains[i].ends[e] == how)
+            .collect()
+    }
+
     fn retry_end(&mut self, id: usize, end: usize, stats: &mut SilhouetteStats) {
         if self.extend_end(id, end, 0.25, stats) {
             stats.retries += 1;
@@ -749,10 +754,7 @@ impl<'a> Tracer<'a> {
         known: &mut crate::visibility::KnownVisibility,
         stats: &mut SilhouetteStats,
     ) {
-        let ends: Vec<(usize, usize)> = (from..self.chains.len())
-            .flat_map(|i| (0..2).map(move |e| (i, e)))
-            .filter(|&(i, e)| !self.chains[i].closed && self.chains[i].ends[e] == End::Hidden)
-            .collect();
+        let ends = self.open_ends(from, End::Hidden);
         if ends.is_empty() {
             return;
         }

@@ -16,8 +16,9 @@ fn traced_points(d: &Drawing) -> usize {
     d.of_class(StrokeClass::Silhouette).map(|s| s.points.len()).sum()
 }
 
-#[test]
-fn pruned_orbit_frames_draw_the_same_visible_contours() {
+/// Per frame of an orbit (`deg` a frame): visible silhouette px without and with pruning at
+/// `margin_px`, traced points without and with, and the pruned frame's stats.
+fn orbit(margin_px: f64, deg: f64) -> Vec<(f64, f64, usize, usize, nib_render::silhouette::SilhouetteStats)> {
     let kids = vec![
         Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }),
         Node::Sdf(SdfPrim::Sphere { center: DVec3::new(1.1, 0.0, -3.0), radius: 1.2 }),
@@ -35,27 +36,50 @@ fn pruned_orbit_frames_draw_the_same_visible_contours() {
     config.features.enabled = false;
     let full = Scene { model: Arc::new(model), camera: cam0, lights: vec![], config, seed: 2, nodes: 3 };
     let mut pruned = full.clone();
-    pruned.config.silhouette.prune_hidden_px = 24.0;
+    pruned.config.silhouette.prune_hidden_px = margin_px;
     let (mut a, mut b) = (Renderer::new(full), Renderer::new(pruned));
+    (0..8)
+        .map(|f| {
+            let cam = cam0.orbit((deg * f as f64).to_radians());
+            let (da, _) = a.frame(&cam);
+            let (db, sb) = b.frame(&cam);
+            (visible_px(&da), visible_px(&db), traced_points(&da), traced_points(&db), sb.silhouette)
+        })
+        .collect()
+}
+
+#[test]
+fn pruned_orbit_frames_draw_the_same_visible_contours() {
     let (mut ends, mut fewer) = (0, 0);
-    for f in 0..8 {
-        let cam = cam0.orbit((2.0 * f as f64).to_radians());
-        let (da, _) = a.frame(&cam);
-        let (db, sb) = b.frame(&cam);
-        let (va, vb) = (visible_px(&da), visible_px(&db));
+    for (f, (va, vb, na, nb, sb)) in orbit(24.0, 2.0).into_iter().enumerate() {
         assert!(va > 500.0, "frame {f}: {va:.1} px of visible contour");
         assert!((vb - va).abs() <= 0.005 * va, "frame {f}: {vb:.1} px visible with pruning, {va:.1} px without");
         if f == 0 {
             // A single view (or an orbit's first frame) always traces in full.
-            assert_eq!(sb.silhouette.hidden_ends, 0);
-            assert_eq!(traced_points(&da), traced_points(&db));
+            assert_eq!(sb.hidden_ends, 0);
+            assert_eq!(na, nb);
         }
-        ends += sb.silhouette.hidden_ends;
-        fewer += (traced_points(&db) + 20 < traced_points(&da)) as usize;
+        ends += sb.hidden_ends;
+        fewer += (nb + 20 < na) as usize;
     }
     // What makes the test mean something: the later frames did prune. (Not every frame: the
     // contour slides over the back sphere by about 3 px a frame, so a stretch remembered two
     // frames ago no longer matches within 1.5 steps and is traced again; here 4 frames of 7
     // traced 45–80 points fewer of 553.)
     assert!(ends > 0 && fewer >= 3, "{ends} walks ended on remembered stretches; {fewer} frames traced fewer points");
+}
+
+#[test]
+fn ends_found_visible_are_walked_on() {
+    // A margin of 2 px at 3° a frame: the visibility changes move past the margin (the back
+    // sphere comes into view), so some walks end in view, and only the check of their ends
+    // keeps the visible ink whole (2 of 16 such ends here).
+    let mut resumed = 0;
+    for (f, (va, vb, _, _, sb)) in orbit(2.0, 3.0).into_iter().enumerate() {
+        // Within 0.1 px (the walks' points differ, not the contours): without the check, frames
+        // 1 and 3 lost 1.4 and 1.6 px.
+        assert!((vb - va).abs() <= 0.1, "frame {f}: {vb:.3} px visible with pruning, {va:.3} px without");
+        resumed += sb.hidden_resumed;
+    }
+    assert!(resumed > 0, "no end was found visible: the test does not exercise the check");
 }
