@@ -249,6 +249,8 @@ pub struct Renderer {
     /// frame of a sequence seeds from the chains and scans only its share of the fallback grid.
     last: Option<(Vec<silhouette::Chain>, Camera)>,
     frames: usize,
+    /// How many frames the fallback scan's round is dealt over ([`silhouette::ScanCadence`]).
+    cadence: Option<silhouette::ScanCadence>,
     /// Contour stretches the frames before found deep in hidden territory: the next frame's
     /// walks end on them ([`hidden_stretches`]).
     hidden: hidden_stretches::HiddenStretches,
@@ -265,6 +267,7 @@ impl Renderer {
             sides: Default::default(),
             last: None,
             frames: 0,
+            cadence: None,
             hidden: Default::default(),
         }
     }
@@ -305,12 +308,14 @@ impl Renderer {
         // A frame close to the one before (an orbit's next step) shares the fallback scan.
         let frame_no = self.frames as u64;
         let follows = self.last.as_ref().is_some_and(|(_, prev)| coherent(prev, cam));
-        let (carried, part) = match self.last.take() {
-            Some((c, _)) if cfg.silhouette.fallback_frames > 1 && follows => {
-                let of = cfg.silhouette.fallback_frames;
-                (c, silhouette::ScanPart { index: self.frames % of, of })
+        let (carried, part) = match (self.last.take(), self.cadence) {
+            (Some((c, _)), Some(cadence)) if cfg.silhouette.fallback_frames > 1 && follows => {
+                (c, cadence.part(self.frames))
             }
-            _ => (vec![], silhouette::ScanPart::ALL),
+            _ => {
+                self.cadence = Some(silhouette::ScanCadence::new(&cfg.silhouette));
+                (vec![], silhouette::ScanPart::ALL)
+            }
         };
         if !follows {
             self.hidden = Default::default();
@@ -402,6 +407,9 @@ impl Renderer {
         st.seconds.features = t_features + t.elapsed().as_secs_f64();
         self.last = Some((chains.clone(), *cam));
         self.frames += 1;
+        if let (true, Some(cadence)) = (part.of > 1, &mut self.cadence) {
+            cadence.after(&cfg.silhouette, sil.fallback_chains);
+        }
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.
         let t = Instant::now();

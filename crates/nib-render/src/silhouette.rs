@@ -96,6 +96,12 @@ pub struct SilhouetteConfig {
     /// next. The first frame, and any frame whose camera jumped, scans the whole grid; 1 scans
     /// it every frame.
     pub fallback_frames: usize,
+    /// The most frames one round of the fallback scan may be dealt over ([`ScanCadence`]): a
+    /// round of `fallback_frames` frames whose scans seed no chain is followed by one twice as
+    /// long, up to this many frames, and a scan that seeds a chain brings the round back to
+    /// `fallback_frames` for four times this many frames. Equal to `fallback_frames` (or less)
+    /// keeps the round fixed.
+    pub fallback_frames_max: usize,
     /// Retries with a smaller step for chains whose corrector failed.
     pub retries: usize,
     /// Also trace silhouettes from the points where one ends on a feature line
@@ -124,6 +130,7 @@ impl Default for SilhouetteConfig {
             link_px: 3.0,
             fallback_px: 4.0,
             fallback_frames: 4,
+            fallback_frames_max: 16,
             retries: 2,
             junctions: true,
             thin_px: 4.0,
@@ -183,6 +190,9 @@ pub struct SilhouetteStats {
     pub particle_seeds: usize,
     /// Chains traced from particle seeds.
     pub particle_chains: usize,
+    /// Frames of the fallback scan's round this frame belongs to ([`ScanCadence`]; 1 for a
+    /// full scan).
+    pub scan_round: usize,
     /// Fallback seeds found by the image scan.
     pub fallback_seeds: usize,
     /// Chains traced from fallback seeds (silhouettes the particles missed).
@@ -1339,8 +1349,63 @@ impl ScanPart {
     pub const ALL: ScanPart = ScanPart { index: 0, of: 1 };
 
     /// Whether grid row `j` lies in a stripe of this part.
-    fn has_row(&self, j: usize) -> bool {
+    pub fn has_row(&self, j: usize) -> bool {
         self.of <= 1 || (j / STRIPE) % self.of == self.index % self.of
+    }
+}
+
+/// How many frames of a camera sequence one round of the fallback scan is dealt over, from
+/// how much the rounds before found ([`SilhouetteConfig::fallback_frames_max`]).
+///
+/// Why: on most orbit frames the scan seeds nothing (the particles' and the carried seeds
+/// find every contour of the peanut, pear and goblet), yet it was half of their frame. A round
+/// whose scans all came back empty doubles the next one; a scan that seeds a chain shows the
+/// other seeds missing contours and brings the round back to its base, and there it stays for
+/// [`ScanCadence::SETTLE`] rounds of the cap: a model whose scans find contours now and then
+/// (the train, the seashell) keeps its base round, since a longer one would find them later (a
+/// 24-frame train orbit lost 1.5 % recall on two frames when the round grew four frames after
+/// a find). A frame scans the stripes `k ≡ frame (mod round)`, so across a change from a round
+/// of `a` frames to one of `b` no stripe goes unscanned for more than `a + b` frames
+/// ([`ScanCadence::part`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ScanCadence {
+    /// Frames of the current round.
+    pub round: usize,
+    /// Frames since the round began or the scan last seeded a chain.
+    quiet: usize,
+    /// Frames since the scan last seeded a chain; `None` if no scan of the sequence has.
+    since_find: Option<usize>,
+}
+
+impl ScanCadence {
+    /// After a scan seeds a chain the round stays at its base for this many times
+    /// `fallback_frames_max` frames.
+    pub const SETTLE: usize = 4;
+
+    /// The first round of a sequence: `cfg.fallback_frames` frames.
+    pub fn new(cfg: &SilhouetteConfig) -> ScanCadence {
+        ScanCadence { round: cfg.fallback_frames.max(1), quiet: 0, since_find: None }
+    }
+
+    /// The part of the grid frame `frame` of the sequence scans.
+    pub fn part(&self, frame: usize) -> ScanPart {
+        ScanPart { index: frame % self.round, of: self.round }
+    }
+
+    /// After a frame whose scan seeded `chains` new chains.
+    pub fn after(&mut self, cfg: &SilhouetteConfig, chains: usize) {
+        let base = cfg.fallback_frames.max(1);
+        if chains > 0 {
+            *self = ScanCadence { round: base, quiet: 0, since_find: Some(0) };
+            return;
+        }
+        self.quiet += 1;
+        self.since_find = self.since_find.map(|s| s + 1);
+        let settled = self.since_find.is_none_or(|s| s >= Self::SETTLE * cfg.fallback_frames_max);
+        if settled && self.quiet >= self.round && self.round < cfg.fallback_frames_max {
+            self.round = (2 * self.round).min(cfg.fallback_frames_max);
+            self.quiet = 0;
+        }
     }
 }
 
@@ -1818,6 +1883,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     let mut visible = scan.visible;
     visible.merge(ends_known);
     let fb = scan.seeds;
+    stats.scan_round = part.of;
     stats.fallback_seeds = fb.len();
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;

@@ -6,7 +6,7 @@ use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Surface;
 use nib_render::raycast::MarchConfig;
-use nib_render::silhouette::{fallback_scan_part, Chain, End, ScanPart, Seeding};
+use nib_render::silhouette::{fallback_scan_part, Chain, End, ScanCadence, ScanPart, Seeding, STRIPE};
 use nib_render::{render, Camera, Projection, RenderConfig, Renderer, Scene, StrokeClass};
 use std::sync::Arc;
 
@@ -151,4 +151,148 @@ fn an_orbit_keeps_a_contour_only_the_scan_found() {
         }
     }
     assert!(missed_by_particles >= 5, "particles alone miss the small contour in most frames ({missed_by_particles})");
+}
+
+/// The cadence's rounds for a sequence of frames that each seed `found[f]` chains.
+fn rounds(cfg: &nib_render::silhouette::SilhouetteConfig, found: &[usize]) -> Vec<usize> {
+    let mut c = ScanCadence::new(cfg);
+    found
+        .iter()
+        .map(|&n| {
+            let r = c.round;
+            c.after(cfg, n);
+            r
+        })
+        .collect()
+}
+
+#[test]
+fn quiet_rounds_double_up_to_the_cap_and_a_find_resets_them() {
+    let cfg = nib_render::silhouette::SilhouetteConfig::default();
+    assert_eq!((cfg.fallback_frames, cfg.fallback_frames_max), (4, 16));
+    // 4 frames of 4, 8 of 8, then 16 for good.
+    let quiet = rounds(&cfg, &[0; 40]);
+    let want: Vec<usize> = (0..40)
+        .map(|f| {
+            if f < 4 {
+                4
+            } else if f < 12 {
+                8
+            } else {
+                16
+            }
+        })
+        .collect();
+    assert_eq!(quiet, want);
+    // A frame that seeds a chain: the round is the base again, and stays there for 4 × 16
+    // frames after the find before it grows anew.
+    let mut found = vec![0; 120];
+    found[15] = 2;
+    let r = rounds(&cfg, &found);
+    assert_eq!(r[15], 16);
+    assert!(r[16..=15 + 64].iter().all(|&r| r == 4), "{r:?}");
+    assert_eq!(r[16 + 64], 8, "{r:?}");
+    assert_eq!(r[16 + 64 + 8], 16, "{r:?}");
+    // A cap at the base keeps the round fixed.
+    let fixed = nib_render::silhouette::SilhouetteConfig { fallback_frames_max: 4, ..cfg };
+    assert!(rounds(&fixed, &[0; 40]).iter().all(|&r| r == 4));
+}
+
+proptest::proptest! {
+    /// Whatever the scans find, every stripe is scanned again within two of the longest rounds
+    /// (a stripe last scanned in a round of `a` frames comes up within `b` frames of the next),
+    /// and the rounds stay within the base and the cap.
+    #[test]
+    fn no_stripe_goes_unscanned_for_two_rounds(
+        found in proptest::collection::vec(proptest::prop_oneof![6 => proptest::strategy::Just(0usize), 1 => 1usize..4], 1..300),
+        base in 1usize..6,
+        extra in 0usize..4,
+    ) {
+        let cfg = nib_render::silhouette::SilhouetteConfig {
+            fallback_frames: base,
+            fallback_frames_max: base << extra,
+            ..Default::default()
+        };
+        let mut c = ScanCadence::new(&cfg);
+        let stripes = 23;
+        let mut last = vec![None::<usize>; stripes];
+        for (f, &n) in found.iter().enumerate() {
+            proptest::prop_assert!(c.round >= base && c.round <= cfg.fallback_frames_max);
+            let part = c.part(f);
+            for (k, l) in last.iter_mut().enumerate() {
+                if part.has_row(k * STRIPE) {
+                    let since = l.map_or(f + 1, |l| f - l);
+                    proptest::prop_assert!(since <= 2 * cfg.fallback_frames_max, "stripe {k} waited {since} frames");
+                    *l = Some(f);
+                }
+            }
+            c.after(&cfg, n);
+        }
+        // Stripes not scanned yet have waited no longer than the bound either.
+        for l in &last {
+            let since = l.map_or(found.len(), |l| found.len() - 1 - l);
+            proptest::prop_assert!(since <= 2 * cfg.fallback_frames_max);
+        }
+    }
+}
+
+/// A big sphere with a small one behind it (the eye on +z): the small one comes out from behind
+/// as the camera orbits. (Model, small centre, small radius.)
+fn emerging_model() -> (Model, DVec3, f64) {
+    let (big, _) = blob_sphere(DVec3::ZERO, 2.4);
+    let c = DVec3::new(0.0, 0.3, -3.0);
+    let (small, r) = blob_sphere(c, 0.45);
+    (Model::new(Node::op(Op::Blend, vec![big, small], Family::Blob), Family::Blob, None), c, r)
+}
+
+#[test]
+fn a_contour_coming_into_view_is_found_within_two_rounds() {
+    let (m, c, r) = emerging_model();
+    let mut config = RenderConfig::default();
+    config.particles.count = 60;
+    config.features.enabled = false;
+    let cam0 = cam();
+    let sc = Scene { model: Arc::new(m), camera: cam0, lights: vec![], config, seed: 3, nodes: 3 };
+    let mut every = sc.clone();
+    every.config.silhouette.fallback_frames = 1;
+    let mut no_scan = sc.clone();
+    no_scan.config.silhouette.fallback_px = 0.0;
+    let (mut shared, mut full, mut none) = (Renderer::new(sc.clone()), Renderer::new(every), Renderer::new(no_scan));
+    let max = sc.config.silhouette.fallback_frames_max;
+    let (mut seen_from, mut drawn_from, mut missed) = (None, None, 0);
+    let mut rounds = vec![];
+    for f in 0..40 {
+        let cam = cam0.orbit((2.0 * f as f64 - 20.0).to_radians());
+        let (d_shared, st) = shared.frame(&cam);
+        let (d_full, _) = full.frame(&cam);
+        let (d_none, _) = none.frame(&cam);
+        rounds.push(st.silhouette.scan_round);
+        let (a, b, n) =
+            (small_contour_px(&d_shared, c, r), small_contour_px(&d_full, c, r), small_contour_px(&d_none, c, r));
+        // The full scan every frame is the reference: the contour counts as in view once it
+        // draws 20 px of it.
+        if b > 20.0 && seen_from.is_none() {
+            seen_from = Some(f);
+        }
+        if seen_from.is_some() {
+            if n < 0.5 * b {
+                missed += 1;
+            }
+            if drawn_from.is_none() && a > 0.9 * b {
+                drawn_from = Some(f);
+                assert!(st.silhouette.fallback_chains > 0, "frame {f}: the scan found it");
+            }
+            if drawn_from.is_some() {
+                assert!(a > 0.9 * b && a < 1.1 * b, "frame {f}: kept once found ({a:.1} of {b:.1} px)");
+            }
+        }
+    }
+    let (seen, drawn) = (seen_from.expect("the small sphere comes into view"), drawn_from.expect("and is drawn"));
+    assert!(seen >= 4, "hidden at first (in view from frame {seen})");
+    assert!(missed >= 5, "the particles alone miss it ({missed} frames)");
+    assert!(drawn - seen <= 2 * max, "found {} frames after it came into view", drawn - seen);
+    // The round had grown while the scan found nothing, and the find brought it back.
+    assert!(rounds[..seen].contains(&max), "rounds before: {:?}", &rounds[..seen]);
+    // The find brought the round back to its base, where it stays.
+    assert!(rounds[drawn + 1..].iter().all(|&r| r == sc.config.silhouette.fallback_frames), "rounds: {rounds:?}");
 }

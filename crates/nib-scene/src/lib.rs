@@ -441,6 +441,7 @@ const SCENE_KEYS: &[&str] = &[
     "step_px",
     "fallback_px",
     "fallback_frames",
+    "fallback_frames_max",
     "prune_hidden_px",
     "junctions",
     "link_px",
@@ -598,6 +599,7 @@ fn scene(m: &Map) -> R<SceneSpec> {
                 cfg.silhouette.fallback_px = f;
             }
             "fallback_frames" => cfg.silhouette.fallback_frames = int(v, &what, 1, 1_000)? as usize,
+            "fallback_frames_max" => cfg.silhouette.fallback_frames_max = int(v, &what, 1, 1_000)? as usize,
             "prune_hidden_px" => {
                 let f = num(v, &what)?;
                 if f.is_nan() || f < 0.0 {
@@ -1188,6 +1190,11 @@ mod tests {
         assert!(d.junctions);
         let s = load(&src(", fallback_frames: 1, junctions: false")).unwrap().config.silhouette;
         assert_eq!(s.fallback_frames, 1);
+        assert_eq!(d.fallback_frames_max, 16);
+        let m = load(&src(", fallback_frames_max: 4")).unwrap().config.silhouette;
+        assert_eq!(m.fallback_frames_max, 4);
+        let e = load(&src(", fallback_frames_max: 0")).unwrap_err();
+        assert!(e.message.contains("scene.fallback_frames_max"), "{e}");
         assert_eq!(d.prune_hidden_px, 0.0);
         let p = load(&src(", prune_hidden_px: 24")).unwrap().config.silhouette;
         assert_eq!(p.prune_hidden_px, 24.0);
