@@ -76,9 +76,16 @@ enum Cmd {
     Bench {
         /// Scenes to time (default: the [F05] Table 1 models).
         scenes: Vec<PathBuf>,
-        /// Frames to time per model after the first (which creates the particles).
-        #[arg(long, default_value_t = 5)]
+        /// Frames to time per model, after the first (which creates the particles) and the
+        /// warm-up frames (16: one whole round of the fallback scan on a model where it stays
+        /// quiet).
+        #[arg(long, default_value_t = 16)]
         frames: usize,
+        /// Orbit frames run untimed before them, so that the timed ones are in the steady state
+        /// of an orbit: particles relaxed, and the fallback scan's round as long as the model
+        /// lets it grow (12 frames reach a round of 16 where the scan stays quiet).
+        #[arg(long, default_value_t = 12)]
+        warmup: usize,
         /// Particles per model ([F05] timed 3000).
         #[arg(long, default_value_t = 3000)]
         particles: usize,
@@ -366,6 +373,7 @@ struct BenchRow {
     nodes: usize,
     particles: usize,
     frames: usize,
+    warmup: usize,
     median_frame_ms: f64,
     fps_raycast: f64,
     median_frame_ms_surfel: f64,
@@ -383,18 +391,30 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// Median seconds per frame (and per stage, ms) of `frames` orbiting frames after the first,
-/// which creates the particles.
-fn time_orbit(scene: &Scene, hidden: HiddenLines, frames: usize) -> (f64, std::collections::BTreeMap<String, f64>) {
+/// The frames `nib bench` runs per model: `warmup` untimed orbit frames after the first, then
+/// `frames` timed ones, 3° apart.
+#[derive(Clone, Copy, Debug)]
+struct Orbit {
+    frames: usize,
+    warmup: usize,
+}
+
+/// Median seconds per frame (and per stage, ms) of the timed frames of `orbit`; the first
+/// frame (which creates the particles) and the warm-up frames are not timed.
+fn time_orbit(scene: &Scene, hidden: HiddenLines, orbit: Orbit) -> (f64, std::collections::BTreeMap<String, f64>) {
     let mut scene = scene.clone();
     scene.config.hidden = hidden;
     let cam0 = scene.camera;
     let mut r = Renderer::new(scene);
     r.frame(&cam0);
+    let at = |f: usize| cam0.orbit((3.0 * f as f64).to_radians());
+    for f in 1..=orbit.warmup {
+        r.frame(&at(f));
+    }
     let mut times = vec![];
     let mut stages: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
-    for f in 1..=frames.max(1) {
-        let cam = cam0.orbit((3.0 * f as f64).to_radians());
+    for f in orbit.warmup + 1..=orbit.warmup + orbit.frames.max(1) {
+        let cam = at(f);
         let t = Instant::now();
         let (_, st) = r.frame(&cam);
         times.push(t.elapsed().as_secs_f64());
@@ -415,7 +435,7 @@ fn time_orbit(scene: &Scene, hidden: HiddenLines, frames: usize) -> (f64, std::c
 
 fn cmd_bench(
     scenes: &[PathBuf],
-    frames: usize,
+    orbit: Orbit,
     particles: usize,
     init_particles: usize,
     fallback_px: Option<f64>,
@@ -447,8 +467,8 @@ fn cmd_bench(
         }
         let nodes = scene.nodes;
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let (m_ray, stages) = time_orbit(&scene, HiddenLines::RayCast, frames);
-        let (m_surf, _) = time_orbit(&scene, HiddenLines::Surfel, frames);
+        let (m_ray, stages) = time_orbit(&scene, HiddenLines::RayCast, orbit);
+        let (m_surf, _) = time_orbit(&scene, HiddenLines::Surfel, orbit);
         // One extra frame with both methods for their agreement.
         let mut both = scene.clone();
         both.config.compare_hidden = true;
@@ -461,7 +481,8 @@ fn cmd_bench(
             model: name,
             nodes,
             particles,
-            frames: frames.max(1),
+            frames: orbit.frames.max(1),
+            warmup: orbit.warmup,
             median_frame_ms: m_ray * 1e3,
             fps_raycast: fps(m_ray),
             median_frame_ms_surfel: m_surf * 1e3,
@@ -497,9 +518,11 @@ fn cmd_bench(
     } else {
         let _ = writeln!(
             out,
-            "[F05] Table 1 on this machine ({} threads), {particles} particles, median of {} orbiting frames",
+            "[F05] Table 1 on this machine ({} threads), {particles} particles, median of {} orbiting frames after {} \
+             untimed",
             rayon::current_num_threads(),
-            frames.max(1)
+            orbit.frames.max(1),
+            orbit.warmup
         );
         let _ = writeln!(out, "| model | nodes | ms/frame | fps ray-cast | fps surfel | agree sil/feat/int % | particles | silhouettes | features | interior | visibility | stylize |");
         let _ = writeln!(out, "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
@@ -584,10 +607,22 @@ fn main() -> ExitCode {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, ghost, centerline, set } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *ghost, *centerline, set)
         }
-        Cmd::Bench { scenes, frames, particles, init_particles, fallback_px, fallback_frames, json, suite, quick } => {
+        Cmd::Bench {
+            scenes,
+            frames,
+            warmup,
+            particles,
+            init_particles,
+            fallback_px,
+            fallback_frames,
+            json,
+            suite,
+            quick,
+        } => {
             let mut r = Ok(());
             if suite == "f05" || suite == "all" {
-                r = cmd_bench(scenes, *frames, *particles, *init_particles, *fallback_px, *fallback_frames, *json);
+                let orbit = Orbit { frames: *frames, warmup: *warmup };
+                r = cmd_bench(scenes, orbit, *particles, *init_particles, *fallback_px, *fallback_frames, *json);
             }
             if r.is_ok() && (suite == "hrbf" || suite == "mesh" || suite == "all") {
                 r = cmd_bench_suites(suite, *quick, *json);
