@@ -1436,7 +1436,7 @@ pub struct ScanRays {
     grid: Option<ScanGrid>,
     march: MarchConfig,
     part: ScanPart,
-    hits: Vec<Option<Hit>>,
+    hits: RowHits,
     /// Neighbouring ray pairs with at least one hit, in grid order.
     pairs: Vec<(usize, usize)>,
     culled_rays: usize,
@@ -1458,8 +1458,15 @@ impl ScanRays {
         // march step (step/1024, some 30 times finer than what the quick depth test of
         // [`depth_jump_quick`] resolves), not the reference's precision; at most 40 refinements.
         let march = MarchConfig { bisect: 40, ..*march };
-        let mut rays =
-            ScanRays { grid: None, march, part, hits: vec![], pairs: vec![], culled_rays: 0, crease_pairs: vec![] };
+        let mut rays = ScanRays {
+            grid: None,
+            march,
+            part,
+            hits: RowHits::default(),
+            pairs: vec![],
+            culled_rays: 0,
+            crease_pairs: vec![],
+        };
         if !(px > 0.0) {
             return rays;
         }
@@ -1469,13 +1476,13 @@ impl ScanRays {
         let grid = ScanGrid::new(s, cam, &march, px, &rows_needed);
         let (nx, ny) = (grid.nx, grid.ny);
         // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
-        let hits: Vec<Option<Hit>> = (0..nx * ny)
+        let rows: Vec<usize> = (0..ny).filter(|&j| rows_needed(j)).collect();
+        let mut hits = RowHits::new(nx, ny, &rows);
+        hits.hits = (0..rows.len() * nx)
             .into_par_iter()
             .map(|k| {
-                if !rows_needed(k / nx) {
-                    return None;
-                }
-                grid.cast(s, &march, grid.pos(k % nx, k / nx)).map(|(t, x)| {
+                let (i, j) = (k % nx, rows[k / nx]);
+                grid.cast(s, &march, grid.pos(i, j)).map(|(t, x)| {
                     let grad = s.grad_local(x).1;
                     let g = grad.length();
                     let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
@@ -1488,20 +1495,21 @@ impl ScanRays {
         for j in (0..ny).filter(|&j| part.has_row(j)) {
             for i in 0..nx {
                 let a = i + j * nx;
-                if i + 1 < nx && (hits[a].is_some() || hits[a + 1].is_some()) {
+                if i + 1 < nx && (hits.get(a).is_some() || hits.get(a + 1).is_some()) {
                     pairs.push((a, a + 1));
                 }
-                if j + 1 < ny && (hits[a].is_some() || hits[a + nx].is_some()) {
+                if j + 1 < ny && (hits.get(a).is_some() || hits.get(a + nx).is_some()) {
                     pairs.push((a, a + nx));
                 }
             }
         }
         if let Some(st) = straddle {
             let keys: Vec<Option<crate::feature_lines::PieceKey>> =
-                hits.par_iter().map(|h| h.as_ref().map(|h| st.key(h.x))).collect();
+                hits.hits.par_iter().map(|h| h.as_ref().map(|h| st.key(h.x))).collect();
+            let key = |k: usize| hits.slot(k).and_then(|i| keys[i]);
             rays.crease_pairs = pairs
                 .par_iter()
-                .filter_map(|&(a, b)| match (&hits[a], &hits[b], keys[a], keys[b]) {
+                .filter_map(|&(a, b)| match (hits.get(a), hits.get(b), key(a), key(b)) {
                     (Some(ha), Some(hb), Some(ka), Some(kb))
                         if st.keys_straddle(ka, kb) && !depth_jump_quick(s, cam, ha, hb) =>
                     {
@@ -1513,15 +1521,12 @@ impl ScanRays {
         }
         // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
         if grid.leaves.iter().any(|l| matches!(l, Leaf::Empty)) {
-            rays.culled_rays = (0..nx * ny)
-                .filter(|&k| {
-                    if !rows_needed(k / nx) {
-                        return false;
-                    }
-                    let (li, lj) = ((k % nx) / LEAF, (k / nx) / LEAF);
-                    matches!(grid.leaves[li + lj * grid.lx], Leaf::Empty)
+            rays.culled_rays = rows
+                .iter()
+                .map(|&j| {
+                    (0..nx).filter(|&i| matches!(grid.leaves[i / LEAF + (j / LEAF) * grid.lx], Leaf::Empty)).count()
                 })
-                .count();
+                .sum();
         }
         rays.hits = hits;
         rays.pairs = pairs;
@@ -1547,7 +1552,7 @@ impl ScanRays {
         let may_seed: Vec<bool> = self
             .pairs
             .par_iter()
-            .map(|&(a, b)| match (&hits[a], &hits[b]) {
+            .map(|&(a, b)| match (hits.get(a), hits.get(b)) {
                 (Some(ha), Some(hb)) => !no_jump_quick(s, ha, hb),
                 _ => true,
             })
@@ -1575,7 +1580,7 @@ impl ScanRays {
                 }
                 let (pa, pb) = (grid.pos(a % nx, a / nx), grid.pos(b % nx, b / nx));
                 let th = |h: &Hit| (h.t, h.x);
-                Some(match (&hits[a], &hits[b]) {
+                Some(match (hits.get(a), hits.get(b)) {
                     (Some(ha), None) => Some(bisect_transition(pa, pb, th(ha), None, &cast)),
                     (None, Some(hb)) => Some(bisect_transition(pb, pa, th(hb), None, &cast)),
                     // The quick no has been taken: the full test.
@@ -1598,6 +1603,40 @@ impl ScanRays {
             crease_pairs: self.crease_pairs.clone(),
             visible,
         }
+    }
+}
+
+/// The hits of the rows a [`ScanPart`] casts, stored for those rows only: a part of a long
+/// round casts a sixteenth of the grid, and a grid-sized buffer (30,000 hits of 88 bytes on the
+/// pear's 600 × 800 view) cost 0.3 ms a frame to fill and as much to walk — as long as the
+/// part's own rays where they missed the model.
+#[derive(Default)]
+struct RowHits {
+    nx: usize,
+    /// The slot of each grid row in `hits` (in rows of `nx`), `u32::MAX` for rows not cast.
+    slot: Vec<u32>,
+    hits: Vec<Option<Hit>>,
+}
+
+impl RowHits {
+    /// An empty store for the grid rows `rows` (ascending) of a grid `nx` × `ny`.
+    fn new(nx: usize, ny: usize, rows: &[usize]) -> RowHits {
+        let mut slot = vec![u32::MAX; ny];
+        for (k, &j) in rows.iter().enumerate() {
+            slot[j] = k as u32;
+        }
+        RowHits { nx, slot, hits: vec![] }
+    }
+
+    /// Where the hit of grid cell `k` (`i + j·nx`) is kept, if its row was cast.
+    fn slot(&self, k: usize) -> Option<usize> {
+        let row = *self.slot.get(k / self.nx)?;
+        (row != u32::MAX).then(|| row as usize * self.nx + k % self.nx)
+    }
+
+    /// The hit of grid cell `k`; `None` for a miss or a ray not cast.
+    fn get(&self, k: usize) -> Option<&Hit> {
+        self.slot(k).and_then(|i| self.hits[i].as_ref())
     }
 }
 
