@@ -298,6 +298,12 @@ impl Renderer {
             None => self.particles = Some(Particles::init(&s, cam, &cfg.particles, &march, sc.seed)),
             Some(p) => (0..cfg.particles.steps_per_frame).for_each(|_| p.relax(&s, cam, &cfg.particles)),
         }
+        // Normals for the silhouette seeds, curvatures for the surfels: taken again only where
+        // a particle moved.
+        let want_surfels = cfg.hidden == HiddenLines::Surfel || cfg.compare_hidden;
+        if let Some(p) = &mut self.particles {
+            p.measure(&s, want_surfels);
+        }
         let parts = self.particles.as_ref().unwrap();
         st.seconds.particles = t.elapsed().as_secs_f64();
 
@@ -359,7 +365,7 @@ impl Renderer {
             cam,
             &cfg.silhouette,
             &march,
-            &parts.pos,
+            (&parts.pos, Some(parts.normals())),
             &carried,
             part,
             want_pairs,
@@ -413,10 +419,9 @@ impl Renderer {
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.
         let t = Instant::now();
-        let want_surfels = cfg.hidden == HiddenLines::Surfel || cfg.compare_hidden;
         let zbuf = want_surfels.then(|| {
             let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
-            let discs = surfels::surfels(&s, cam, &cfg.surfels, &parts.pos, parts.radius, &fpts);
+            let discs = surfels::surfels_with(cam, &cfg.surfels, &parts.pos, parts.curvatures(), parts.radius, &fpts);
             let mut zb = surfels::ZBuffer::draw(cam, &discs);
             if cfg.surfels.contour_ribbons {
                 // The band a sunken disc leaves is at most its sagitta (≤ a quarter of its
@@ -446,8 +451,12 @@ impl Renderer {
         let (dnear, dfar) = depth_range(&s, cam);
         let mut agreement = cfg.compare_hidden.then(Agreement::default);
         let marks = if cfg.interior.enabled {
-            let front: Vec<bool> =
-                parts.pos.par_iter().map(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0)).collect();
+            let front: Vec<bool> = parts
+                .pos
+                .par_iter()
+                .zip(parts.normals())
+                .map(|(&x, n)| n.is_some_and(|n| n.dot(cam.view_dir(x)) < 0.0))
+                .collect();
             let ray = || {
                 visibility::particle_visibility(
                     &s,

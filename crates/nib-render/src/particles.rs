@@ -10,7 +10,18 @@
 //!   14: it moves onto the surface whatever the field's scale or orientation);
 //! - repulsion `R_i = Σ_j δ_i (r − d_ij)(x_i − x_j)/(r d_ij)` over neighbours within r (Eq. 3),
 //!   projected onto the tangent plane (Eq. 7). The paper's κ_repel = 0.5 is in model units; here
-//!   it multiplies r so that the defaults work at every model scale.
+//!   it multiplies r so that the defaults work at every model scale, and is 0.3: all particles
+//!   step at once, and at 0.5 the mode in which neighbours move against each other grows
+//!   instead of dying out (on the pear every particle still moved 0.11 r a frame, median, after
+//!   60 frames; at 0.4 0.03 r; at 0.3 they come to rest and end more evenly spaced: the
+//!   coefficient of variation of nearest-neighbour distances 0.085 instead of 0.119 after the
+//!   initialisation, 0.044 instead of 0.082 after 40 frames).
+//! - a step shorter than `still·r` (0.02 r) is not taken ([`ParticleConfig::still`]): a
+//!   particle at rest keeps its position bit for bit, so what was measured there stays valid,
+//!   and a particle none of whose neighbours moved is not even computed (its step would be the
+//!   one it did not take). On the pear all 3000 come to rest by the 50th frame, spaced with a
+//!   coefficient of variation of 0.067 (0.03 r: at rest by the 25th, at 0.082; 0.01 r: 91
+//!   still moving at the 60th, at 0.049). Orbit frames at rest keep their hatching still.
 //! - density `δ_i`: uniform 1, curvature `1 − |γ_i|/γ_max` (Eq. 4) or depth `|x_i − e|/maxDepth`
 //!   (Eq. 6), clamped to [0.05, 1].
 //!
@@ -52,6 +63,9 @@ pub struct ParticleConfig {
     pub init_steps: usize,
     /// Relaxation steps run each frame.
     pub steps_per_frame: usize,
+    /// Steps shorter than this many repulsion radii are not taken: particles come to rest
+    /// (0 keeps every particle moving).
+    pub still: f64,
     /// Cap on random lines cast during initialisation, as a multiple of `count`.
     pub max_lines_per_particle: usize,
 }
@@ -61,10 +75,11 @@ impl Default for ParticleConfig {
         ParticleConfig {
             count: 3000,
             adhere: 0.85,
-            repel: 0.5,
+            repel: 0.3,
             density: Density::Uniform,
             init_steps: 10,
             steps_per_frame: 1,
+            still: 0.02,
             max_lines_per_particle: 50,
         }
     }
@@ -88,6 +103,37 @@ pub struct Particles {
     /// For each particle, the point its last projection left it at and the gradient that
     /// projection's last Newton iteration took ([`Particles::relax`] starts from it).
     last_grad: Vec<Option<(DVec3, DVec3)>>,
+    /// Whether each particle moved in the last step (empty: not known, all count as moved).
+    pub moved: Vec<bool>,
+    /// What [`Particles::measure`] took at each particle, and where.
+    measures: Measures,
+}
+
+/// Per-particle measures kept while the particles stay where they were taken: a particle at
+/// rest ([`ParticleConfig::still`]) is not measured again. Each entry holds the position it was
+/// taken at, so a stale one is found by comparing bits, whatever moved the particle.
+#[derive(Clone, Debug, Default)]
+struct Measures {
+    normal_at: Vec<DVec3>,
+    normals: Vec<Option<DVec3>>,
+    curvature_at: Vec<DVec3>,
+    curvatures: Vec<Option<nib_field::curvature::Curvature>>,
+}
+
+/// Refresh `vals` (taken at `at`) for the positions `pos` where they were taken elsewhere, in
+/// parallel, with `f`.
+fn refresh<T: Send + Copy>(pos: &[DVec3], at: &mut Vec<DVec3>, vals: &mut Vec<T>, f: impl Fn(DVec3) -> T + Sync) {
+    if at.len() != pos.len() {
+        *vals = pos.par_iter().map(|&x| f(x)).collect();
+        *at = pos.to_vec();
+        return;
+    }
+    let stale: Vec<usize> = (0..pos.len()).filter(|&i| at[i] != pos[i]).collect();
+    let fresh: Vec<T> = stale.par_iter().map(|&i| f(pos[i])).collect();
+    for (&i, v) in stale.iter().zip(fresh) {
+        vals[i] = v;
+        at[i] = pos[i];
+    }
 }
 
 /// A seeded random generator (all randomness in nib flows from the scene's seed).
@@ -158,6 +204,8 @@ impl Particles {
             init_capped: lines >= cap,
             prev: vec![],
             last_grad: vec![],
+            moved: vec![],
+            measures: Measures::default(),
         };
         // The intermediate steps take one gradient per particle instead of three: the particle
         // moves in the tangent plane of the gradient found by the previous step's projection,
@@ -176,6 +224,29 @@ impl Particles {
         p
     }
 
+    /// Take the measures of the particles that moved since they were last taken: the outward
+    /// normal (`Surface::normal`) always, the curvature (`Surface::curvature`) when
+    /// `curvature` is set. The same bits as taking them afresh.
+    pub fn measure(&mut self, s: &Surface, curvature: bool) {
+        let m = &mut self.measures;
+        refresh(&self.pos, &mut m.normal_at, &mut m.normals, |x| s.normal(x));
+        if curvature {
+            refresh(&self.pos, &mut m.curvature_at, &mut m.curvatures, |x| s.curvature(x));
+        }
+    }
+
+    /// The outward normal at each particle, as of the last [`Particles::measure`] (empty
+    /// before the first).
+    pub fn normals(&self) -> &[Option<DVec3>] {
+        &self.measures.normals
+    }
+
+    /// The curvature at each particle, as of the last [`Particles::measure`] that took it
+    /// (empty before the first).
+    pub fn curvatures(&self) -> &[Option<nib_field::curvature::Curvature>] {
+        &self.measures.curvatures
+    }
+
     /// One relaxation step ([F05] Eq. 8).
     pub fn relax(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
         self.relax_with(s, cam, cfg, None);
@@ -188,6 +259,34 @@ impl Particles {
     /// particle (the projection's) instead of three.
     fn known_grad(&self, i: usize) -> Option<DVec3> {
         self.last_grad.get(i).copied().flatten().filter(|&(x, _)| x == self.pos[i]).map(|(_, g)| g)
+    }
+
+    /// Which particles a frame's step must compute: those within r of where a particle that
+    /// moved in the last step was or now is (and the movers). Every other particle sees the
+    /// same neighbours as at the step that left it where it is, which did not move it, so its
+    /// step would again be too short to take. All of them where that is not known, or where
+    /// the density depends on more than the neighbours (the camera, the largest curvature).
+    fn to_compute(&self, grid: &Grid, density: Density) -> Vec<bool> {
+        let n = self.pos.len();
+        if density != Density::Uniform || self.moved.len() != n || self.prev.len() != n {
+            return vec![true; n];
+        }
+        let movers: Vec<usize> = (0..n).filter(|&j| self.moved[j]).collect();
+        if 4 * movers.len() > n {
+            return vec![true; n];
+        }
+        let r2 = self.radius * self.radius * (1.0 + 1e-9);
+        let mut out = self.moved.clone();
+        for &j in &movers {
+            for c in [self.prev[j], self.pos[j]] {
+                grid.for_neighbour_points(c, |i, y| {
+                    if y.distance_squared(c) < r2 {
+                        out[i] = true;
+                    }
+                });
+            }
+        }
+        out
     }
 
     /// A relaxation step. Without `cheap`, [`Particles::relax`]. With it, the initialisation's
@@ -204,14 +303,27 @@ impl Particles {
         if self.pos.is_empty() || !(r > 0.0) {
             return vec![];
         }
+        // At rest: nothing moved last step, so nothing would move now.
+        let n = self.pos.len();
+        if cheap.is_none() && cfg.density == Density::Uniform && self.moved.len() == n && !self.moved.contains(&true) {
+            self.prev.clone_from(&self.pos);
+            return self.pos.iter().enumerate().map(|(i, _)| self.known_grad(i)).collect();
+        }
         let grid = Grid::new(&self.pos, r);
         let r2 = r * r * (1.0 + 1e-9);
         let deltas = self.density_factors(s, cam, cfg.density);
+        let compute = if cheap.is_some() { vec![true; self.pos.len()] } else { self.to_compute(&grid, cfg.density) };
         let old = &self.pos;
-        let new: Vec<(DVec3, Option<DVec3>)> = (0..old.len())
+        // (position, gradient for the next step, moved); a particle that stays keeps its
+        // gradient entry.
+        let new: Vec<(DVec3, Option<DVec3>, bool)> = (0..old.len())
             .into_par_iter()
             .map(|i| {
                 let x = old[i];
+                let stay = (x, self.known_grad(i), false);
+                if !compute[i] {
+                    return stay;
+                }
                 let known = match cheap {
                     Some(c) => c.get(i).copied().flatten(),
                     None => self.known_grad(i),
@@ -222,7 +334,7 @@ impl Particles {
                 };
                 let g2 = grad.length_squared();
                 if !(g2 > 1e-300) || !g2.is_finite() {
-                    return (x, None);
+                    return (x, None, false);
                 }
                 let attract = -phi / g2 * grad;
                 let mut rep = DVec3::ZERO;
@@ -248,6 +360,9 @@ impl Particles {
                 if sl > r {
                     step *= r / sl;
                 }
+                if cheap.is_none() && sl < cfg.still * r {
+                    return stay;
+                }
                 let y = x + step;
                 if cheap.is_some() {
                     // Newton iterations of at most r each, one unless the step was long (a
@@ -258,7 +373,7 @@ impl Particles {
                         let (phi, grad) = s.grad_local(y);
                         let g2 = grad.length_squared();
                         if !(g2 > 1e-300) || !g2.is_finite() {
-                            return (y, None);
+                            return (y, None, true);
                         }
                         let mut d = -phi / g2 * grad;
                         let dl = d.length();
@@ -267,10 +382,10 @@ impl Particles {
                         }
                         y += d;
                         if dl < 0.01 * r {
-                            return (y, Some(grad));
+                            return (y, Some(grad), true);
                         }
                     }
-                    return (y, None);
+                    return (y, None, true);
                 }
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
@@ -278,12 +393,20 @@ impl Particles {
                 // Relaxation keeps the point whether or not the steps converged; the last
                 // step's gradient serves the next frame where that step was short.
                 let (y, done, last) = s.newton_last(y, 1e-12 * r, 2, r);
-                (y, last.filter(|&(dl, _)| done != Some(false) && dl < 1e-4 * r).map(|(_, g)| g))
+                (y, last.filter(|&(dl, _)| done != Some(false) && dl < 1e-4 * r).map(|(_, g)| g), true)
             })
             .collect();
-        let (pos, grads): (Vec<DVec3>, Vec<Option<DVec3>>) = new.into_iter().unzip();
+        let mut pos = Vec::with_capacity(new.len());
+        let mut grads = Vec::with_capacity(new.len());
+        let mut moved = Vec::with_capacity(new.len());
+        for (x, g, m) in new {
+            pos.push(x);
+            grads.push(g);
+            moved.push(m);
+        }
         self.last_grad =
             if cheap.is_some() { vec![] } else { pos.iter().zip(&grads).map(|(&x, g)| g.map(|g| (x, g))).collect() };
+        self.moved = moved;
         self.prev = std::mem::replace(&mut self.pos, pos);
         grads
     }

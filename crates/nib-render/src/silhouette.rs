@@ -1832,10 +1832,19 @@ pub fn trace_silhouettes_frame(
     part: ScanPart,
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
-    let (chains, stats, pairs, _) =
-        trace_silhouettes_beside(s, straddle, cam, cfg, march, particles, carried, part, crease_pairs, None, |p| {
-            p.to_vec()
-        });
+    let (chains, stats, pairs, _) = trace_silhouettes_beside(
+        s,
+        straddle,
+        cam,
+        cfg,
+        march,
+        (particles, None),
+        carried,
+        part,
+        crease_pairs,
+        None,
+        |p| p.to_vec(),
+    );
     (chains, stats, pairs)
 }
 
@@ -1857,7 +1866,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     cam: &Camera,
     cfg: &SilhouetteConfig,
     march: &MarchConfig,
-    particles: &[DVec3],
+    (particles, normals): (&[DVec3], Option<&[Option<DVec3>]>),
     carried: &[Chain],
     part: ScanPart,
     crease_pairs: bool,
@@ -1874,10 +1883,15 @@ pub fn trace_silhouettes_beside<R: Send>(
             // Particle seeds (Eq. 12), corrected onto the silhouette in parallel, traced in order.
             // The test in parallel (a normal per particle, in order): run on this core alone
             // it held up the tracing that follows.
-            let cands: Vec<DVec3> = particles
-                .par_iter()
-                .copied()
-                .filter(|&x| s.normal(x).is_some_and(|n| n.dot(cam.view_dir(x)).abs() < cfg.seed_threshold))
+            // Normals the particles' measures hold are taken as they are (the same bits).
+            let normal = |i: usize| match normals {
+                Some(n) if n.len() == particles.len() => n[i],
+                _ => s.normal(particles[i]),
+            };
+            let cands: Vec<DVec3> = (0..particles.len())
+                .into_par_iter()
+                .filter(|&i| normal(i).is_some_and(|n| n.dot(cam.view_dir(particles[i])).abs() < cfg.seed_threshold))
+                .map(|i| particles[i])
                 .collect();
             stats.particle_seeds = cands.len();
             let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();

@@ -259,13 +259,28 @@ pub fn surfels(
     spacing: f64,
     feature_points: &[DVec3],
 ) -> Vec<Surfel> {
+    let curv: Vec<_> = particles.par_iter().map(|&x| s.curvature(x)).collect();
+    surfels_with(cam, cfg, particles, &curv, spacing, feature_points)
+}
+
+/// [`surfels`] from the curvature at each particle, taken already (a particle at rest keeps
+/// its measures, [`crate::particles::Particles::measure`]).
+pub fn surfels_with(
+    cam: &Camera,
+    cfg: &SurfelConfig,
+    particles: &[DVec3],
+    curvatures: &[Option<nib_field::curvature::Curvature>],
+    spacing: f64,
+    feature_points: &[DVec3],
+) -> Vec<Surfel> {
     let frame = cam.frame();
     let base = cfg.radius_scale * spacing;
     let fgrid = (!feature_points.is_empty()).then(|| Grid::new(feature_points, base.max(1e-300)));
     particles
         .par_iter()
-        .filter_map(|&x| {
-            let c = s.curvature(x)?;
+        .zip(curvatures)
+        .filter_map(|(&x, c)| {
+            let c = (*c)?;
             let kmax = c.k1.abs().max(c.k2.abs());
             let mut r = base;
             if kmax > 0.0 {

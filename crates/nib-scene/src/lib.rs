@@ -437,6 +437,7 @@ const SCENE_KEYS: &[&str] = &[
     "particles",
     "density",
     "relax_steps",
+    "particle_rest",
     "seed_threshold",
     "step_px",
     "fallback_px",
@@ -579,6 +580,13 @@ fn scene(m: &Map) -> R<SceneSpec> {
             "iso" => iso = Some(num(v, &what)?),
             "particles" => cfg.particles.count = int(v, &what, 1, 10_000_000)? as usize,
             "relax_steps" => cfg.particles.init_steps = int(v, &what, 0, 10_000)? as usize,
+            "particle_rest" => {
+                let f = num(v, &what)?;
+                if f.is_nan() || !(0.0..1.0).contains(&f) {
+                    return err(format!("{what}: expected 0 (particles never rest) to below 1 (of the repulsion radius), found {f}"));
+                }
+                cfg.particles.still = f;
+            }
             "density" => {
                 cfg.particles.density = match string(v, &what)?.as_str() {
                     "uniform" => Density::Uniform,
@@ -1190,6 +1198,11 @@ mod tests {
         assert!(d.junctions);
         let s = load(&src(", fallback_frames: 1, junctions: false")).unwrap().config.silhouette;
         assert_eq!(s.fallback_frames, 1);
+        let p = load(&src("")).unwrap().config.particles;
+        assert_eq!((p.still, p.repel), (0.02, 0.3));
+        assert_eq!(load(&src(", particle_rest: 0")).unwrap().config.particles.still, 0.0);
+        let e = load(&src(", particle_rest: 1.5")).unwrap_err();
+        assert!(e.message.contains("scene.particle_rest"), "{e}");
         assert_eq!(d.fallback_frames_max, 16);
         let m = load(&src(", fallback_frames_max: 4")).unwrap().config.silhouette;
         assert_eq!(m.fallback_frames_max, 4);
