@@ -551,9 +551,92 @@ impl Tracker<'_> {
 #[derive(Clone, Debug, Default)]
 pub struct PairMemo {
     rejected: std::collections::HashMap<(u32, u32), (DVec3, DVec3)>,
+    /// The particles' pieces and neighbour pairs of the frame before ([`NeighbourPairs`]).
+    pairs: NeighbourPairs,
+}
+
+/// Each particle's piece and its nearest straddling neighbour of higher index, with the
+/// positions they were found at. Both depend on nothing but the particles' positions (the
+/// straddle test and the radius are the scene's), so on the next frame only the particles that
+/// moved, and those within the radius of where a mover was or is, are looked at again: at rest
+/// ([`crate::particles::ParticleConfig::still`]) the goblet's 3000 particles cost a millisecond
+/// a frame to pair afresh, most of its feature stage.
+#[derive(Clone, Debug, Default)]
+struct NeighbourPairs {
+    at: Vec<DVec3>,
+    keys: Vec<PieceKey>,
+    best: Vec<Option<u32>>,
+}
+
+impl NeighbourPairs {
+    /// Bring the keys and pairs up to date for `particles`, then list the pairs.
+    fn update(&mut self, st: &Straddle, particles: &[DVec3], radius: f64) -> Vec<(usize, usize)> {
+        let n = particles.len();
+        let grid = || crate::particles::Grid::new(particles, radius);
+        let best_of = |grid: &crate::particles::Grid, keys: &[PieceKey], i: usize| {
+            let x = particles[i];
+            let mut best: Option<(usize, f64)> = None;
+            grid.for_neighbours(x, |j| {
+                if j > i {
+                    let d = (particles[j] - x).length();
+                    if d < radius && best.is_none_or(|(_, bd)| d < bd) && st.keys_straddle(keys[i], keys[j]) {
+                        best = Some((j, d));
+                    }
+                }
+            });
+            best.map(|(j, _)| j as u32)
+        };
+        if self.at.len() != n {
+            self.keys = particles.par_iter().map(|&x| st.key(x)).collect();
+            let g = grid();
+            self.best = (0..n).into_par_iter().map(|i| best_of(&g, &self.keys, i)).collect();
+            self.at = particles.to_vec();
+        } else {
+            let moved: Vec<usize> = (0..n).filter(|&i| self.at[i] != particles[i]).collect();
+            if !moved.is_empty() {
+                let fresh: Vec<PieceKey> = moved.par_iter().map(|&i| st.key(particles[i])).collect();
+                for (&i, k) in moved.iter().zip(fresh) {
+                    self.keys[i] = k;
+                }
+                let g = grid();
+                let r2 = radius * radius * (1.0 + 1e-9);
+                let mut look = vec![false; n];
+                for &j in &moved {
+                    look[j] = true;
+                    for c in [self.at[j], particles[j]] {
+                        g.for_neighbour_points(c, |i, y| {
+                            if y.distance_squared(c) < r2 {
+                                look[i] = true;
+                            }
+                        });
+                    }
+                }
+                let again: Vec<usize> = (0..n).filter(|&i| look[i]).collect();
+                let found: Vec<Option<u32>> = again.par_iter().map(|&i| best_of(&g, &self.keys, i)).collect();
+                for (&i, b) in again.iter().zip(found) {
+                    self.best[i] = b;
+                }
+                for &i in &moved {
+                    self.at[i] = particles[i];
+                }
+            }
+        }
+        self.best.iter().enumerate().filter_map(|(i, b)| b.map(|j| (i, j as usize))).collect()
+    }
+}
+
+/// Each particle's nearest straddling neighbour of higher index within `radius`, as pairs of
+/// indices in increasing order of the first ([`trace_features_seeded`]'s neighbour pairs).
+pub fn neighbour_pairs(st: &Straddle, particles: &[DVec3], radius: f64) -> Vec<(usize, usize)> {
+    NeighbourPairs::default().update(st, particles, radius)
 }
 
 impl PairMemo {
+    /// [`neighbour_pairs`], from those of the frame before where the particles stayed.
+    pub fn neighbour_pairs(&mut self, st: &Straddle, particles: &[DVec3], radius: f64) -> Vec<(usize, usize)> {
+        self.pairs.update(st, particles, radius)
+    }
+
     /// Forget the rejections of pairs that came within `r(x)` of a point `x` of `pts` (the
     /// points of lines no longer known): such a pair may have been rejected for lying on one of
     /// them, and must be tested again to find its crease. The others stand.
@@ -668,9 +751,17 @@ pub fn trace_features_seeded(
     for c in known {
         tr.insert_all(&c.points, None);
     }
+    // Each particle's piece and nearest straddling neighbour: kept from the frame before for the
+    // particles that stayed, where there is a memo.
+    let mut fresh = NeighbourPairs::default();
+    let mut memo = memo;
+    let pairs = match memo.as_deref_mut() {
+        Some(m) => &mut m.pairs,
+        None => &mut fresh,
+    };
+    let neighbour_pairs = pairs.update(&st, particles, radius);
+    let keys = &pairs.keys;
     // Before/after pairs (the paper's seeds).
-    // Each particle's piece, once (a particle meets its ~10 neighbours below).
-    let keys: Vec<PieceKey> = particles.par_iter().map(|&x| st.key(x)).collect();
     let step_pairs: Vec<(DVec3, DVec3)> = match prev {
         Some(prev) if prev.len() == particles.len() => (0..particles.len())
             .into_par_iter()
@@ -681,23 +772,6 @@ pub fn trace_features_seeded(
     };
     stats.step_pairs = step_pairs.len();
     // Neighbour pairs (completeness): each particle with its nearest straddling neighbour.
-    let grid = crate::particles::Grid::new(particles, radius);
-    let neighbour_pairs: Vec<(usize, usize)> = (0..particles.len())
-        .into_par_iter()
-        .filter_map(|i| {
-            let x = particles[i];
-            let mut best: Option<(usize, f64)> = None;
-            grid.for_neighbours(x, |j| {
-                if j > i {
-                    let d = (particles[j] - x).length();
-                    if d < radius && best.is_none_or(|(_, bd)| d < bd) && st.keys_straddle(keys[i], keys[j]) {
-                        best = Some((j, d));
-                    }
-                }
-            });
-            best.map(|(j, _)| (i, j))
-        })
-        .collect();
     stats.neighbour_pairs = neighbour_pairs.len();
     let mut chains = known.to_vec();
     stats.known = known.len();

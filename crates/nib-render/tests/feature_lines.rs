@@ -196,3 +196,36 @@ fn silhouettes_of_a_union_end_on_the_junction_circle() {
     }
     assert!(junction_ends >= 2, "{} chains, {junction_ends} junction ends", chains.len());
 }
+
+/// The neighbour pairs a memo keeps from the frame before, updated where particles moved, are
+/// the pairs found afresh, frame after frame, while the particles of the two spheres' union
+/// come to rest (every particle moving at first, a few at the end), in both straddle modes.
+#[test]
+fn neighbour_pairs_kept_across_frames_are_the_pairs_found_afresh() {
+    let n = Node::op(
+        Op::Union,
+        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
+        Family::Sdf,
+    );
+    let m = Model::new(n, Family::Sdf, None);
+    let s = Surface::new(&m);
+    let c = cam();
+    let march = MarchConfig::for_bounds(&m.bounds());
+    let pcfg = ParticleConfig { count: 1500, ..Default::default() };
+    for mode in [StraddleMode::Tree, StraddleMode::BlackBox] {
+        let st = nib_render::feature_lines::Straddle::new(&s, mode, FeatureConfig::default().angle_deg);
+        let mut p = Particles::init(&s, &c, &pcfg, &march, 5);
+        let mut memo = nib_render::feature_lines::PairMemo::default();
+        let (mut partly, mut pairs) = (0, 0);
+        for f in 0..40 {
+            let kept = memo.neighbour_pairs(&st, &p.pos, p.radius);
+            assert_eq!(kept, nib_render::feature_lines::neighbour_pairs(&st, &p.pos, p.radius), "{mode:?} frame {f}");
+            pairs += kept.len();
+            p.relax(&s, &c, &pcfg);
+            let moving = p.moved.iter().filter(|&&m| m).count();
+            partly += usize::from(moving > 0 && moving < p.pos.len() / 4);
+        }
+        assert!(pairs > 40 * 20, "{mode:?}: {pairs} pairs in 40 frames");
+        assert!(partly > 10, "{mode:?}: only {partly} frames with some particles at rest");
+    }
+}

@@ -583,7 +583,9 @@ fn scene(m: &Map) -> R<SceneSpec> {
             "particle_rest" => {
                 let f = num(v, &what)?;
                 if f.is_nan() || !(0.0..1.0).contains(&f) {
-                    return err(format!("{what}: expected 0 (particles never rest) to below 1 (of the repulsion radius), found {f}"));
+                    return err(format!(
+                        "{what}: expected 0 (particles never rest) to below 1 (of the repulsion radius), found {f}"
+                    ));
                 }
                 cfg.particles.still = f;
             }
