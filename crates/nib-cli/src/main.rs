@@ -82,10 +82,10 @@ enum Cmd {
         #[arg(long, default_value_t = 16)]
         frames: usize,
         /// Orbit frames run untimed before them, so that the timed ones are in the steady state
-        /// of an orbit: particles at rest (the small models' by the 50th frame; a few dozen at
-        /// creases keep moving), and the fallback scan's round as long as the model lets it
-        /// grow (from the 13th frame where the scan stays quiet).
-        #[arg(long, default_value_t = 60)]
+        /// of an orbit: particles at rest (the pear's by the 35th frame, the goblet's by the
+        /// 70th; the seashell keeps two moving), and the fallback scan's round as long as the
+        /// model lets it grow (from the 13th frame where the scan stays quiet).
+        #[arg(long, default_value_t = 80)]
         warmup: usize,
         /// Particles per model ([F05] timed 3000).
         #[arg(long, default_value_t = 3000)]

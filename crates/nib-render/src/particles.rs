@@ -10,18 +10,19 @@
 //!   14: it moves onto the surface whatever the field's scale or orientation);
 //! - repulsion `R_i = Σ_j δ_i (r − d_ij)(x_i − x_j)/(r d_ij)` over neighbours within r (Eq. 3),
 //!   projected onto the tangent plane (Eq. 7). The paper's κ_repel = 0.5 is in model units; here
-//!   it multiplies r so that the defaults work at every model scale, and is 0.3: all particles
-//!   step at once, and at 0.5 the mode in which neighbours move against each other grows
-//!   instead of dying out (on the pear every particle still moved 0.11 r a frame, median, after
-//!   60 frames; at 0.4 0.03 r; at 0.3 they come to rest and end more evenly spaced: the
-//!   coefficient of variation of nearest-neighbour distances 0.085 instead of 0.119 after the
-//!   initialisation, 0.044 instead of 0.082 after 40 frames).
+//!   it multiplies r so that the defaults work at every model scale. All particles step at
+//!   once, and at that gain the mode in which neighbours step against each other grows
+//!   instead of dying out (on the pear every particle still moved 0.11 r a frame, median,
+//!   after 60 frames), and a particle on a crease, whose tangent plane flips as it crosses,
+//!   goes back and forth for good. So each particle's gain halves whenever its repulsion turns
+//!   back on its last step, and grows back by a quarter while its steps keep their direction.
 //! - a step shorter than `still·r` (0.02 r) is not taken ([`ParticleConfig::still`]): a
 //!   particle at rest keeps its position bit for bit, so what was measured there stays valid,
 //!   and a particle none of whose neighbours moved is not even computed (its step would be the
-//!   one it did not take). On the pear all 3000 come to rest by the 50th frame, spaced with a
-//!   coefficient of variation of 0.067 (0.03 r: at rest by the 25th, at 0.082; 0.01 r: 91
-//!   still moving at the 60th, at 0.049). Orbit frames at rest keep their hatching still.
+//!   one it did not take). The pear's 3000 particles are at rest by the 35th orbit frame,
+//!   the goblet's (creases included) by the 70th; the seashell keeps two moving. Orbit frames
+//!   at rest keep their hatching still. The initialisation's steps are the paper's: every
+//!   step taken at the full gain, so a single view is what it was before particles rested.
 //! - density `δ_i`: uniform 1, curvature `1 − |γ_i|/γ_max` (Eq. 4) or depth `|x_i − e|/maxDepth`
 //!   (Eq. 6), clamped to [0.05, 1].
 //!
@@ -75,7 +76,7 @@ impl Default for ParticleConfig {
         ParticleConfig {
             count: 3000,
             adhere: 0.85,
-            repel: 0.3,
+            repel: 0.5,
             density: Density::Uniform,
             init_steps: 10,
             steps_per_frame: 1,
@@ -105,6 +106,9 @@ pub struct Particles {
     last_grad: Vec<Option<(DVec3, DVec3)>>,
     /// Whether each particle moved in the last step (empty: not known, all count as moved).
     pub moved: Vec<bool>,
+    /// Each particle's share of the repulsion gain (empty: all 1), halved whenever its step
+    /// turns back on the one before ([`Particles::relax`]).
+    gain: Vec<f64>,
     /// What [`Particles::measure`] took at each particle, and where.
     measures: Measures,
 }
@@ -205,6 +209,7 @@ impl Particles {
             prev: vec![],
             last_grad: vec![],
             moved: vec![],
+            gain: vec![],
             measures: Measures::default(),
         };
         // The intermediate steps take one gradient per particle instead of three: the particle
@@ -216,9 +221,9 @@ impl Particles {
         let mut normals: Vec<Option<DVec3>> = vec![];
         for k in 0..cfg.init_steps {
             if k + 1 == cfg.init_steps {
-                p.relax_with(s, cam, cfg, None);
+                p.relax_with(s, cam, cfg, None, None);
             } else {
-                normals = p.relax_with(s, cam, cfg, Some(&normals));
+                normals = p.relax_with(s, cam, cfg, Some(&normals), None);
             }
         }
         p
@@ -249,7 +254,13 @@ impl Particles {
 
     /// One relaxation step ([F05] Eq. 8).
     pub fn relax(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
-        self.relax_with(s, cam, cfg, None);
+        self.relax_with(s, cam, cfg, None, Some(true));
+    }
+
+    /// [`Particles::relax`] computing every particle, also those it skips (the reference that
+    /// skipping is checked against: the same bits).
+    pub fn relax_every(&mut self, s: &Surface, cam: &Camera, cfg: &ParticleConfig) {
+        self.relax_with(s, cam, cfg, None, Some(false));
     }
 
     /// The gradient at particle `i` with φ = 0, where the last relaxation step's projection
@@ -298,31 +309,46 @@ impl Particles {
         cam: &Camera,
         cfg: &ParticleConfig,
         cheap: Option<&[Option<DVec3>]>,
+        rest: Option<bool>,
     ) -> Vec<Option<DVec3>> {
+        // A frame's step (`rest` set; skipping the particles at rest with `Some(true)`) takes
+        // no step under `still·r` and adapts the gains; the initialisation's steps take every
+        // step at the full gain, so a single view is drawn from the particles it always was.
+        let skip = rest == Some(true);
+        let resting = cheap.is_none() && rest.is_some();
         let r = self.radius;
         if self.pos.is_empty() || !(r > 0.0) {
             return vec![];
         }
         // At rest: nothing moved last step, so nothing would move now.
         let n = self.pos.len();
-        if cheap.is_none() && cfg.density == Density::Uniform && self.moved.len() == n && !self.moved.contains(&true) {
+        let at_rest = self.moved.len() == n && !self.moved.contains(&true);
+        if skip && cheap.is_none() && cfg.density == Density::Uniform && at_rest {
             self.prev.clone_from(&self.pos);
             return self.pos.iter().enumerate().map(|(i, _)| self.known_grad(i)).collect();
         }
         let grid = Grid::new(&self.pos, r);
         let r2 = r * r * (1.0 + 1e-9);
         let deltas = self.density_factors(s, cam, cfg.density);
-        let compute = if cheap.is_some() { vec![true; self.pos.len()] } else { self.to_compute(&grid, cfg.density) };
+        let compute =
+            if cheap.is_some() || !skip { vec![true; self.pos.len()] } else { self.to_compute(&grid, cfg.density) };
         let old = &self.pos;
-        // (position, gradient for the next step, moved); a particle that stays keeps its
+        // The step each particle took last (zero where it did not move or it is not known).
+        let last = |i: usize| match (self.moved.get(i), self.prev.get(i)) {
+            (Some(true), Some(&p)) if self.prev.len() == n => old[i] - p,
+            _ => DVec3::ZERO,
+        };
+        let gain0 = |i: usize| self.gain.get(i).copied().unwrap_or(1.0);
+        // (position, gradient for the next step, moved, gain); a particle that stays keeps its
         // gradient entry.
-        let new: Vec<(DVec3, Option<DVec3>, bool)> = (0..old.len())
+        let new: Vec<(DVec3, Option<DVec3>, bool, f64)> = (0..old.len())
             .into_par_iter()
             .map(|i| {
                 let x = old[i];
-                let stay = (x, self.known_grad(i), false);
+                let mut gain = gain0(i);
+                let stay = |gain: f64| (x, self.known_grad(i), false, gain);
                 if !compute[i] {
-                    return stay;
+                    return stay(gain);
                 }
                 let known = match cheap {
                     Some(c) => c.get(i).copied().flatten(),
@@ -334,7 +360,7 @@ impl Particles {
                 };
                 let g2 = grad.length_squared();
                 if !(g2 > 1e-300) || !g2.is_finite() {
-                    return (x, None, false);
+                    return (x, None, false, gain);
                 }
                 let attract = -phi / g2 * grad;
                 let mut rep = DVec3::ZERO;
@@ -354,14 +380,28 @@ impl Particles {
                 rep *= deltas[i];
                 let n = grad / g2.sqrt();
                 let rep_t = rep - n * rep.dot(n);
-                let mut step = cfg.adhere * attract + cfg.repel * r * rep_t;
+                // A particle whose repulsion turns it back on its last step is stepping past
+                // its place (a particle on a crease, whose tangent plane flips as it crosses,
+                // went back and forth for good): its gain halves, and grows back by a quarter
+                // while its steps keep their direction. Only a particle that moved changes
+                // its gain, so one at rest still takes, computed or not, the step it did not
+                // take.
+                if resting {
+                    let back = rep_t.dot(last(i));
+                    if back < 0.0 {
+                        gain = (0.5 * gain).max(1.0 / 64.0);
+                    } else if back > 0.0 {
+                        gain = (1.25 * gain).min(1.0);
+                    }
+                }
+                let mut step = cfg.adhere * attract + gain * cfg.repel * r * rep_t;
                 // Never jump further than the radius in one step.
                 let sl = step.length();
                 if sl > r {
                     step *= r / sl;
                 }
-                if cheap.is_none() && sl < cfg.still * r {
-                    return stay;
+                if resting && sl < cfg.still * r {
+                    return stay(gain);
                 }
                 let y = x + step;
                 if cheap.is_some() {
@@ -373,7 +413,7 @@ impl Particles {
                         let (phi, grad) = s.grad_local(y);
                         let g2 = grad.length_squared();
                         if !(g2 > 1e-300) || !g2.is_finite() {
-                            return (y, None, true);
+                            return (y, None, true, gain);
                         }
                         let mut d = -phi / g2 * grad;
                         let dl = d.length();
@@ -382,10 +422,10 @@ impl Particles {
                         }
                         y += d;
                         if dl < 0.01 * r {
-                            return (y, Some(grad), true);
+                            return (y, Some(grad), true, gain);
                         }
                     }
-                    return (y, None, true);
+                    return (y, None, true, gain);
                 }
                 // Attraction is damped (κ_adhere < 1) as in the paper; two exact Newton steps
                 // afterwards keep every particle on the surface between frames, which the
@@ -393,17 +433,20 @@ impl Particles {
                 // Relaxation keeps the point whether or not the steps converged; the last
                 // step's gradient serves the next frame where that step was short.
                 let (y, done, last) = s.newton_last(y, 1e-12 * r, 2, r);
-                (y, last.filter(|&(dl, _)| done != Some(false) && dl < 1e-4 * r).map(|(_, g)| g), true)
+                (y, last.filter(|&(dl, _)| done != Some(false) && dl < 1e-4 * r).map(|(_, g)| g), true, gain)
             })
             .collect();
         let mut pos = Vec::with_capacity(new.len());
         let mut grads = Vec::with_capacity(new.len());
         let mut moved = Vec::with_capacity(new.len());
-        for (x, g, m) in new {
+        let mut gains = Vec::with_capacity(new.len());
+        for (x, g, m, k) in new {
             pos.push(x);
             grads.push(g);
             moved.push(m);
+            gains.push(k);
         }
+        self.gain = gains;
         self.last_grad =
             if cheap.is_some() { vec![] } else { pos.iter().zip(&grads).map(|(&x, g)| g.map(|g| (x, g))).collect() };
         self.moved = moved;

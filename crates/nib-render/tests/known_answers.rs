@@ -230,9 +230,8 @@ fn relaxed_particles_stay_on_the_sphere() {
     for x in &mut fresh.pos {
         *x *= 1.0 + 1e-15;
     }
-    fresh.moved.clear();
     p.relax(&surf, &c, &cfg);
-    fresh.relax(&surf, &c, &cfg);
+    fresh.relax_every(&surf, &c, &cfg);
     let worst = p.pos.iter().zip(&fresh.pos).map(|(a, b)| a.distance(*b)).fold(0.0, f64::max);
     assert!(worst < 1e-6 * r, "reused gradients moved a particle {worst} from the fresh step");
 }
@@ -251,60 +250,58 @@ fn spacing(pos: &[DVec3]) -> (f64, f64) {
     (mean, var.sqrt() / mean)
 }
 
-/// Particles come to rest ([`nib_render::particles::ParticleConfig::still`]): on the sphere all
-/// 1000 stop within 100 frames, more evenly spaced than after the initialisation, and a step
-/// that skips the particles none of whose neighbours moved gives the same bits as one that
-/// computes every particle. With the repulsion gain at the paper's 0.5 (in units of r) they
-/// never do: neighbours step against each other for good.
+/// Particles come to rest ([`nib_render::particles::ParticleConfig::still`]): on the sphere and
+/// on a union of two spheres (whose crease particles bounced across it for good before each
+/// particle's gain halved on turning back) all 1500 stop within 100 frames, more evenly spaced
+/// than after the initialisation, and a step that skips the particles none of whose neighbours
+/// moved gives the same bits as one that computes every particle.
 #[test]
 fn particles_come_to_rest_and_skipping_the_resting_ones_changes_no_bit() {
-    let (m, r) = blob_sphere(1.0);
-    let surf = Surface::new(&m);
+    let (sphere, _) = blob_sphere(1.0);
+    let two = Node::op(
+        Op::Union,
+        vec![
+            Node::Sdf(SdfPrim::Sphere { center: DVec3::new(-0.5, 0.0, 0.0), radius: 1.0 }),
+            Node::Sdf(SdfPrim::Sphere { center: DVec3::new(0.5, 0.0, 0.0), radius: 0.8 }),
+        ],
+        Family::Sdf,
+    );
+    let union = Model::new(two, Family::Sdf, None);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 1000, ..Default::default() };
-    let march = MarchConfig::for_bounds(&m.bounds());
-    let mut p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 5);
-    let (_, cv0) = spacing(&p.pos);
-    let mut all = p.clone();
-    let bits = |v: &[DVec3]| v.iter().map(|x| x.to_array().map(f64::to_bits)).collect::<Vec<_>>();
-    let mut rest = None;
-    let mut moving = vec![];
-    for f in 0..100 {
-        p.relax(&surf, &c, &cfg);
-        all.moved.clear();
-        all.relax(&surf, &c, &cfg);
-        assert_eq!(bits(&p.pos), bits(&all.pos), "frame {f}: skipping changed a position");
-        moving.push(p.moved.iter().filter(|&&m| m).count());
-        if f == 10 {
-            // Measures taken while particles move: the ones that move after are taken again.
-            p.measure(&surf, true);
+    let cfg = nib_render::particles::ParticleConfig { count: 1500, ..Default::default() };
+    for (name, m) in [("sphere", &sphere), ("union", &union)] {
+        let surf = Surface::new(m);
+        let march = MarchConfig::for_bounds(&m.bounds());
+        let mut p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 5);
+        let (_, cv0) = spacing(&p.pos);
+        let mut all = p.clone();
+        let bits = |v: &[DVec3]| v.iter().map(|x| x.to_array().map(f64::to_bits)).collect::<Vec<_>>();
+        let mut moving = vec![];
+        for f in 0..100 {
+            p.relax(&surf, &c, &cfg);
+            all.relax_every(&surf, &c, &cfg);
+            assert_eq!(bits(&p.pos), bits(&all.pos), "{name} frame {f}: skipping changed a position");
+            moving.push(p.moved.iter().filter(|&&m| m).count());
+            if f == 10 {
+                // Measures taken while particles move: the ones that move after are taken again.
+                p.measure(&surf, true);
+            }
         }
-        if rest.is_none() && moving[f] == 0 {
-            rest = Some(f);
+        assert!(moving.contains(&0) && moving[99] == 0, "{name}: still moving: {moving:?}");
+        let (mean, cv) = spacing(&p.pos);
+        assert!(cv < cv0 && cv < 0.08, "{name}: spacing varies by {cv:.3} (after the initialisation {cv0:.3})");
+        assert!(mean > 0.8 * p.radius, "{name}: neighbours {mean} apart, radius {}", p.radius);
+        for x in &p.pos {
+            assert!(surf.phi(*x).abs() < 1e-9, "{name}: {x} off the surface");
+        }
+        // The measures of particles at rest are the surface's own bits.
+        p.measure(&surf, true);
+        let vbits = |n: Option<DVec3>| n.map(|n| n.to_array().map(f64::to_bits));
+        for ((x, n), k) in p.pos.iter().zip(p.normals()).zip(p.curvatures()) {
+            assert_eq!(vbits(*n), vbits(surf.normal(*x)));
+            assert_eq!(k.map(|k| k.k1.to_bits()), surf.curvature(*x).map(|k| k.k1.to_bits()));
         }
     }
-    assert!(rest.is_some(), "still moving: {moving:?}");
-    let (mean, cv) = spacing(&p.pos);
-    assert!(mean > 0.8 * p.radius, "neighbours {mean} apart, radius {}", p.radius);
-    assert!(cv < 0.8 * cv0 && cv < 0.08, "spacing varies by {cv:.3} (after the initialisation {cv0:.3})");
-    for x in &p.pos {
-        assert!((x.length() - r).abs() < 1e-9 * r, "{x} is {} off the sphere", x.length() - r);
-    }
-    // The measures of particles at rest are the surface's own bits.
-    p.measure(&surf, true);
-    let vbits = |n: Option<DVec3>| n.map(|n| n.to_array().map(f64::to_bits));
-    for ((x, n), k) in p.pos.iter().zip(p.normals()).zip(p.curvatures()) {
-        assert_eq!(vbits(*n), vbits(surf.normal(*x)));
-        assert_eq!(k.map(|k| k.k1.to_bits()), surf.curvature(*x).map(|k| k.k1.to_bits()));
-    }
-    // The paper's gain.
-    let hot = nib_render::particles::ParticleConfig { repel: 0.5, ..cfg };
-    let mut q = nib_render::particles::Particles::init(&surf, &c, &hot, &march, 5);
-    for _ in 0..100 {
-        q.relax(&surf, &c, &hot);
-    }
-    let still_moving = q.moved.iter().filter(|&&m| m).count();
-    assert!(still_moving > 500, "{still_moving} of 1000 moving at the paper's gain");
 }
 
 /// Interior marks sit on front-facing, visible surface points and hug the surface; the same

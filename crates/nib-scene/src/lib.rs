@@ -1201,7 +1201,7 @@ mod tests {
         let s = load(&src(", fallback_frames: 1, junctions: false")).unwrap().config.silhouette;
         assert_eq!(s.fallback_frames, 1);
         let p = load(&src("")).unwrap().config.particles;
-        assert_eq!((p.still, p.repel), (0.02, 0.3));
+        assert_eq!((p.still, p.repel), (0.02, 0.5));
         assert_eq!(load(&src(", particle_rest: 0")).unwrap().config.particles.still, 0.0);
         let e = load(&src(", particle_rest: 1.5")).unwrap_err();
         assert!(e.message.contains("scene.particle_rest"), "{e}");
