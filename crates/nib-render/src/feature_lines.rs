@@ -599,18 +599,8 @@ impl NeighbourPairs {
                     self.keys[i] = k;
                 }
                 let g = grid();
-                let r2 = radius * radius * (1.0 + 1e-9);
-                let mut look = vec![false; n];
-                for &j in &moved {
-                    look[j] = true;
-                    for c in [self.at[j], particles[j]] {
-                        g.for_neighbour_points(c, |i, y| {
-                            if y.distance_squared(c) < r2 {
-                                look[i] = true;
-                            }
-                        });
-                    }
-                }
+                let look =
+                    crate::particles::near_moves(&g, n, radius, moved.iter().map(|&j| (j, self.at[j], particles[j])));
                 let again: Vec<usize> = (0..n).filter(|&i| look[i]).collect();
                 let found: Vec<Option<u32>> = again.par_iter().map(|&i| best_of(&g, &self.keys, i)).collect();
                 for (&i, b) in again.iter().zip(found) {

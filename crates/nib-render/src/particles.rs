@@ -140,6 +140,31 @@ fn refresh<T: Send + Copy>(pos: &[DVec3], at: &mut Vec<DVec3>, vals: &mut Vec<T>
     }
 }
 
+/// Which of the `n` points of `grid` lie within `radius` of where a point that moved was or
+/// now is (`moves`: index, old and new position), and the movers themselves: the points whose
+/// neighbourhood changed. Relaxation computes only these, and the feature lines pair only
+/// these again.
+pub fn near_moves(
+    grid: &Grid,
+    n: usize,
+    radius: f64,
+    moves: impl IntoIterator<Item = (usize, DVec3, DVec3)>,
+) -> Vec<bool> {
+    let r2 = radius * radius * (1.0 + 1e-9);
+    let mut out = vec![false; n];
+    for (j, old, new) in moves {
+        out[j] = true;
+        for c in [old, new] {
+            grid.for_neighbour_points(c, |i, y| {
+                if y.distance_squared(c) < r2 {
+                    out[i] = true;
+                }
+            });
+        }
+    }
+    out
+}
+
 /// A seeded random generator (all randomness in nib flows from the scene's seed).
 pub fn rng(seed: u64, stream: u64) -> fastrand::Rng {
     fastrand::Rng::with_seed(seed ^ stream.wrapping_mul(0x9E37_79B9_7F4A_7C15))
@@ -286,18 +311,7 @@ impl Particles {
         if 4 * movers.len() > n {
             return vec![true; n];
         }
-        let r2 = self.radius * self.radius * (1.0 + 1e-9);
-        let mut out = self.moved.clone();
-        for &j in &movers {
-            for c in [self.prev[j], self.pos[j]] {
-                grid.for_neighbour_points(c, |i, y| {
-                    if y.distance_squared(c) < r2 {
-                        out[i] = true;
-                    }
-                });
-            }
-        }
-        out
+        near_moves(grid, n, self.radius, movers.iter().map(|&j| (j, self.prev[j], self.pos[j])))
     }
 
     /// A relaxation step. Without `cheap`, [`Particles::relax`]. With it, the initialisation's
@@ -325,7 +339,7 @@ impl Particles {
         let at_rest = self.moved.len() == n && !self.moved.contains(&true);
         if skip && cheap.is_none() && cfg.density == Density::Uniform && at_rest {
             self.prev.clone_from(&self.pos);
-            return self.pos.iter().enumerate().map(|(i, _)| self.known_grad(i)).collect();
+            return vec![]; // (only the cheap steps' gradients are used)
         }
         let grid = Grid::new(&self.pos, r);
         let r2 = r * r * (1.0 + 1e-9);

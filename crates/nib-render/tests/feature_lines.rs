@@ -23,6 +23,16 @@ fn sphere(c: DVec3, r: f64) -> Node {
     Node::Sdf(SdfPrim::Sphere { center: c, radius: r })
 }
 
+/// Two spheres (centres ±0.5 on x, radii 1 and 0.8) combined by `op`.
+fn two_spheres(op: Op) -> Model {
+    let n = Node::op(
+        op,
+        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
+        Family::Sdf,
+    );
+    Model::new(n, Family::Sdf, None)
+}
+
 /// Trace the features of `m`; return the chains.
 fn features(m: &Model, mode: StraddleMode) -> Vec<nib_render::silhouette::Chain> {
     let s = Surface::new(m);
@@ -70,12 +80,7 @@ fn check_circle(chains: &[nib_render::silhouette::Chain], what: &str) {
 fn union_and_intersection_of_two_spheres_meet_in_the_known_circle() {
     for (name, op) in [("union", Op::Union), ("intersection", Op::Intersection)] {
         for mode in [StraddleMode::Tree, StraddleMode::BlackBox] {
-            let n = Node::op(
-                op,
-                vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
-                Family::Sdf,
-            );
-            let m = Model::new(n, Family::Sdf, None);
+            let m = two_spheres(op);
             check_circle(&features(&m, mode), &format!("{name} {mode:?}"));
         }
     }
@@ -111,12 +116,7 @@ fn cylinder_minus_box_has_all_its_edge_loops() {
 #[test]
 fn orbit_frames_reuse_the_feature_lines_already_traced() {
     use nib_render::{RenderConfig, Renderer, Scene};
-    let n = Node::op(
-        Op::Union,
-        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
-        Family::Sdf,
-    );
-    let m = Model::new(n, Family::Sdf, None);
+    let m = two_spheres(Op::Union);
     let sc = Scene {
         model: std::sync::Arc::new(m),
         camera: cam(),
@@ -169,12 +169,7 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
 fn silhouettes_of_a_union_end_on_the_junction_circle() {
     use nib_render::feature_lines::Straddle;
     use nib_render::silhouette::{trace_silhouettes, End, SilhouetteConfig};
-    let n = Node::op(
-        Op::Union,
-        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
-        Family::Sdf,
-    );
-    let m = Model::new(n, Family::Sdf, None);
+    let m = two_spheres(Op::Union);
     let s = Surface::new(&m);
     let c = cam();
     let march = MarchConfig::for_bounds(&m.bounds());
@@ -202,12 +197,7 @@ fn silhouettes_of_a_union_end_on_the_junction_circle() {
 /// come to rest (every particle moving at first, a few at the end), in both straddle modes.
 #[test]
 fn neighbour_pairs_kept_across_frames_are_the_pairs_found_afresh() {
-    let n = Node::op(
-        Op::Union,
-        vec![sphere(DVec3::new(-0.5, 0.0, 0.0), 1.0), sphere(DVec3::new(0.5, 0.0, 0.0), 0.8)],
-        Family::Sdf,
-    );
-    let m = Model::new(n, Family::Sdf, None);
+    let m = two_spheres(Op::Union);
     let s = Surface::new(&m);
     let c = cam();
     let march = MarchConfig::for_bounds(&m.bounds());
