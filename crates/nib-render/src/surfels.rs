@@ -273,6 +273,7 @@ pub fn surfels_with(
     spacing: f64,
     feature_points: &[DVec3],
 ) -> Vec<Surfel> {
+    assert_eq!(particles.len(), curvatures.len(), "a curvature for every particle");
     let frame = cam.frame();
     let base = cfg.radius_scale * spacing;
     let fgrid = (!feature_points.is_empty()).then(|| Grid::new(feature_points, base.max(1e-300)));
