@@ -231,6 +231,9 @@ pub struct SilhouetteStats {
     pub hidden_boundary_seeds: usize,
     /// Particle, carried and thin-part seeds skipped on a stretch remembered hidden.
     pub hidden_seeds: usize,
+    /// Carried seeds counted as covered after the corrector's first step
+    /// ([`Tracer::first_step_covered`]).
+    pub early_covered: usize,
 }
 
 /// Context for tracing in one view.
@@ -299,23 +302,22 @@ impl<'a> Tracer<'a> {
     /// was shorter than [`NEWTON_ACCEPT`] of the reach (or `1e-11` of the model's size), so it
     /// serves as the jet at the corrected point. The walk takes the next tangent and the facing
     /// normal from it instead of two more evaluations per step.
-    fn correct_local(&self, mut x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
-        let persp = self.cam.is_perspective();
+    fn correct_local(&self, x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
+        self.correct_from(x, max_move, None)
+    }
+
+    /// [`Tracer::correct_local`], given the jet at `x` where it is known.
+    fn correct_from(
+        &self,
+        mut x: DVec3,
+        max_move: f64,
+        mut first: Option<nib_field::Local>,
+    ) -> Option<(DVec3, nib_field::Local)> {
         let start = x;
         for k in 0..self.cfg.newton_iters {
-            let l = self.s.local(x);
-            let w = self.cam.view_vec(x);
+            let l = first.take().unwrap_or_else(|| self.s.local(x));
+            let (mut d, w, c2, j2) = self.newton_step(&l, x)?;
             let j1 = l.grad;
-            let j2 = l.hess * w + if persp { l.grad } else { DVec3::ZERO };
-            let (c1, c2) = (l.phi, l.grad.dot(w));
-            let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
-            let det = a11 * a22 - a12 * a12;
-            if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
-                return None;
-            }
-            let l1 = (-c1 * a22 + c2 * a12) / det;
-            let l2 = (-c2 * a11 + c1 * a12) / det;
-            let mut d = j1 * l1 + j2 * l2;
             let dl = d.length();
             if dl > 0.5 * max_move {
                 d *= 0.5 * max_move / dl;
@@ -347,6 +349,40 @@ impl<'a> Tracer<'a> {
         let w = self.cam.view_vec(x);
         let ok = l.phi.abs() < 1e-9 * self.diag * g && l.grad.dot(w).abs() < 1e-9 * g * w.length();
         ok.then_some((x, l))
+    }
+
+    /// Whether the corrector's first step from `x` lands within a step of a chain traced
+    /// already, on a sheet facing the same way (within reach): a seed that one step takes there
+    /// would be found covered after the whole correction. Otherwise the jet at `x`, for the
+    /// corrector to start from.
+    fn first_step_covered(&self, x: DVec3, reach: f64) -> Result<(), Option<nib_field::Local>> {
+        let l = self.s.local(x);
+        if let (Some(n), Some((d, ..))) = (l.normal(), self.newton_step(&l, x)) {
+            let step = self.step_at(x);
+            if d.length() < reach.min(EARLY_MOVE * step) && self.near_traced_segment(x + d, EARLY_NEAR * step, step, n)
+            {
+                return Ok(());
+            }
+        }
+        Err(Some(l))
+    }
+
+    /// The corrector's minimum-norm Newton step at `x` (jet `l`) towards `φ = 0, ∇φ·w = 0`,
+    /// with `w`, the silhouette residual `∇φ·w` and its gradient; `None` where the two
+    /// constraints are dependent.
+    fn newton_step(&self, l: &nib_field::Local, x: DVec3) -> Option<(DVec3, DVec3, f64, DVec3)> {
+        let w = self.cam.view_vec(x);
+        let j1 = l.grad;
+        let j2 = l.hess * w + if self.cam.is_perspective() { l.grad } else { DVec3::ZERO };
+        let (c1, c2) = (l.phi, l.grad.dot(w));
+        let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
+        let det = a11 * a22 - a12 * a12;
+        if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
+            return None;
+        }
+        let l1 = (-c1 * a22 + c2 * a12) / det;
+        let l2 = (-c2 * a11 + c1 * a12) / det;
+        Some((j1 * l1 + j2 * l2, w, c2, j2))
     }
 
     /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
@@ -1801,6 +1837,25 @@ pub fn trace_silhouettes_with(
 /// every 24th, against 97.5 % scanning every frame in full).
 pub const CARRY_STRIDE: usize = 2;
 
+/// Carried seeds are corrected and traced this many at a time ([`trace_seeds`] with `early`),
+/// so that each batch's first corrector steps see the chains the batches before traced.
+///
+/// Why: a frame's carried seeds (1,300–1,400 on the stalagmite's orbit) are nearly all covered
+/// by the chains their first few start, and their full corrections — four to five jets each,
+/// run before any of them was traced — were 6 ms of the frame on the core that walks. One
+/// corrector step from a seed then a look-up ([`Tracer::first_step_covered`]) answers for
+/// about two thirds of them, at a jet and a normal each; batches of 32 keep both cores busy
+/// in each batch.
+const EARLY_CHUNK: usize = 32;
+
+/// [`Tracer::first_step_covered`]: the first corrector step must be shorter than this many
+/// tracing steps, and land within [`EARLY_NEAR`] steps of a traced point. Stricter than the
+/// coverage test after the whole correction (two steps from the corrected point), since the
+/// rest of the correction may move the point on.
+const EARLY_MOVE: f64 = 1.0;
+/// See [`EARLY_MOVE`].
+const EARLY_NEAR: f64 = 0.5;
+
 /// A fallback or thin-part seed counts as covered by a traced chain whose polyline passes
 /// within this many steps of it (on a sheet facing the same way). A corrected seed lies on a
 /// contour, so a chain through it runs within the chords' sagitta of it (a quarter pixel on a
@@ -1895,7 +1950,7 @@ pub fn trace_silhouettes_beside<R: Send>(
                 .collect();
             stats.particle_seeds = cands.len();
             let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
-            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, &mut stats);
+            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, false, &mut stats);
             // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within
             // three tracing steps (a wider reach lets seeds of a small contour jump onto a
             // neighbouring one). They count as covered by any traced point within two steps, as
@@ -1913,12 +1968,12 @@ pub fn trace_silhouettes_beside<R: Send>(
                 .map(|x| (x, 3.0 * tr.step_at(x), near))
                 .collect();
             stats.carried_seeds = seeds.len();
-            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, &mut stats);
+            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, true, &mut stats);
             // Where a remembered stretch comes near the ink, past the points the walks end on.
             if let Some((h, _)) = hidden {
                 let seeds: Vec<_> = h.seeds().iter().map(|&x| (x, 3.0 * tr.step_at(x), near)).collect();
                 stats.hidden_boundary_seeds = seeds.len();
-                stats.carried_chains += trace_seeds(&mut tr, &seeds, Seeding::Carried, false, &mut stats);
+                stats.carried_chains += trace_seeds(&mut tr, &seeds, Seeding::Carried, false, false, &mut stats);
             }
             // Before the fallback scan's coverage test, which then sees the chains walked on.
             let mut known = crate::visibility::KnownVisibility::default();
@@ -1941,12 +1996,12 @@ pub fn trace_silhouettes_beside<R: Send>(
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<_> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x), through)).collect();
-    stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, false, &mut stats);
+    stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, false, false, &mut stats);
     if cfg.thin_px > 0.0 {
         let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px);
         stats.thin_seeds = thin.len();
         let seeds: Vec<_> = thin.iter().map(|&x| (x, tr.step_at(x), through)).collect();
-        stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, true, &mut stats);
+        stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, true, false, &mut stats);
     }
     tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.resume_visible_hidden_ends(0, march, &mut visible, &mut stats);
@@ -1963,34 +2018,57 @@ pub fn trace_silhouettes_beside<R: Send>(
 /// ray per such seed, to trace those visible after all, kept the stalagmite's orbit recall at
 /// 99.45 % instead of 99.39 %, but its 200–460 rays a frame took most of the time saved.) The
 /// fallback scan's seeds are never skipped: the scan saw them visible.
+///
+/// With `early`, seeds go in batches of [`EARLY_CHUNK`], each first asked
+/// [`Tracer::first_step_covered`] against the chains traced so far: a seed it answers for is
+/// counted covered without its full correction ([`SilhouetteStats::early_covered`]).
 fn trace_seeds(
     tr: &mut Tracer,
     seeds: &[(DVec3, f64, Reach)],
     how: Seeding,
     skip_hidden: bool,
+    early: bool,
     stats: &mut SilhouetteStats,
 ) -> usize {
-    let corrected: Vec<Result<DVec3, Option<DVec3>>> = seeds
-        .par_iter()
-        .map(|&(x, reach, _)| {
-            let x = tr.correct(x, reach).ok_or(None)?;
-            let skip = skip_hidden && tr.hidden.is_some() && {
-                let n = tr.s.normal(x).unwrap_or(DVec3::ZERO);
-                tr.remembered_hidden(x, tr.step_at(x), n)
-            };
-            if skip {
-                Err(Some(x))
-            } else {
-                Ok(x)
-            }
-        })
-        .collect();
+    enum Seed {
+        Ready(DVec3),
+        Hidden,
+        Failed,
+        Covered,
+    }
     let mut chains = 0;
-    for (c, &(_, _, cover)) in corrected.into_iter().zip(seeds) {
-        match c {
-            Ok(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
-            Err(Some(_)) => stats.hidden_seeds += 1,
-            Err(None) => stats.seed_failures += 1,
+    let chunk = if early { EARLY_CHUNK } else { seeds.len().max(1) };
+    for part in seeds.chunks(chunk) {
+        let corrected: Vec<Seed> = part
+            .par_iter()
+            .map(|&(x, reach, _)| {
+                let first = if early {
+                    match tr.first_step_covered(x, reach) {
+                        Ok(()) => return Seed::Covered,
+                        Err(l) => l,
+                    }
+                } else {
+                    None
+                };
+                let Some((x, _)) = tr.correct_from(x, reach, first) else { return Seed::Failed };
+                let skip = skip_hidden && tr.hidden.is_some() && {
+                    let n = tr.s.normal(x).unwrap_or(DVec3::ZERO);
+                    tr.remembered_hidden(x, tr.step_at(x), n)
+                };
+                if skip {
+                    Seed::Hidden
+                } else {
+                    Seed::Ready(x)
+                }
+            })
+            .collect();
+        for (c, &(_, _, cover)) in corrected.into_iter().zip(part) {
+            match c {
+                Seed::Ready(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
+                Seed::Hidden => stats.hidden_seeds += 1,
+                Seed::Failed => stats.seed_failures += 1,
+                Seed::Covered => stats.early_covered += 1,
+            }
         }
     }
     chains

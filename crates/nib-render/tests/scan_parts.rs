@@ -296,3 +296,59 @@ fn a_contour_coming_into_view_is_found_within_two_rounds() {
     // The find brought the round back to its base, where it stays.
     assert!(rounds[drawn + 1..].iter().all(|&r| r == sc.config.silhouette.fallback_frames), "rounds: {rounds:?}");
 }
+
+/// Carried seeds alone retrace every contour of the frame before after an orbit step, each
+/// once and whole, on the analytic contour circle of the new view; many seeds are answered by
+/// the corrector's first step ([`SilhouetteStats::early_covered`]) — the test then shows that
+/// this shortcut drops no contour and doubles none.
+#[test]
+fn carried_seeds_retrace_every_contour_once_with_most_seeds_answered_early() {
+    use nib_render::feature_lines::{Straddle, StraddleMode};
+    use nib_render::silhouette::{trace_silhouettes_frame, SilhouetteConfig};
+    let (m, c_small, r_small) = scene_model();
+    let r_big = blob_sphere(DVec3::ZERO, 1.2).1;
+    let spheres = [(DVec3::new(-1.6, 0.0, 0.0), r_big), (DVec3::new(1.6, 0.0, 0.0), r_big), (c_small, r_small)];
+    let s = Surface::new(&m);
+    let march = MarchConfig::for_bounds(&s.bounds());
+    let straddle = Straddle::new(&s, StraddleMode::Tree, 30.0);
+    let cfg = SilhouetteConfig::default();
+    // The frame before: the whole scan finds the three contours. A large image, so that each
+    // big contour carries a few batches of seeds (see `silhouette::EARLY_CHUNK`).
+    let cam0 = Camera { width: 1920, height: 1200, ..cam() };
+    let (before, _, _) = trace_silhouettes_frame(&s, &straddle, &cam0, &cfg, &march, &[], &[], ScanPart::ALL, false);
+    assert_eq!(before.len(), 3, "three contours in the first view");
+    // The next view, 1° round the orbit (the big spheres' contours move 1.5 px over the
+    // surface): no particles, no scan, only the carried seeds.
+    let cam1 = cam0.orbit(1f64.to_radians());
+    let carry_only = SilhouetteConfig { fallback_px: 0.0, thin_px: 0.0, ..cfg };
+    let (after, st, _) =
+        trace_silhouettes_frame(&s, &straddle, &cam1, &carry_only, &march, &[], &before, ScanPart::ALL, false);
+    assert_eq!(
+        after.len(),
+        3,
+        "each contour traced once: {:?}",
+        after.iter().map(|c| c.points.len()).collect::<Vec<_>>()
+    );
+    for (c, r) in spheres {
+        // On the sphere |x − c| = r, the contour seen from eye e is where (x − c)·(e − c) = r².
+        let e = cam1.eye - c;
+        let on = |x: DVec3| ((x - c).length() - r).abs() < 1e-6 * r && ((x - c).dot(e) - r * r).abs() < 1e-6 * r * r;
+        let chain = after.iter().find(|ch| on(ch.points[0])).expect("a chain on each sphere's contour");
+        assert!(chain.closed, "the contour is closed");
+        assert!(chain.points.iter().all(|&x| on(x)), "every point on the new contour");
+        // Whole: its length is the circle's, 2π·r·√(d² − r²)/d.
+        let n = chain.points.len();
+        let len: f64 = (0..n).map(|i| (chain.points[(i + 1) % n] - chain.points[i]).length()).sum();
+        let d = e.length();
+        let want = std::f64::consts::TAU * r * (d * d - r * r).sqrt() / d;
+        assert!((len / want - 1.0).abs() < 0.01, "length {len} of {want}");
+    }
+    assert!(st.carried_seeds > 200, "{} seeds", st.carried_seeds);
+    assert!(
+        4 * st.early_covered > st.carried_seeds,
+        "{} of {} seeds answered early",
+        st.early_covered,
+        st.carried_seeds
+    );
+    assert_eq!(st.carried_chains, 3);
+}
