@@ -381,6 +381,8 @@ struct BenchRow {
     fps_surfel: f64,
     agreement: nib_render::Agreement,
     median_stage_ms: std::collections::BTreeMap<String, f64>,
+    /// The same for the surfel frames.
+    median_stage_ms_surfel: std::collections::BTreeMap<String, f64>,
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -418,9 +420,13 @@ fn time_orbit(scene: &Scene, hidden: HiddenLines, orbit: Orbit) -> (f64, std::co
         let cam = at(f);
         let t = Instant::now();
         let (_, st) = r.frame(&cam);
-        times.push(t.elapsed().as_secs_f64());
+        let wall = t.elapsed().as_secs_f64();
+        times.push(wall);
         let sec = &st.seconds;
+        let staged = sec.particles + sec.silhouettes + sec.features + sec.interior + sec.visibility + sec.stylize;
         for (k, v) in [
+            // What the stages' timers leave out (the frame's bookkeeping and assembly).
+            ("other", wall - staged),
             ("particles", sec.particles),
             ("silhouettes", sec.silhouettes),
             ("features", sec.features),
@@ -469,7 +475,7 @@ fn cmd_bench(
         let nodes = scene.nodes;
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let (m_ray, stages) = time_orbit(&scene, HiddenLines::RayCast, orbit);
-        let (m_surf, _) = time_orbit(&scene, HiddenLines::Surfel, orbit);
+        let (m_surf, stages_surfel) = time_orbit(&scene, HiddenLines::Surfel, orbit);
         // One extra frame with both methods for their agreement.
         let mut both = scene.clone();
         both.config.compare_hidden = true;
@@ -490,6 +496,7 @@ fn cmd_bench(
             fps_surfel: fps(m_surf),
             agreement,
             median_stage_ms: stages,
+            median_stage_ms_surfel: stages_surfel,
         });
     }
     // Initialisation row: particles on the stalagmite (or the last scene given).

@@ -433,12 +433,16 @@ impl Renderer {
                     let wpp = cam.world_per_px(x);
                     ((0.25 * base / wpp + sc.offset_px + 1.0).min(6.0)) * wpp
                 };
-                let normals: Vec<Vec<Option<DVec3>>> =
-                    chains.par_iter().map(|c| c.points.iter().map(|&x| s.normal(x)).collect()).collect();
+                // In parallel over all points (one or two long contours kept one core).
+                let all: Vec<DVec3> = chains.iter().flat_map(|c| c.points.iter().copied()).collect();
+                let mut normals = all.par_iter().map(|&x| s.normal(x)).collect::<Vec<_>>().into_iter();
                 let with: Vec<surfels::RibbonChain> = chains
                     .iter()
-                    .zip(normals)
-                    .map(|(c, normals)| surfels::RibbonChain { points: &c.points, normals, closed: c.closed })
+                    .map(|c| surfels::RibbonChain {
+                        points: &c.points,
+                        normals: normals.by_ref().take(c.points.len()).collect(),
+                        closed: c.closed,
+                    })
                     .collect();
                 zb.add_contour_ribbons(cam, &width, &with);
             }

@@ -93,12 +93,79 @@ pub struct ZBuffer {
     /// Front-facing discs with their pixel rectangles `[x0, x1) × [y0, y1)`.
     discs: Vec<(Surfel, [u32; 4])>,
     /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
-    tiles: Vec<Vec<u32>>,
+    tiles: Bins,
     tiles_x: usize,
     /// Contour ribbons ([`ZBuffer::add_contour_ribbons`]) with their pixel rectangles.
     tris: Vec<(Tri, [u32; 4])>,
-    /// Per tile, the indices into `tris` overlapping it, increasing.
-    tri_tiles: Vec<Vec<u32>>,
+    /// Per tile, the indices into `tris` overlapping it, nearest first ([`Tri::zmin`]).
+    tri_tiles: Bins,
+}
+
+/// Items binned into tiles, each tile's list one slice of a flat array (offsets per tile).
+///
+/// Why not a vector per tile: binning the pear's 1,300 front-facing discs into 1,900 tile
+/// vectors took 0.12 ms a frame, nearly all of it growing those vectors.
+#[derive(Clone, Debug, Default)]
+struct Bins {
+    /// `items[start[t]..start[t + 1]]` are tile `t`'s.
+    start: Vec<u32>,
+    items: Vec<u32>,
+}
+
+impl Bins {
+    /// Item `i` in every tile of `rects[i]`'s tile range (`[x0, x1) × [y0, y1)` in pixels),
+    /// in increasing order within each tile; `tiles_x × tiles_y` tiles of [`TILE`]² pixels.
+    fn new(tiles_x: usize, tiles_y: usize, rects: impl Iterator<Item = [u32; 4]> + Clone) -> Bins {
+        let tile_range = |[x0, x1, y0, y1]: [u32; 4]| {
+            ((y0 / TILE) as usize..=((y1 - 1) / TILE) as usize, (x0 / TILE) as usize..=((x1 - 1) / TILE) as usize)
+        };
+        let mut count = vec![0u32; tiles_x * tiles_y + 1];
+        for r in rects.clone() {
+            let (rows, cols) = tile_range(r);
+            for j in rows {
+                for k in cols.clone() {
+                    count[k + j * tiles_x + 1] += 1;
+                }
+            }
+        }
+        for t in 1..count.len() {
+            count[t] += count[t - 1];
+        }
+        let mut fill = count.clone();
+        let mut items = vec![0u32; *count.last().unwrap() as usize];
+        for (i, r) in rects.enumerate() {
+            let (rows, cols) = tile_range(r);
+            for j in rows {
+                for k in cols.clone() {
+                    let f = &mut fill[k + j * tiles_x];
+                    items[*f as usize] = i as u32;
+                    *f += 1;
+                }
+            }
+        }
+        Bins { start: count, items }
+    }
+
+    /// Tile `t`'s items.
+    #[inline]
+    fn get(&self, t: usize) -> &[u32] {
+        match (self.start.get(t), self.start.get(t + 1)) {
+            (Some(&a), Some(&b)) => &self.items[a as usize..b as usize],
+            _ => &[],
+        }
+    }
+
+    /// Each tile's items, sorted by `key` (ties by index).
+    fn sort_each(&mut self, key: impl Fn(u32, u32) -> std::cmp::Ordering + Sync) {
+        let mut rest: &mut [u32] = &mut self.items;
+        let mut lists = Vec::with_capacity(self.start.len().saturating_sub(1));
+        for w in self.start.windows(2) {
+            let (list, tail) = rest.split_at_mut((w[1] - w[0]) as usize);
+            lists.push(list);
+            rest = tail;
+        }
+        lists.par_iter_mut().for_each(|list| list.sort_by(|&a, &b| key(a, b)));
+    }
 }
 
 /// A contour for [`ZBuffer::add_contour_ribbons`].
@@ -304,10 +371,9 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32,
     let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
     let mut lo = DVec2::splat(f64::INFINITY);
     let mut hi = DVec2::splat(f64::NEG_INFINITY);
-    for k in 0..8 {
-        let a = k as f64 * std::f64::consts::FRAC_PI_4;
+    for &(c, s) in octagon() {
         // The octagon through these points contains the disc when scaled by 1/cos(π/8).
-        let p = sf.center + (t1 * a.cos() + t2 * a.sin()) * (sf.radius * 1.0824);
+        let p = sf.center + (t1 * c + t2 * s) * (sf.radius * 1.0824);
         let q = cam.project(p);
         if !(q.depth > 0.0) {
             return None;
@@ -321,6 +387,18 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32,
     let x1 = (hi.x.ceil() + 1.0).min(w);
     let y1 = (hi.y.ceil() + 1.0).min(h);
     (x0 < x1 && y0 < y1).then_some((x0 as u32, x1 as u32, y0 as u32, y1 as u32))
+}
+
+/// The cosines and sines of `k·π/4`, `k = 0..8`, computed once (sixteen calls of the math
+/// library a disc were a fifth of the footprints' time).
+fn octagon() -> &'static [(f64, f64); 8] {
+    static OCT: std::sync::OnceLock<[(f64, f64); 8]> = std::sync::OnceLock::new();
+    OCT.get_or_init(|| {
+        std::array::from_fn(|k| {
+            let a = k as f64 * std::f64::consts::FRAC_PI_4;
+            (a.cos(), a.sin())
+        })
+    })
 }
 
 impl ZBuffer {
@@ -337,14 +415,7 @@ impl ZBuffer {
             .filter_map(|d| footprint(&frame, (w, h), d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1])))
             .collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-        let mut tiles = vec![vec![]; tx * ty];
-        for (i, (_, [x0, x1, y0, y1])) in kept.iter().enumerate() {
-            for j in (y0 / TILE)..=((y1 - 1) / TILE) {
-                for k in (x0 / TILE)..=((x1 - 1) / TILE) {
-                    tiles[k as usize + j as usize * tx].push(i as u32);
-                }
-            }
-        }
+        let tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
         ZBuffer {
             width: w,
             height: h,
@@ -354,7 +425,7 @@ impl ZBuffer {
             tiles,
             tiles_x: tx,
             tris: vec![],
-            tri_tiles: vec![],
+            tri_tiles: Bins::default(),
         }
     }
 
@@ -396,39 +467,38 @@ impl ZBuffer {
             let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
             (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
         };
-        let per_chain: Vec<Vec<(Tri, [u32; 4])>> = chains
-            .par_iter()
-            .map(|RibbonChain { points: pts, normals, closed }| {
-                let mut kept = vec![];
-                let n = pts.len();
-                let segs = if *closed && n > 2 { n } else { n.saturating_sub(1) };
-                for i in 0..segs {
-                    let j = (i + 1) % n;
-                    let (Some(na), Some(nb)) = (normals[i], normals[j]) else { continue };
-                    let (a, b) = (pts[i], pts[j]);
-                    let (ia, ib) = (a - na * width(a), b - nb * width(b));
-                    let z = |p: DVec3| frame.project(p).depth;
-                    kept.extend(bin(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) }));
-                    kept.extend(bin(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) }));
-                }
-                kept
+        // Segments of all chains in one parallel pass (a model of one or two contours, the
+        // peanut's, left the other core idle), in chain order.
+        let segments: Vec<(usize, usize)> = chains
+            .iter()
+            .enumerate()
+            .flat_map(|(c, ch)| {
+                let n = ch.points.len();
+                let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
+                (0..segs).map(move |i| (c, i))
             })
             .collect();
-        let kept: Vec<(Tri, [u32; 4])> = per_chain.into_iter().flatten().collect();
+        let per_segment: Vec<[Option<(Tri, [u32; 4])>; 2]> = segments
+            .par_iter()
+            .map(|&(c, i)| {
+                let RibbonChain { points: pts, normals, .. } = &chains[c];
+                let j = (i + 1) % pts.len();
+                let (Some(na), Some(nb)) = (normals[i], normals[j]) else { return [None, None] };
+                let (a, b) = (pts[i], pts[j]);
+                let (ia, ib) = (a - na * width(a), b - nb * width(b));
+                let z = |p: DVec3| frame.project(p).depth;
+                [
+                    bin(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) }),
+                    bin(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) }),
+                ]
+            })
+            .collect();
+        let kept: Vec<(Tri, [u32; 4])> = per_segment.into_iter().flatten().flatten().collect();
         let ty = (self.height.div_ceil(TILE)) as usize;
-        let mut tiles = vec![vec![]; self.tiles_x * ty];
-        for (i, (_, [x0, x1, y0, y1])) in kept.iter().enumerate() {
-            for j in (y0 / TILE)..=((y1 - 1) / TILE) {
-                for k in (x0 / TILE)..=((x1 - 1) / TILE) {
-                    tiles[k as usize + j as usize * self.tiles_x].push(i as u32);
-                }
-            }
-        }
+        let mut tiles = Bins::new(self.tiles_x, ty, kept.iter().map(|(_, r)| *r));
         // Nearest first, so that a pixel's search stops at the first triangle that cannot be
         // nearer than what it has (`ribbon_depth_at`).
-        tiles.par_iter_mut().for_each(|list| {
-            list.sort_by(|&a, &b| kept[a as usize].0.zmin.total_cmp(&kept[b as usize].0.zmin).then(a.cmp(&b)));
-        });
+        tiles.sort_each(|a, b| kept[a as usize].0.zmin.total_cmp(&kept[b as usize].0.zmin).then(a.cmp(&b)));
         self.tris = kept;
         self.tri_tiles = tiles;
     }
@@ -445,7 +515,7 @@ impl ZBuffer {
             return best;
         }
         let (o, b) = self.raster.ray(x, y);
-        for &i in &self.tri_tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
+        for &i in self.tri_tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x) {
             let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
             // Sorted by `zmin`: no later triangle can be nearer either (a triangle's depth is
             // an affine function of position, at least its vertices' least).
@@ -466,7 +536,7 @@ impl ZBuffer {
     /// covers it.
     pub fn depth_at(&self, x: u32, y: u32) -> f64 {
         let mut best = f64::INFINITY;
-        for &i in &self.tiles[(x / TILE) as usize + (y / TILE) as usize * self.tiles_x] {
+        for &i in self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x) {
             let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
             if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
                 continue;
@@ -566,7 +636,8 @@ pub fn chain_visibility(
     let n = pts.len();
     let frame = cam.frame();
     let tol = |x: DVec3| cfg.tolerance_px * frame.world_per_px(x);
-    let vis: Vec<bool> = pts.iter().map(|&x| zb.visible_in(&frame, x, tol(x))).collect();
+    // In parallel over the points: one or two long contours (the peanut's) kept one core.
+    let vis: Vec<bool> = pts.par_iter().map(|&x| zb.visible_in(&frame, x, tol(x))).collect();
     let segs = if closed { n } else { n.saturating_sub(1) };
     let mut out_p = Vec::with_capacity(n + 4);
     let mut out_v = Vec::with_capacity(n + 4);
@@ -606,4 +677,42 @@ pub fn particle_visibility(
         .zip(wanted)
         .map(|(&x, &w)| w && zb.visible_in(&frame, x, cfg.tolerance_px * frame.world_per_px(x)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Each tile lists exactly the rectangles that reach into it, in increasing order, and
+        /// sorting a tile's list reorders only that list.
+        #[test]
+        fn bins_list_the_rectangles_meeting_each_tile(
+            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30), 0..60)
+        ) {
+            let (w, h) = (100u32, 70u32);
+            let rects: Vec<[u32; 4]> =
+                raw.iter().map(|&(x0, dx, y0, dy)| [x0, (x0 + dx).min(w), y0, (y0 + dy).min(h)]).collect();
+            let rects: Vec<[u32; 4]> = rects.into_iter().filter(|r| r[0] < r[1] && r[2] < r[3]).collect();
+            let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
+            let mut bins = Bins::new(tx, ty, rects.iter().copied());
+            for t in 0..tx * ty {
+                let (cx, cy) = ((t % tx) as u32 * TILE, (t / tx) as u32 * TILE);
+                let want: Vec<u32> = (0..rects.len() as u32)
+                    .filter(|&i| {
+                        let [x0, x1, y0, y1] = rects[i as usize];
+                        x0 < cx + TILE && x1 > cx && y0 < cy + TILE && y1 > cy
+                    })
+                    .collect();
+                prop_assert_eq!(bins.get(t), &want[..], "tile {}", t);
+            }
+            prop_assert!(bins.get(tx * ty).is_empty());
+            bins.sort_each(|a, b| b.cmp(&a));
+            for t in 0..tx * ty {
+                let got = bins.get(t);
+                prop_assert!(got.windows(2).all(|p| p[0] > p[1]), "tile {} sorted descending", t);
+            }
+        }
+    }
 }
