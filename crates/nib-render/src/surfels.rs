@@ -609,17 +609,53 @@ impl ZBuffer {
             return true;
         }
         let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
-        // The farthest of the nine; the test fails only if all nine are in front.
-        let mut far = f64::NEG_INFINITY;
+        // Hidden only if each of the nine pixels has a disc or ribbon in front. A pixel's
+        // nearest depth `t` is in front when `t + tol < depth`, which holds exactly when some
+        // disc's or ribbon's does (the nearest is one of them): the search of a pixel stops at
+        // the first (on the peanut's large discs a tile held dozens, and the nearest of all was
+        // taken for every pixel).
         for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
             for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
-                far = far.max(self.depth_at(x, y));
-                if !(far + tol < q.depth) {
+                if !self.covered_in_front(x, y, tol, q.depth) {
                     return true;
                 }
             }
         }
-        !(far + tol < q.depth)
+        false
+    }
+
+    /// Whether some disc or ribbon at pixel `(x, y)` has a depth `t` with `t + tol < depth`:
+    /// the same answer as `depth_at(x, y) + tol < depth`.
+    fn covered_in_front(&self, x: u32, y: u32, tol: f64, depth: f64) -> bool {
+        let in_front = |t: f64| t + tol < depth;
+        let tile = (x / TILE) as usize + (y / TILE) as usize * self.tiles_x;
+        for &i in self.tiles.get(tile) {
+            let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                continue;
+            }
+            if self.raster.row(d, y).depth(x).is_some_and(in_front) {
+                return true;
+            }
+        }
+        if self.tris.is_empty() {
+            return false;
+        }
+        let (o, b) = self.raster.ray(x, y);
+        for &i in self.tri_tiles.get(tile) {
+            let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
+            // Sorted by `zmin`, a lower bound of each triangle's depth.
+            if !in_front(t.zmin) {
+                break;
+            }
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                continue;
+            }
+            if t.hit(o, b).is_some_and(in_front) {
+                return true;
+            }
+        }
+        false
     }
 }
 
