@@ -720,7 +720,62 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// The visibility test as it was: the farthest of the nine pixels' nearest depths.
+    fn visible_by_nearest(zb: &ZBuffer, cam: &Camera, x: DVec3, tol: f64) -> bool {
+        let q = cam.frame().project(x);
+        let (px, py) = (q.px.x.floor(), q.px.y.floor());
+        if px < 0.0 || py < 0.0 || px >= zb.width as f64 || py >= zb.height as f64 {
+            return true;
+        }
+        let (px, py) = (px as u32, py as u32);
+        let mut far = f64::NEG_INFINITY;
+        for y in py.saturating_sub(1)..=(py + 1).min(zb.height - 1) {
+            for x in px.saturating_sub(1)..=(px + 1).min(zb.width - 1) {
+                far = far.max(zb.depth_at(x, y));
+            }
+        }
+        !(far + tol < q.depth)
+    }
+
     proptest! {
+        /// The early-out test of [`ZBuffer::visible`] answers as the nearest depths do, with
+        /// discs and contour ribbons, for points in front of, among and behind them.
+        #[test]
+        fn visibility_stops_early_with_the_nearest_depths_answer(
+            discs in prop::collection::vec(
+                ((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), (-1.0f64..1.0, -1.0f64..1.0, 0.2f64..1.0), 0.05f64..0.4),
+                1..80,
+            ),
+            ribbon in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -0.5f64..0.5), 2..12),
+            points in prop::collection::vec((-1.2f64..1.2, -1.2f64..1.2, -1.5f64..1.5), 1..60),
+            tol in 0.0f64..0.05,
+        ) {
+            let cam = Camera {
+                eye: DVec3::new(0.0, 0.0, 5.0),
+                target: DVec3::ZERO,
+                up: DVec3::Y,
+                projection: crate::camera::Projection::Perspective { fov_y_deg: 40.0 },
+                width: 120,
+                height: 90,
+            };
+            let discs: Vec<Surfel> = discs
+                .iter()
+                .map(|&((x, y, z), (a, b, c), r)| Surfel {
+                    center: DVec3::new(x, y, z),
+                    normal: DVec3::new(a, b, c).normalize(),
+                    radius: r,
+                })
+                .collect();
+            let mut zb = ZBuffer::draw(&cam, &discs);
+            let pts: Vec<DVec3> = ribbon.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect();
+            let normals = vec![Some(DVec3::X); pts.len()];
+            zb.add_contour_ribbons(&cam, &|_| 0.1, &[RibbonChain { points: &pts, normals, closed: false }]);
+            for &(x, y, z) in &points {
+                let p = DVec3::new(x, y, z);
+                prop_assert_eq!(zb.visible(&cam, p, tol), visible_by_nearest(&zb, &cam, p, tol), "{:?}", p);
+            }
+        }
+
         /// Each tile lists exactly the rectangles that reach into it, in increasing order, and
         /// sorting a tile's list reorders only that list.
         #[test]
