@@ -101,6 +101,9 @@ pub struct ZBuffer {
     tri_tiles: Bins,
 }
 
+/// A ribbon triangle with its pixel rectangle `[x0, x1) × [y0, y1)`.
+type Binned = (Tri, [u32; 4]);
+
 /// Items binned into tiles, each tile's list one slice of a flat array (offsets per tile).
 ///
 /// Why not a vector per tile: binning the pear's 1,300 front-facing discs into 1,900 tile
@@ -478,7 +481,7 @@ impl ZBuffer {
                 (0..segs).map(move |i| (c, i))
             })
             .collect();
-        let per_segment: Vec<[Option<(Tri, [u32; 4])>; 2]> = segments
+        let per_segment: Vec<[Option<Binned>; 2]> = segments
             .par_iter()
             .map(|&(c, i)| {
                 let RibbonChain { points: pts, normals, .. } = &chains[c];
@@ -493,7 +496,7 @@ impl ZBuffer {
                 ]
             })
             .collect();
-        let kept: Vec<(Tri, [u32; 4])> = per_segment.into_iter().flatten().flatten().collect();
+        let kept: Vec<Binned> = per_segment.into_iter().flatten().flatten().collect();
         let ty = (self.height.div_ceil(TILE)) as usize;
         let mut tiles = Bins::new(self.tiles_x, ty, kept.iter().map(|(_, r)| *r));
         // Nearest first, so that a pixel's search stops at the first triangle that cannot be
