@@ -1837,15 +1837,20 @@ pub fn trace_silhouettes_with(
 /// every 24th, against 97.5 % scanning every frame in full).
 pub const CARRY_STRIDE: usize = 2;
 
-/// Carried seeds are corrected and traced this many at a time ([`trace_seeds`] with `early`),
-/// so that each batch's first corrector steps see the chains the batches before traced.
+/// Particle and carried seeds are corrected and traced this many at a time ([`trace_seeds`]
+/// with `early`), so that each batch's first corrector steps see the chains the batches before
+/// traced.
 ///
 /// Why: a frame's carried seeds (1,300–1,400 on the stalagmite's orbit) are nearly all covered
 /// by the chains their first few start, and their full corrections — four to five jets each,
 /// run before any of them was traced — were 6 ms of the frame on the core that walks. One
 /// corrector step from a seed then a look-up ([`Tracer::first_step_covered`]) answers for
 /// about two thirds of them, at a jet and a normal each; batches of 32 keep both cores busy
-/// in each batch.
+/// in each batch. Among the particle seeds, whose first batch finds no chain yet, it answers
+/// for a quarter (the pear's single view: 25 of 115). Batching the particle seeds left every
+/// drawing the same bits (single views of all example scenes, 24-frame orbits of the six [F05]
+/// Table 1 models); batching the carried ones left the orbits of all but the train the same
+/// bits, and the train's orbit frames the same mean recall (98.82 %, every 4th of 96).
 const EARLY_CHUNK: usize = 32;
 
 /// [`Tracer::first_step_covered`]: the first corrector step must be shorter than this many
@@ -1950,7 +1955,7 @@ pub fn trace_silhouettes_beside<R: Send>(
                 .collect();
             stats.particle_seeds = cands.len();
             let seeds: Vec<_> = cands.iter().map(|&x| (x, 4.0 * tr.step_at(x), near)).collect();
-            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, false, &mut stats);
+            stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, true, &mut stats);
             // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within
             // three tracing steps (a wider reach lets seeds of a small contour jump onto a
             // neighbouring one). They count as covered by any traced point within two steps, as
