@@ -231,7 +231,7 @@ pub struct SilhouetteStats {
     pub hidden_boundary_seeds: usize,
     /// Particle, carried and thin-part seeds skipped on a stretch remembered hidden.
     pub hidden_seeds: usize,
-    /// Carried seeds counted as covered after the corrector's first step
+    /// Particle and carried seeds counted as covered after the corrector's first step
     /// ([`Tracer::first_step_covered`]).
     pub early_covered: usize,
 }
