@@ -351,11 +351,12 @@ impl<'a> Tracer<'a> {
         ok.then_some((x, l))
     }
 
-    /// Whether the corrector's first step from `x` lands within a step of a chain traced
-    /// already, on a sheet facing the same way (within reach): a seed that one step takes there
-    /// would be found covered after the whole correction. Otherwise the jet at `x`, for the
-    /// corrector to start from.
-    fn first_step_covered(&self, x: DVec3, reach: f64) -> Result<(), Option<nib_field::Local>> {
+    /// Whether the corrector's first step from `x`, shorter than [`EARLY_MOVE`] steps (and
+    /// than the reach), lands within [`EARLY_NEAR`] steps of a segment of a chain traced
+    /// already, on a sheet facing the same way: a seed that one step takes there would be found
+    /// covered after the whole correction. Otherwise the jet at `x`, for the corrector to start
+    /// from.
+    fn first_step_covered(&self, x: DVec3, reach: f64) -> Result<(), nib_field::Local> {
         let l = self.s.local(x);
         if let (Some(n), Some((d, ..))) = (l.normal(), self.newton_step(&l, x)) {
             let step = self.step_at(x);
@@ -364,7 +365,7 @@ impl<'a> Tracer<'a> {
                 return Ok(());
             }
         }
-        Err(Some(l))
+        Err(l)
     }
 
     /// The corrector's minimum-norm Newton step at `x` (jet `l`) towards `φ = 0, ∇φ·w = 0`,
@@ -1854,7 +1855,7 @@ pub const CARRY_STRIDE: usize = 2;
 const EARLY_CHUNK: usize = 32;
 
 /// [`Tracer::first_step_covered`]: the first corrector step must be shorter than this many
-/// tracing steps, and land within [`EARLY_NEAR`] steps of a traced point. Stricter than the
+/// tracing steps, and land within [`EARLY_NEAR`] steps of a traced segment. Stricter than the
 /// coverage test after the whole correction (two steps from the corrected point), since the
 /// rest of the correction may move the point on.
 const EARLY_MOVE: f64 = 1.0;
@@ -2050,7 +2051,7 @@ fn trace_seeds(
                 let first = if early {
                     match tr.first_step_covered(x, reach) {
                         Ok(()) => return Seed::Covered,
-                        Err(l) => l,
+                        Err(l) => Some(l),
                     }
                 } else {
                     None

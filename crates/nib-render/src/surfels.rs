@@ -158,7 +158,7 @@ impl Bins {
         }
     }
 
-    /// Each tile's items, sorted by `key` (ties by index).
+    /// Each tile's items, sorted by `key`.
     fn sort_each(&mut self, key: impl Fn(u32, u32) -> std::cmp::Ordering + Sync) {
         let mut rest: &mut [u32] = &mut self.items;
         let mut lists = Vec::with_capacity(self.start.len().saturating_sub(1));
@@ -511,43 +511,51 @@ impl ZBuffer {
         self.tris.len()
     }
 
+    /// The depths of pixel `(x, y)`'s ray at the discs of its tile that it meets.
+    #[inline]
+    fn disc_depths(&self, x: u32, y: u32) -> impl Iterator<Item = f64> + '_ {
+        self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x).iter().filter_map(move |&i| {
+            let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                return None;
+            }
+            self.raster.row(d, y).depth(x)
+        })
+    }
+
+    /// The depths of pixel `(x, y)`'s ray at the ribbon triangles of its tile that it meets,
+    /// nearest-bound first, for as long as `keep` holds for a triangle's `zmin` (a lower bound
+    /// of its depth: a triangle's depth is an affine function of position, at least its
+    /// vertices' least, and the tile's list is sorted by it).
+    #[inline]
+    fn ribbon_depths<'s>(&'s self, x: u32, y: u32, keep: impl Fn(f64) -> bool + 's) -> impl Iterator<Item = f64> + 's {
+        let list = if self.tris.is_empty() {
+            &[][..]
+        } else {
+            self.tri_tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x)
+        };
+        let ray = (!list.is_empty()).then(|| self.raster.ray(x, y));
+        list.iter().map(|&i| &self.tris[i as usize]).take_while(move |(t, _)| keep(t.zmin)).filter_map(
+            move |(t, [x0, x1, y0, y1])| {
+                if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                    return None;
+                }
+                let (o, b) = ray?;
+                t.hit(o, b)
+            },
+        )
+    }
+
     /// The nearest ribbon depth at pixel `(x, y)` if nearer than `best`, else `best`.
     #[inline]
-    fn ribbon_depth_at(&self, x: u32, y: u32, mut best: f64) -> f64 {
-        if self.tris.is_empty() {
-            return best;
-        }
-        let (o, b) = self.raster.ray(x, y);
-        for &i in self.tri_tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x) {
-            let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
-            // Sorted by `zmin`: no later triangle can be nearer either (a triangle's depth is
-            // an affine function of position, at least its vertices' least).
-            if !(t.zmin < best) {
-                break;
-            }
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
-                continue;
-            }
-            if let Some(d) = t.hit(o, b) {
-                best = best.min(d);
-            }
-        }
-        best
+    fn ribbon_depth_at(&self, x: u32, y: u32, best: f64) -> f64 {
+        self.ribbon_depths(x, y, |z| z < best).fold(best, f64::min)
     }
 
     /// The nearest disc depth at pixel `(x, y)` (inside the image); infinity where no disc
     /// covers it.
     pub fn depth_at(&self, x: u32, y: u32) -> f64 {
-        let mut best = f64::INFINITY;
-        for &i in self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x) {
-            let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
-                continue;
-            }
-            if let Some(t) = self.raster.row(d, y).depth(x) {
-                best = best.min(t);
-            }
-        }
+        let best = self.disc_depths(x, y).fold(f64::INFINITY, f64::min);
         self.ribbon_depth_at(x, y, best)
     }
 
@@ -631,34 +639,7 @@ impl ZBuffer {
     /// the same answer as `depth_at(x, y) + tol < depth`.
     fn covered_in_front(&self, x: u32, y: u32, tol: f64, depth: f64) -> bool {
         let in_front = |t: f64| t + tol < depth;
-        let tile = (x / TILE) as usize + (y / TILE) as usize * self.tiles_x;
-        for &i in self.tiles.get(tile) {
-            let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
-                continue;
-            }
-            if self.raster.row(d, y).depth(x).is_some_and(in_front) {
-                return true;
-            }
-        }
-        if self.tris.is_empty() {
-            return false;
-        }
-        let (o, b) = self.raster.ray(x, y);
-        for &i in self.tri_tiles.get(tile) {
-            let (t, [x0, x1, y0, y1]) = &self.tris[i as usize];
-            // Sorted by `zmin`, a lower bound of each triangle's depth.
-            if !in_front(t.zmin) {
-                break;
-            }
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
-                continue;
-            }
-            if t.hit(o, b).is_some_and(in_front) {
-                return true;
-            }
-        }
-        false
+        self.disc_depths(x, y).any(in_front) || self.ribbon_depths(x, y, in_front).any(in_front)
     }
 }
 
