@@ -30,7 +30,6 @@
 //! fallback grid that no two particles straddle are still missed.
 
 use crate::camera::Camera;
-use crate::particles::CellMap;
 use crate::silhouette::{Chain, End, Seeding};
 use glam::DVec3;
 use nib_field::Surface;
@@ -293,32 +292,27 @@ struct Tracker<'a> {
     cfg: &'a FeatureConfig,
     diag: f64,
     delta: f64,
-    nominal: f64,
     /// Traced points with the crease's mean normal there ([`Tracker::bisector`]; zero when
     /// unknown, for lines carried over from earlier frames).
-    grid: CellMap<(i64, i64, i64), Vec<(DVec3, DVec3)>>,
+    grid: crate::particles::CellGrid<(DVec3, DVec3)>,
 }
 
 impl Tracker<'_> {
     fn step_at(&self, x: DVec3) -> f64 {
         self.frame.trace_step(x, self.cfg.step_px).clamp(1e-6 * self.diag, self.cfg.max_step_frac * self.diag)
     }
-    fn key(&self, x: DVec3) -> (i64, i64, i64) {
-        let q = (x / (2.0 * self.nominal)).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
-    }
     /// Whether a traced point lies within `r` of `x` on a crease facing the same way (mean
     /// normals `nrm` less than 90° apart; a zero normal matches any). The facing test keeps two
     /// creases closer than a step apart — the front and back of a distant wheel's disc entering
     /// its ring, 1.5 px apart — from passing for one line.
     fn near(&self, x: DVec3, r: f64, nrm: DVec3) -> bool {
-        self.cells_within(x, r).any(|v| v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)))
+        self.any_cell_within(x, r, |v| v.iter().any(|(p, n)| (*p - x).length() < r && !(n.dot(nrm) < 0.0)))
     }
 
-    /// The grid cells that hold every traced point within `r` of `x`
-    /// ([`crate::particles::cells_within`]).
-    fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(DVec3, DVec3)>> + '_> {
-        crate::particles::cells_within(&self.grid, self.key(x), 2.0 * self.nominal, r)
+    /// Whether `visit` holds for a grid cell that can hold a traced point within `r` of `x`
+    /// ([`crate::particles::CellGrid::any_within`]).
+    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<(DVec3, DVec3)>) -> bool) -> bool {
+        self.grid.any_within(x, r, visit)
     }
     /// [`Tracker::near`] for the segment `pq` of a start pair: whether a traced point facing
     /// the same way lies within `r` of the segment.
@@ -332,14 +326,13 @@ impl Tracker<'_> {
         let m = 0.5 * (p + q);
         let reach_len = 0.5 * (q - p).length() + r;
         let dist = |x: DVec3| crate::particles::segment_distance(x, p, q);
-        self.cells_within(m, reach_len).any(|v| v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)))
+        self.any_cell_within(m, reach_len, |v| v.iter().any(|(x, n)| dist(*x) < r && !(n.dot(nrm) < 0.0)))
     }
 
     fn insert_all(&mut self, pts: &[DVec3], norms: Option<&[DVec3]>) {
         for (i, &p) in pts.iter().enumerate() {
-            let k = self.key(p);
             let n = norms.map_or(DVec3::ZERO, |n| n[i]);
-            self.grid.entry(k).or_default().push((p, n));
+            self.grid.insert(p, (p, n));
         }
     }
 
@@ -735,8 +728,7 @@ pub fn trace_features_seeded(
         cfg,
         diag,
         delta: cfg.side_frac * diag,
-        nominal,
-        grid: CellMap::default(),
+        grid: crate::particles::CellGrid::new(2.0 * nominal),
     };
     for c in known {
         tr.insert_all(&c.points, None);

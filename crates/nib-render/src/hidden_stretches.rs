@@ -46,7 +46,7 @@
 //! within [`crate::silhouette::HIDDEN_MATCH`] steps and is traced again: many stretches are
 //! pruned only every other frame.
 
-use crate::particles::{cells_within, CellMap};
+use crate::particles::{any_cell_within, CellMap};
 use glam::{DVec2, DVec3};
 
 /// Frames a remembered point is trusted for at least; each chain adds `index % SPREAD`.
@@ -158,15 +158,13 @@ impl HiddenStretches {
         if self.len == 0 || !(self.cell > 0.0) {
             return None;
         }
-        let key = Self::key(self.cell, x);
-        for v in cells_within(&self.grid, key, self.cell, r) {
-            for e in v {
-                if e.until >= frame && e.clear() && (e.p - x).length() < r && accept(e.p) {
-                    return Some(e.p);
-                }
-            }
-        }
-        None
+        let mut found = None;
+        any_cell_within(&self.grid, x, self.cell, r, |v| {
+            found =
+                v.iter().find(|e| e.until >= frame && e.clear() && (e.p - x).length() < r && accept(e.p)).map(|e| e.p);
+            found.is_some()
+        });
+        found
     }
 
     /// Where the next frame seeds walks: each remembered point near the ink ([`CLEAR_PX`]) next

@@ -536,28 +536,110 @@ pub fn segment_distance(p: DVec3, a: DVec3, b: DVec3) -> f64 {
     (a + ab * t - p).length()
 }
 
-/// The cells of `grid` (cells `cell` wide, keyed by `floor(x / cell)`) that hold every entry
-/// within `r` of the point whose cell is `key`: the cells around it, or, for a reach of more
-/// than [`NEAR_CELLS`] cells, all of them.
+/// Whether `visit` returns true for one of the cells of `grid` (cells `cell` wide, keyed by
+/// `floor(x / cell)`) that can hold an entry within `r` of `x`, visited in order of their key
+/// (`x`, then `y`, then `z`), stopping at the first: the cells the box `x ± r` overlaps, or,
+/// for a reach of more than [`NEAR_CELLS`] cells, every cell (in the map's order).
 ///
 /// Why all of them: tracing steps grow far outside the image ([`crate::Camera::trace_step`]), so a
 /// coverage or join radius there can span hundreds of cells; cut to four, the lookup missed a
 /// chain's own points and a contour behind the eye was traced twice.
-pub fn cells_within<V>(
+///
+/// Why the box and not the `2·reach + 1` cells a side around `x`'s cell: a join or coverage
+/// radius is under a cell, so the box overlaps at most two cells a side, 8 lookups instead of
+/// 27 — on the train the tracers' neighbour tests were a sixth of the frame. The cells skipped
+/// hold no entry within `r`, so every answer (and the first entry a caller stops at) is the
+/// same as over all 27.
+pub fn any_cell_within<V>(
     grid: &CellMap<(i64, i64, i64), V>,
-    (kx, ky, kz): (i64, i64, i64),
+    x: DVec3,
     cell: f64,
     r: f64,
-) -> Box<dyn Iterator<Item = &V> + '_> {
+    mut visit: impl FnMut(&V) -> bool,
+) -> bool {
     let reach = (r / cell).ceil().max(1.0);
     if !(reach <= NEAR_CELLS as f64) {
-        return Box::new(grid.values());
+        return grid.values().any(visit);
     }
     let reach = reach as i64;
-    Box::new((-reach..=reach).flat_map(move |dx| {
-        (-reach..=reach)
-            .flat_map(move |dy| (-reach..=reach).filter_map(move |dz| grid.get(&(kx + dx, ky + dy, kz + dz))))
-    }))
+    // The box's cells, widened a little against rounding in `x ± r` (an entry at distance just
+    // under `r` along one axis must not fall outside), and never past the cells around `x`'s.
+    let k = (x / cell).floor();
+    let grow = 1.001 * r + 1e-12 * x.abs().max_element();
+    let (lo, hi) = (((x - grow) / cell).floor(), ((x + grow) / cell).floor());
+    let range = |k: f64, lo: f64, hi: f64| {
+        let k = k as i64;
+        (lo as i64).max(k - reach)..=(hi as i64).min(k + reach)
+    };
+    for dx in range(k.x, lo.x, hi.x) {
+        for dy in range(k.y, lo.y, hi.y) {
+            for dz in range(k.z, lo.z, hi.z) {
+                if grid.get(&(dx, dy, dz)).is_some_and(&mut visit) {
+                    return true;
+                }
+            }
+        }
+    }
+    false
+}
+
+/// Points (entries `V` at positions) by grid cell at two sizes: cells `cell` wide, and coarse
+/// cells [`COARSE`] times wider, for the curve tracers' neighbour tests.
+///
+/// Why two: a tracer's join and coverage radii are a step or two, under one fine cell, but
+/// steps grow far outside the image ([`crate::Camera::trace_step`]), and there a radius spans
+/// more than [`NEAR_CELLS`] fine cells. Those tests looked through every traced point: on the
+/// train's orbit 2,000 such tests a frame read 5.5 million points, four fifths of all the
+/// neighbour tests' reads and a tenth of the frame. The coarse cells answer them from a few
+/// cells; only a radius of more than [`NEAR_CELLS`] coarse cells looks through all of them.
+#[derive(Clone, Debug)]
+pub struct CellGrid<V> {
+    cell: f64,
+    fine: CellMap<(i64, i64, i64), Vec<V>>,
+    coarse: CellMap<(i64, i64, i64), Vec<V>>,
+}
+
+/// Coarse cells of a [`CellGrid`] are this many fine cells wide.
+pub const COARSE: f64 = 8.0;
+
+impl<V: Copy> CellGrid<V> {
+    /// An empty grid of cells `cell` wide.
+    pub fn new(cell: f64) -> Self {
+        CellGrid { cell, fine: CellMap::default(), coarse: CellMap::default() }
+    }
+
+    fn key(cell: f64, x: DVec3) -> (i64, i64, i64) {
+        let q = (x / cell).floor();
+        (q.x as i64, q.y as i64, q.z as i64)
+    }
+
+    /// Add `v`, at `x`.
+    pub fn insert(&mut self, x: DVec3, v: V) {
+        self.fine.entry(Self::key(self.cell, x)).or_default().push(v);
+        self.coarse.entry(Self::key(COARSE * self.cell, x)).or_default().push(v);
+    }
+
+    /// Keep only the entries that `keep` accepts among those in the cells of `x`.
+    pub fn retain_at(&mut self, x: DVec3, mut keep: impl FnMut(&V) -> bool) {
+        if let Some(v) = self.fine.get_mut(&Self::key(self.cell, x)) {
+            v.retain(&mut keep);
+        }
+        if let Some(v) = self.coarse.get_mut(&Self::key(COARSE * self.cell, x)) {
+            v.retain(keep);
+        }
+    }
+
+    /// Whether `visit` returns true for the entries of one cell that can hold an entry within
+    /// `r` of `x` ([`any_cell_within`] on the finest level where `r` spans at most
+    /// [`NEAR_CELLS`] cells). Every entry within `r` is in one of the cells visited, so for a
+    /// `visit` that tests each entry the answer is the same on either level.
+    pub fn any_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<V>) -> bool) -> bool {
+        if (r / self.cell).ceil() <= NEAR_CELLS as f64 {
+            any_cell_within(&self.fine, x, self.cell, r, visit)
+        } else {
+            any_cell_within(&self.coarse, x, COARSE * self.cell, r, visit)
+        }
+    }
 }
 
 /// A uniform spatial grid over points: cell size `h`, neighbours in the 27 surrounding cells.
@@ -665,6 +747,76 @@ impl Grid {
                         break;
                     }
                     f(self.idx[k] as usize, self.pts[k]);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// A [`CellGrid`] finds exactly the entries a look through every point finds: within a
+        /// radius under a cell (the box of fine cells), of several cells (the coarse level) and
+        /// of more than [`NEAR_CELLS`] coarse cells (every cell), around points inside and far
+        /// outside the cloud, after some entries were removed; and [`any_cell_within`] stops at
+        /// the first entry, in key order, that the full 27-cell walk stops at.
+        #[test]
+        fn cell_grid_finds_what_a_full_search_finds(
+            pts in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), 1..120),
+            queries in prop::collection::vec(((-3.0f64..3.0, -3.0f64..3.0, -3.0f64..3.0), 0.0f64..4.0), 1..40),
+            cell in 0.01f64..0.3,
+            drop_every in 2usize..7,
+        ) {
+            let pts: Vec<DVec3> = pts.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect();
+            let mut grid = CellGrid::new(cell);
+            for (i, &p) in pts.iter().enumerate() {
+                grid.insert(p, (i, p));
+            }
+            for (i, &p) in pts.iter().enumerate().filter(|(i, _)| i % drop_every == 0) {
+                grid.retain_at(p, |&(j, _)| j != i);
+            }
+            let kept = |i: usize| i % drop_every != 0;
+            for &((x, y, z), r) in &queries {
+                let q = DVec3::new(x, y, z);
+                // Radii from a hundredth of a cell to far beyond the cloud.
+                let r = r * r * r / 16.0 + 0.01 * cell;
+                let mut found = vec![];
+                grid.any_within(q, r, |v| {
+                    found.extend(v.iter().filter(|(_, p)| (*p - q).length() < r).map(|&(i, _)| i));
+                    false
+                });
+                found.sort();
+                let want: Vec<usize> = (0..pts.len()).filter(|&i| kept(i) && (pts[i] - q).length() < r).collect();
+                prop_assert_eq!(&found, &want, "query {:?} r {}", q, r);
+
+                // The first entry within `r` by cell key, as the walk over the 27 cells around
+                // `q`'s gives it (for a reach of one cell).
+                if r < cell {
+                    let k = (q / cell).floor();
+                    let k = (k.x as i64, k.y as i64, k.z as i64);
+                    let mut first_full = None;
+                    'full: for dx in -1..=1 {
+                        for dy in -1..=1 {
+                            for dz in -1..=1 {
+                                if let Some(v) = grid.fine.get(&(k.0 + dx, k.1 + dy, k.2 + dz)) {
+                                    if let Some(&(i, _)) = v.iter().find(|(_, p)| (*p - q).length() < r) {
+                                        first_full = Some(i);
+                                        break 'full;
+                                    }
+                                }
+                            }
+                        }
+                    }
+                    let mut first = None;
+                    any_cell_within(&grid.fine, q, cell, r, |v| {
+                        first = v.iter().find(|(_, p)| (*p - q).length() < r).map(|&(i, _)| i);
+                        first.is_some()
+                    });
+                    prop_assert_eq!(first, first_full);
                 }
             }
         }

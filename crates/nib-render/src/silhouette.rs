@@ -44,7 +44,7 @@
 use crate::camera::{Camera, CameraFrame};
 use crate::feature_lines::{PieceKey, Straddle};
 use crate::hidden_stretches::HiddenStretches;
-use crate::particles::{cells_within, segment_distance, CellMap};
+use crate::particles::{segment_distance, CellGrid, CellMap};
 use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -236,6 +236,15 @@ pub struct SilhouetteStats {
     pub early_covered: usize,
 }
 
+/// A traced point in the [`Tracer`]'s grid: its chain, its index there, and its position (a
+/// copy, so the neighbour tests reject the far points of a cell without reading the chain).
+#[derive(Clone, Copy, Debug)]
+struct GridPoint {
+    chain: u32,
+    index: u32,
+    p: DVec3,
+}
+
 /// Context for tracing in one view.
 pub struct Tracer<'a> {
     s: &'a Surface<'a>,
@@ -248,7 +257,7 @@ pub struct Tracer<'a> {
     tol: f64,
     max_step: f64,
     nominal: f64,
-    grid: CellMap<(i64, i64, i64), Vec<(u32, u32)>>,
+    grid: CellGrid<GridPoint>,
     chains: Vec<Chain>,
     /// Stretches remembered hidden and the frame's number, when walks may end on them.
     hidden: Option<(&'a HiddenStretches, u64)>,
@@ -276,7 +285,7 @@ impl<'a> Tracer<'a> {
             tol: 1e-11 * diag,
             max_step,
             nominal,
-            grid: CellMap::default(),
+            grid: CellGrid::new(2.0 * nominal),
             chains: vec![],
             hidden: None,
         }
@@ -416,17 +425,17 @@ impl<'a> Tracer<'a> {
     /// the same contour still matches; the two sides of a thin part face opposite ways. The
     /// candidate's normal is evaluated only for points within `r` (rare outside joins).
     fn near_other(&self, x: DVec3, r: f64, skip: Option<u32>, nrm: DVec3) -> bool {
-        self.cells_within(x, r).any(|v| {
-            v.iter().any(|&(c, i)| {
-                let p = self.chains[c as usize].points[i as usize];
+        self.any_cell_within(x, r, |v| {
+            v.iter().any(|&GridPoint { chain: c, p, .. }| {
                 Some(c) != skip && (p - x).length() < r && self.facing_alike(p, nrm)
             })
         })
     }
 
-    /// The grid cells that hold every traced point within `r` of `x` ([`cells_within`]).
-    fn cells_within(&self, x: DVec3, r: f64) -> Box<dyn Iterator<Item = &Vec<(u32, u32)>> + '_> {
-        cells_within(&self.grid, self.key(x), 2.0 * self.nominal, r)
+    /// Whether `visit` holds for a grid cell that can hold a traced point within `r` of `x`
+    /// ([`CellGrid::any_within`]).
+    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<GridPoint>) -> bool) -> bool {
+        self.grid.any_within(x, r, visit)
     }
 
     /// Whether a traced segment (two neighbouring points of a chain) passes within `r` of `x`
@@ -440,14 +449,14 @@ impl<'a> Tracer<'a> {
     /// [`FALLBACK_COVER`]).
     fn near_traced_segment(&self, x: DVec3, r: f64, step: f64, nrm: DVec3) -> bool {
         let seg_dist = |a: DVec3, b: DVec3| segment_distance(x, a, b);
-        self.cells_within(x, r + step).any(|v| {
-            v.iter().any(|&(c, i)| {
-                let ch = &self.chains[c as usize];
-                let (pts, i) = (&ch.points, i as usize);
-                let p = pts[i];
+        self.any_cell_within(x, r + step, |v| {
+            v.iter().any(|&GridPoint { chain: c, index: i, p }| {
                 if (p - x).length() > r + step {
                     return false;
                 }
+                let ch = &self.chains[c as usize];
+                let (pts, i) = (&ch.points, i as usize);
+                debug_assert_eq!(pts[i], p, "the grid's copy of a chain point is stale");
                 let n = pts.len();
                 let next = if i + 1 < n { Some(i + 1) } else { (ch.closed && n > 2).then_some(0) };
                 let near = (p - x).length() < r
@@ -467,8 +476,8 @@ impl<'a> Tracer<'a> {
     }
 
     fn insert(&mut self, c: u32, i: u32) {
-        let k = self.key(self.chains[c as usize].points[i as usize]);
-        self.grid.entry(k).or_default().push((c, i));
+        let p = self.chains[c as usize].points[i as usize];
+        self.grid.insert(p, GridPoint { chain: c, index: i, p });
     }
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
@@ -704,10 +713,7 @@ impl<'a> Tracer<'a> {
     /// train's silhouette time).
     fn unindex(&mut self, id: u32, old: &[DVec3]) {
         for &p in old {
-            let k = self.key(p);
-            if let Some(v) = self.grid.get_mut(&k) {
-                v.retain(|&(c, _)| c != id);
-            }
+            self.grid.retain_at(p, |g| g.chain != id);
         }
     }
 
