@@ -50,16 +50,37 @@ use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
 
-/// The corrector accepts its point once a Newton step is shorter than this fraction of the
-/// largest move allowed (about a tracing step). Newton converges quadratically here: along the
-/// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
-/// the point after a step under 1e-3 is exact to ~1e-7 of a step (~1e-7 px), and the jet it
-/// keeps (taken before that step, for the next tangent and the facing normal) is off by at most
-/// 1e-3 of a step in position. Iterating on to 1e-6 of the reach cost one more Hessian in most
-/// corrections: per traced point (seed corrections and failed tries included) 4.1 instead of
-/// 3.0 on the seashell's orbit, 4.4 instead of 3.2 on the stalagmite's (to 1e-11 of the
-/// model's size, yet one more).
-pub const NEWTON_ACCEPT: f64 = 1e-3;
+/// The corrector accepts its point once a Newton step is shorter than 1e-3 of the largest
+/// move allowed, or than this fraction of that move and of the tracing step there (whichever
+/// is less) where the surface bends little over the step ([`ACCEPT_BEND`]). Newton converges
+/// quadratically here: along the stalagmite's contours successive steps measured 3e-2, 3e-4,
+/// 2e-8 and 7e-15 of the reach. The jet the corrector keeps (taken before its last step, for the
+/// next tangent and the facing normal) is then off by at most a twentieth of a step, and the
+/// point lies within 1e-4 px of the silhouette (`φ` exact to second order: the remainder the
+/// step leaves, `½·dᵀHd`, is taken out with the Hessian at hand). Accepting only under 1e-3
+/// of the reach took one Hessian more for most points: corrector Hessians a frame 19,000 instead
+/// of 13,900 on the seashell's orbit (7,200 traced points), 10,900 instead of 7,600 on the
+/// stalagmite's (3,400). At 0.15 the seashell's walks strayed, took more and lost recall. The
+/// step bounds it for seeds: their reach is up to four steps, and a fraction of that left the
+/// seeds of the stalagmite's small interior contours too far off them.
+pub const NEWTON_ACCEPT: f64 = 5e-2;
+
+/// [`NEWTON_ACCEPT`] holds where the last step times the surface's bend across it (the
+/// tangential part of `Hφ` over `|∇φ|`) is under this: the silhouette residual the step leaves
+/// grows with its square. On a distant wheel's rims, a few pixels across, a twentieth of a step
+/// there left points 1e-3 of `n·V` (2e-3 px) off the silhouette, and up to 5e-7 of the model's
+/// size off the surface (the visibility ray's start offset is 1e-6).
+pub const ACCEPT_BEND: f64 = 0.02;
+
+/// The surface's bend at the corrector's point: the Frobenius norm of the Hessian projected on
+/// the tangent plane, over `|∇φ|` (the normal curvatures' scale).
+fn tangential_bend(l: &nib_field::Local) -> f64 {
+    let g = l.grad.length();
+    let n = l.grad / g;
+    let p = glam::DMat3::IDENTITY - glam::DMat3::from_cols(n * n.x, n * n.y, n * n.z);
+    let m = p * l.hess * p;
+    (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt() / g
+}
 
 /// The corrector gives up once this many Newton steps leave it still more than 1e-2 of its
 /// reach from converging. From a predictor a step off the curve, Newton is in its quadratic
@@ -68,6 +89,14 @@ pub const NEWTON_ACCEPT: f64 = 1e-3;
 /// piece across a crease) and ran to its cap of 12 unconverged: on the train a third of the
 /// walk's corrector iterations. The walk then halves its step as it did after the cap.
 const GIVE_UP_AFTER: usize = 6;
+
+/// A walk that meets a crease steps this fraction of the way to where its predictor's line
+/// crosses it, then finishes on the crease.
+const CREASE_APPROACH: f64 = 0.98;
+
+/// Most bisection steps of [`Tracer::crease_bracket`] (a step's bracket reaches 1e-6 of the
+/// model's size in about 10).
+const CREASE_BISECT_MAX: usize = 40;
 
 /// A walk's point matches a remembered hidden stretch's point within this many steps
 /// ([`crate::hidden_stretches`]). The contour moves over the surface between orbit frames; a
@@ -308,7 +337,7 @@ impl<'a> Tracer<'a> {
     }
 
     /// [`Tracer::correct`], with the jet of its last iteration: taken where the final step
-    /// was shorter than [`NEWTON_ACCEPT`] of the reach (or `1e-11` of the model's size), so it
+    /// was short enough ([`NEWTON_ACCEPT`]), so it
     /// serves as the jet at the corrected point. The walk takes the next tangent and the facing
     /// normal from it instead of two more evaluations per step.
     fn correct_local(&self, x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
@@ -338,7 +367,8 @@ impl<'a> Tracer<'a> {
             if k + 1 >= GIVE_UP_AFTER && dl > 1e-2 * max_move {
                 return None;
             }
-            if dl < self.tol.max(NEWTON_ACCEPT * max_move) {
+            let loose = || dl < NEWTON_ACCEPT * max_move.min(self.step_at(x)) && dl * tangential_bend(&l) < ACCEPT_BEND;
+            if dl < self.tol.max(1e-3 * max_move) || loose() {
                 // A vanishing step proves convergence only where the two constraints are
                 // independent. On a planar face (a disc's, whose field depends on one
                 // coordinate) `Hφ·w ∥ ∇φ`: the step fixes φ and stalls with n·V far from 0
@@ -348,8 +378,18 @@ impl<'a> Tracer<'a> {
                 // `c2 + ∇h·d` (up to `dl²`): the residual before the step is `|∇h|·dl`, which
                 // across a part thinner than a step (κ·step > 1) exceeds any bound fit for
                 // the stall, and rejected good points there.
-                let ok = (c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length();
-                return ok.then_some((x, l));
+                if !((c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length()) {
+                    return None;
+                }
+                // The step leaves `φ` off by its second-order remainder `½·dᵀHd`, known from
+                // the Hessian at hand: take it out too, along the same constraints (to first
+                // order this keeps `∇φ·w`). Without it a point accepted after a step of a
+                // twentieth of a step lay up to 1e-7 of the model's size off the surface on a
+                // distant wheel's rim: as far as the visibility ray's start offset.
+                if let Some(d2) = min_norm_step(j1, j2, 0.5 * d.dot(l.hess * d), 0.0) {
+                    x += d2;
+                }
+                return Some((x, l));
             }
         }
         // Accept if the residuals are tiny even without a tiny last step.
@@ -385,14 +425,31 @@ impl<'a> Tracer<'a> {
         let j1 = l.grad;
         let j2 = l.hess * w + if self.cam.is_perspective() { l.grad } else { DVec3::ZERO };
         let (c1, c2) = (l.phi, l.grad.dot(w));
-        let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
-        let det = a11 * a22 - a12 * a12;
-        if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
-            return None;
+        Some((min_norm_step(j1, j2, c1, c2)?, w, c2, j2))
+    }
+
+    /// The ends of the bracket, 1e-6 of the model's size long, round where the segment from `x`
+    /// (on the piece of key `kx`) to `p` (on another) crosses a crease, by bisection on the
+    /// pieces' keys: the first end on `x`'s piece.
+    ///
+    /// Why keys only: the walk's predictor line leaves the surface by a small fraction of a
+    /// step (`κs²/2`), and [`Straddle::crease_point`] takes both pieces' residuals into
+    /// account, so the bracket needs no projection onto the surface at each step (as
+    /// [`Straddle::tighten`] does for pairs on it).
+    fn crease_bracket(&self, x: DVec3, kx: PieceKey, p: DVec3) -> (DVec3, DVec3) {
+        let (mut a, mut b) = (x, p);
+        for _ in 0..CREASE_BISECT_MAX {
+            if (a - b).length() < 1e-6 * self.diag {
+                break;
+            }
+            let m = 0.5 * (a + b);
+            if self.straddle.keys_straddle(kx, self.straddle.key(m)) {
+                b = m;
+            } else {
+                a = m;
+            }
         }
-        let l1 = (-c1 * a22 + c2 * a12) / det;
-        let l2 = (-c2 * a11 + c1 * a12) / det;
-        Some((j1 * l1 + j2 * l2, w, c2, j2))
+        (a, b)
     }
 
     /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
@@ -547,6 +604,9 @@ impl<'a> Tracer<'a> {
                 Some(p) if last_step > 0.0 => (t - p) / (0.5 * last_step),
                 _ => DVec3::ZERO,
             };
+            // A point on the next piece past a crease ahead, once the step was cut to reach
+            // just short of it.
+            let mut beyond: Option<DVec3> = None;
             for h in 0..6 {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
                 if let Some((y, ly)) = self.correct_local(ahead, s) {
@@ -557,13 +617,27 @@ impl<'a> Tracer<'a> {
                         break;
                     }
                 }
-                // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06
-                // px away at the 2 px step): finish here. Halving the step further and then
-                // retrying the "stuck" end at a quarter step only failed again, a corrector
-                // run of up to 12 Hessians each time: on the train such ends cost four fifths
-                // of the corrector's work.
+                // The step short of the crease failed too: the contour turns away first.
+                beyond = None;
+                // A crease ahead, where this piece's silhouette ends: the predictor's point
+                // lies on another piece. Step to just short of where the predictor's line
+                // crosses the crease, then finish on the crease from there (below). The walk
+                // used to halve its step towards it instead, point after point, each try a
+                // failed corrector run of four or five Hessians, until the crease was within
+                // 1/32 of a step, where it finished: on the train's orbit 3,700 failed runs a
+                // frame, half of all the corrector's Hessians.
                 if h == 0 {
                     let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
+                    let p = x + t * s;
+                    if self.straddle.keys_straddle(kx, self.straddle.key(p)) {
+                        let (a, _) = self.crease_bracket(x, kx, p);
+                        let reach = (a - x).length();
+                        if reach > s / 32.0 {
+                            beyond = Some(p);
+                            s = CREASE_APPROACH * reach;
+                            continue;
+                        }
+                    }
                     if self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
                         return (pts, End::Junction);
                     }
@@ -651,6 +725,16 @@ impl<'a> Tracer<'a> {
             prev_t = Some((y - x) / step);
             last_step = step;
             pts.push(y);
+            // Just short of a crease: finish on it, where the line on to the point beyond
+            // crosses it, if that is within a tenth of a step (else the contour turned off
+            // the line: walk on).
+            if let Some(p) = beyond {
+                let (a, b) = self.crease_bracket(y, ky, p);
+                if let Some(c) = self.straddle.crease_point(a, b).filter(|c| (*c - y).length() < 0.1 * step) {
+                    pts.push(c);
+                    return (pts, End::Junction);
+                }
+            }
             x = y;
             key_x = Some(ky);
         }
@@ -959,6 +1043,37 @@ impl<'a> Tracer<'a> {
         }
         self.chains.retain(|c| !c.points.is_empty());
     }
+}
+
+/// How far `p`, a point on the surface, lies from its silhouette, in pixels at its depth: the
+/// first-order distance along the surface to `∇φ·w = 0`, `|∇φ·w|` over the tangential part of
+/// its gradient (infinite where that vanishes). The corrector's points are within 1e-4 px
+/// ([`NEWTON_ACCEPT`]); the tests hold traced chains to it.
+pub fn offset_px(s: &Surface, cam: &Camera, p: DVec3) -> f64 {
+    let l = s.local(p);
+    let Some(n) = l.normal() else { return f64::INFINITY };
+    let w = cam.view_vec(p);
+    let gh = l.hess * w + if cam.is_perspective() { l.grad } else { DVec3::ZERO };
+    let t = (gh - n * gh.dot(n)).length();
+    let d = l.grad.dot(w).abs() / t;
+    if d.is_finite() {
+        d / cam.world_per_px(p)
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The minimum-norm `d` with `j1·d = −c1` and `j2·d = −c2` (the corrector's Newton step for
+/// residuals `c1`, `c2`); `None` where `j1` and `j2` are (nearly) parallel.
+fn min_norm_step(j1: DVec3, j2: DVec3, c1: f64, c2: f64) -> Option<DVec3> {
+    let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
+    let det = a11 * a22 - a12 * a12;
+    if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
+        return None;
+    }
+    let l1 = (-c1 * a22 + c2 * a12) / det;
+    let l2 = (-c2 * a11 + c1 * a12) / det;
+    Some(j1 * l1 + j2 * l2)
 }
 
 fn end_point(c: &Chain, e: usize) -> DVec3 {
