@@ -56,7 +56,7 @@ use rayon::prelude::*;
 /// quadratically here: along the stalagmite's contours successive steps measured 3e-2, 3e-4,
 /// 2e-8 and 7e-15 of the reach. The jet the corrector keeps (taken before its last step, for the
 /// next tangent and the facing normal) is then off by at most a twentieth of a step, and the
-/// point lies within 1e-4 px of the silhouette (`φ` exact to second order: the remainder the
+/// point lies within about 1e-4 px of the silhouette (`φ` exact to second order: the remainder the
 /// step leaves, `½·dᵀHd`, is taken out with the Hessian at hand). Accepting only under 1e-3
 /// of the reach took one Hessian more for most points: corrector Hessians a frame 19,000 instead
 /// of 13,900 on the seashell's orbit (7,200 traced points), 10,900 instead of 7,600 on the
@@ -66,10 +66,11 @@ use rayon::prelude::*;
 pub const NEWTON_ACCEPT: f64 = 5e-2;
 
 /// [`NEWTON_ACCEPT`] holds where the last step times the surface's bend across it (the
-/// tangential part of `Hφ` over `|∇φ|`) is under this: the silhouette residual the step leaves
-/// grows with its square. On a distant wheel's rims, a few pixels across, a twentieth of a step
-/// there left points 1e-3 of `n·V` (2e-3 px) off the silhouette, and up to 5e-7 of the model's
-/// size off the surface (the visibility ray's start offset is 1e-6).
+/// tangential part of `Hφ` over `|∇φ|`) is under this: the residuals the step leaves grow with
+/// its square. On a distant wheel's rims, a few pixels across, a twentieth of a step there left
+/// points up to 5e-7 of the model's size off the surface (the visibility ray's start offset is
+/// 1e-6; `tests/distant_wheel.rs` holds them to 1e-7); with this bound its points lie within
+/// 9e-5 px of the silhouette.
 pub const ACCEPT_BEND: f64 = 0.02;
 
 /// The surface's bend at the corrector's point: the Frobenius norm of the Hessian projected on
@@ -1047,7 +1048,7 @@ impl<'a> Tracer<'a> {
 
 /// How far `p`, a point on the surface, lies from its silhouette, in pixels at its depth: the
 /// first-order distance along the surface to `∇φ·w = 0`, `|∇φ·w|` over the tangential part of
-/// its gradient (infinite where that vanishes). The corrector's points are within 1e-4 px
+/// its gradient (infinite where that vanishes). The corrector's points are within about 1e-4 px
 /// ([`NEWTON_ACCEPT`]); the tests hold traced chains to it.
 pub fn offset_px(s: &Surface, cam: &Camera, p: DVec3) -> f64 {
     let l = s.local(p);
