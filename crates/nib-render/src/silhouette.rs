@@ -91,14 +91,6 @@ fn tangential_bend(l: &nib_field::Local) -> f64 {
 /// walk's corrector iterations. The walk then halves its step as it did after the cap.
 const GIVE_UP_AFTER: usize = 6;
 
-/// A walk that meets a crease steps this fraction of the way to where its predictor's line
-/// crosses it, then finishes on the crease.
-const CREASE_APPROACH: f64 = 0.98;
-
-/// Most bisection steps of [`Tracer::crease_bracket`] (a step's bracket reaches 1e-6 of the
-/// model's size in about 10).
-const CREASE_BISECT_MAX: usize = 40;
-
 /// A walk's point matches a remembered hidden stretch's point within this many steps
 /// ([`crate::hidden_stretches`]). The contour moves over the surface between orbit frames; a
 /// point it moved farther from only costs the tracing the memory would have saved.
@@ -429,30 +421,6 @@ impl<'a> Tracer<'a> {
         Some((min_norm_step(j1, j2, c1, c2)?, w, c2, j2))
     }
 
-    /// The ends of the bracket, 1e-6 of the model's size long, round where the segment from `x`
-    /// (on the piece of key `kx`) to `p` (on another) crosses a crease, by bisection on the
-    /// pieces' keys: the first end on `x`'s piece.
-    ///
-    /// Why keys only: the walk's predictor line leaves the surface by a small fraction of a
-    /// step (`κs²/2`), and [`Straddle::crease_point`] takes both pieces' residuals into
-    /// account, so the bracket needs no projection onto the surface at each step (as
-    /// [`Straddle::tighten`] does for pairs on it).
-    fn crease_bracket(&self, x: DVec3, kx: PieceKey, p: DVec3) -> (DVec3, DVec3) {
-        let (mut a, mut b) = (x, p);
-        for _ in 0..CREASE_BISECT_MAX {
-            if (a - b).length() < 1e-6 * self.diag {
-                break;
-            }
-            let m = 0.5 * (a + b);
-            if self.straddle.keys_straddle(kx, self.straddle.key(m)) {
-                b = m;
-            } else {
-                a = m;
-            }
-        }
-        (a, b)
-    }
-
     /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
     /// image direction, but in 3D the curve runs conjugate to V and leaves `∇φ × V` by a wide
     /// angle in hyperbolic regions near cusps, where the paper's predictor stalls.
@@ -605,9 +573,6 @@ impl<'a> Tracer<'a> {
                 Some(p) if last_step > 0.0 => (t - p) / (0.5 * last_step),
                 _ => DVec3::ZERO,
             };
-            // A point on the next piece past a crease ahead, once the step was cut to reach
-            // just short of it.
-            let mut beyond: Option<DVec3> = None;
             for h in 0..6 {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
                 if let Some((y, ly)) = self.correct_local(ahead, s) {
@@ -618,27 +583,13 @@ impl<'a> Tracer<'a> {
                         break;
                     }
                 }
-                // The step short of the crease failed too: the contour turns away first.
-                beyond = None;
-                // A crease ahead, where this piece's silhouette ends: the predictor's point
-                // lies on another piece. Step to just short of where the predictor's line
-                // crosses the crease, then finish on the crease from there (below). The walk
-                // used to halve its step towards it instead, point after point, each try a
-                // failed corrector run of four or five Hessians, until the crease was within
-                // 1/32 of a step, where it finished: on the train's orbit 3,700 failed runs a
-                // frame, half of all the corrector's Hessians.
+                // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06
+                // px away at the 2 px step): finish here. Halving the step further and then
+                // retrying the "stuck" end at a quarter step only failed again, a corrector
+                // run of up to 12 Hessians each time: on the train such ends cost four fifths
+                // of the corrector's work.
                 if h == 0 {
                     let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
-                    let p = x + t * s;
-                    if self.straddle.keys_straddle(kx, self.straddle.key(p)) {
-                        let (a, _) = self.crease_bracket(x, kx, p);
-                        let reach = (a - x).length();
-                        if reach > s / 32.0 {
-                            beyond = Some(p);
-                            s = CREASE_APPROACH * reach;
-                            continue;
-                        }
-                    }
                     if self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
                         return (pts, End::Junction);
                     }
@@ -726,16 +677,6 @@ impl<'a> Tracer<'a> {
             prev_t = Some((y - x) / step);
             last_step = step;
             pts.push(y);
-            // Just short of a crease: finish on it, where the line on to the point beyond
-            // crosses it, if that is within a tenth of a step (else the contour turned off
-            // the line: walk on).
-            if let Some(p) = beyond {
-                let (a, b) = self.crease_bracket(y, ky, p);
-                if let Some(c) = self.straddle.crease_point(a, b).filter(|c| (*c - y).length() < 0.1 * step) {
-                    pts.push(c);
-                    return (pts, End::Junction);
-                }
-            }
             x = y;
             key_x = Some(ky);
         }
