@@ -524,7 +524,7 @@ impl Hasher for CellHasher {
 pub type CellMap<K, V> = HashMap<K, V, BuildHasherDefault<CellHasher>>;
 
 /// Lookups in a curve tracer's grid visit the cells up to this many cells around a point; a
-/// longer reach looks through every cell ([`cells_within`]).
+/// longer reach looks through every cell ([`any_cell_within`]).
 pub const NEAR_CELLS: i64 = 4;
 
 /// Distance from `p` to the segment `[a, b]` (the traced-point and start-pair tests of the
