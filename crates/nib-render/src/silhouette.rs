@@ -50,38 +50,16 @@ use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
 
-/// The corrector accepts its point once a Newton step is shorter than 1e-3 of the largest
-/// move allowed, or than this fraction of that move and of the tracing step there (whichever
-/// is less) where the surface bends little over the step ([`ACCEPT_BEND`]). Newton converges
-/// quadratically here: along the stalagmite's contours successive steps measured 3e-2, 3e-4,
-/// 2e-8 and 7e-15 of the reach. The jet the corrector keeps (taken before its last step, for the
-/// next tangent and the facing normal) is then off by at most a twentieth of a step, and the
-/// point lies within about 1e-4 px of the silhouette (`φ` exact to second order: the remainder the
-/// step leaves, `½·dᵀHd`, is taken out with the Hessian at hand). Accepting only under 1e-3
-/// of the reach took one Hessian more for most points: corrector Hessians a frame 19,000 instead
-/// of 13,900 on the seashell's orbit (7,200 traced points), 10,900 instead of 7,600 on the
-/// stalagmite's (3,400). At 0.15 the seashell's walks strayed, took more and lost recall. The
-/// step bounds it for seeds: their reach is up to four steps, and a fraction of that left the
-/// seeds of the stalagmite's small interior contours too far off them.
-pub const NEWTON_ACCEPT: f64 = 5e-2;
-
-/// [`NEWTON_ACCEPT`] holds where the last step times the surface's bend across it (the
-/// tangential part of `Hφ` over `|∇φ|`) is under this: the residuals the step leaves grow with
-/// its square. On a distant wheel's rims, a few pixels across, a twentieth of a step there left
-/// points up to 5e-7 of the model's size off the surface (the visibility ray's start offset is
-/// 1e-6; `tests/distant_wheel.rs` holds them to 1e-7); with this bound its points lie within
-/// 9e-5 px of the silhouette.
-pub const ACCEPT_BEND: f64 = 0.02;
-
-/// The surface's bend at the corrector's point: the Frobenius norm of the Hessian projected on
-/// the tangent plane, over `|∇φ|` (the normal curvatures' scale).
-fn tangential_bend(l: &nib_field::Local) -> f64 {
-    let g = l.grad.length();
-    let n = l.grad / g;
-    let p = glam::DMat3::IDENTITY - glam::DMat3::from_cols(n * n.x, n * n.y, n * n.z);
-    let m = p * l.hess * p;
-    (m.x_axis.length_squared() + m.y_axis.length_squared() + m.z_axis.length_squared()).sqrt() / g
-}
+/// The corrector accepts its point once a Newton step is shorter than this fraction of the
+/// largest move allowed (about a tracing step). Newton converges quadratically here: along the
+/// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
+/// the point after a step under 1e-3 is exact to ~1e-7 of a step (~1e-7 px), and the jet it
+/// keeps (taken before that step, for the next tangent and the facing normal) is off by at most
+/// 1e-3 of a step in position. Iterating on to 1e-6 of the reach cost one more Hessian in most
+/// corrections: per traced point (seed corrections and failed tries included) 4.1 instead of
+/// 3.0 on the seashell's orbit, 4.4 instead of 3.2 on the stalagmite's (to 1e-11 of the
+/// model's size, yet one more).
+pub const NEWTON_ACCEPT: f64 = 1e-3;
 
 /// The corrector gives up once this many Newton steps leave it still more than 1e-2 of its
 /// reach from converging. From a predictor a step off the curve, Newton is in its quadratic
@@ -330,7 +308,7 @@ impl<'a> Tracer<'a> {
     }
 
     /// [`Tracer::correct`], with the jet of its last iteration: taken where the final step
-    /// was short enough ([`NEWTON_ACCEPT`]), so it
+    /// was shorter than [`NEWTON_ACCEPT`] of the reach (or `1e-11` of the model's size), so it
     /// serves as the jet at the corrected point. The walk takes the next tangent and the facing
     /// normal from it instead of two more evaluations per step.
     fn correct_local(&self, x: DVec3, max_move: f64) -> Option<(DVec3, nib_field::Local)> {
@@ -360,8 +338,7 @@ impl<'a> Tracer<'a> {
             if k + 1 >= GIVE_UP_AFTER && dl > 1e-2 * max_move {
                 return None;
             }
-            let loose = || dl < NEWTON_ACCEPT * max_move.min(self.step_at(x)) && dl * tangential_bend(&l) < ACCEPT_BEND;
-            if dl < self.tol.max(1e-3 * max_move) || loose() {
+            if dl < self.tol.max(NEWTON_ACCEPT * max_move) {
                 // A vanishing step proves convergence only where the two constraints are
                 // independent. On a planar face (a disc's, whose field depends on one
                 // coordinate) `Hφ·w ∥ ∇φ`: the step fixes φ and stalls with n·V far from 0
@@ -371,18 +348,8 @@ impl<'a> Tracer<'a> {
                 // `c2 + ∇h·d` (up to `dl²`): the residual before the step is `|∇h|·dl`, which
                 // across a part thinner than a step (κ·step > 1) exceeds any bound fit for
                 // the stall, and rejected good points there.
-                if !((c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length()) {
-                    return None;
-                }
-                // The step leaves `φ` off by its second-order remainder `½·dᵀHd`, known from
-                // the Hessian at hand: take it out too, along the same constraints (to first
-                // order this keeps `∇φ·w`). Without it a point accepted after a step of a
-                // twentieth of a step lay up to 1e-7 of the model's size off the surface on a
-                // distant wheel's rim: as far as the visibility ray's start offset.
-                if let Some(d2) = min_norm_step(j1, j2, 0.5 * d.dot(l.hess * d), 0.0) {
-                    x += d2;
-                }
-                return Some((x, l));
+                let ok = (c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length();
+                return ok.then_some((x, l));
             }
         }
         // Accept if the residuals are tiny even without a tiny last step.
@@ -418,7 +385,14 @@ impl<'a> Tracer<'a> {
         let j1 = l.grad;
         let j2 = l.hess * w + if self.cam.is_perspective() { l.grad } else { DVec3::ZERO };
         let (c1, c2) = (l.phi, l.grad.dot(w));
-        Some((min_norm_step(j1, j2, c1, c2)?, w, c2, j2))
+        let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
+        let det = a11 * a22 - a12 * a12;
+        if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
+            return None;
+        }
+        let l1 = (-c1 * a22 + c2 * a12) / det;
+        let l2 = (-c2 * a11 + c1 * a12) / det;
+        Some((j1 * l1 + j2 * l2, w, c2, j2))
     }
 
     /// Direction of the contour generator at `x`: `∇φ × ∇h`. Eq. 13's `∇φ × V` has the same
@@ -985,37 +959,6 @@ impl<'a> Tracer<'a> {
         }
         self.chains.retain(|c| !c.points.is_empty());
     }
-}
-
-/// How far `p`, a point on the surface, lies from its silhouette, in pixels at its depth: the
-/// first-order distance along the surface to `∇φ·w = 0`, `|∇φ·w|` over the tangential part of
-/// its gradient (infinite where that vanishes). The corrector's points are within about 1e-4 px
-/// ([`NEWTON_ACCEPT`]); the tests hold traced chains to it.
-pub fn offset_px(s: &Surface, cam: &Camera, p: DVec3) -> f64 {
-    let l = s.local(p);
-    let Some(n) = l.normal() else { return f64::INFINITY };
-    let w = cam.view_vec(p);
-    let gh = l.hess * w + if cam.is_perspective() { l.grad } else { DVec3::ZERO };
-    let t = (gh - n * gh.dot(n)).length();
-    let d = l.grad.dot(w).abs() / t;
-    if d.is_finite() {
-        d / cam.world_per_px(p)
-    } else {
-        f64::INFINITY
-    }
-}
-
-/// The minimum-norm `d` with `j1·d = −c1` and `j2·d = −c2` (the corrector's Newton step for
-/// residuals `c1`, `c2`); `None` where `j1` and `j2` are (nearly) parallel.
-fn min_norm_step(j1: DVec3, j2: DVec3, c1: f64, c2: f64) -> Option<DVec3> {
-    let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
-    let det = a11 * a22 - a12 * a12;
-    if !(det > 1e-300 * a11 * a22) || !det.is_finite() {
-        return None;
-    }
-    let l1 = (-c1 * a22 + c2 * a12) / det;
-    let l2 = (-c2 * a11 + c1 * a12) / det;
-    Some(j1 * l1 + j2 * l2)
 }
 
 fn end_point(c: &Chain, e: usize) -> DVec3 {

@@ -113,14 +113,11 @@ fn junction_chains_lie_on_the_silhouette() {
             let l = s.local(p);
             let g = l.grad.length();
             assert!(l.phi.abs() / g < 1e-7 * size, "point {p:?} off the surface");
-            // Chain points lie within 1e-4 px of the silhouette (the corrector's contract,
-            // [`silhouette::NEWTON_ACCEPT`]; here to 1e-3 px): the first-order distance to
-            // `∇φ·w = 0` along the surface, `|∇φ·w| / |∇h|` with `∇h`'s tangential part.
-            // Crease points (where a junction chain ends, kept inside a chain by linking)
-            // straddle a neighbour and are skipped.
+            // Chain points are corrected to 1e-9; crease points (where a junction chain ends,
+            // kept inside a chain by linking) straddle a neighbour and are skipped.
             if !st.straddles(w[0], p) && !st.straddles(p, w[2]) {
-                let off_px = silhouette::offset_px(&s, &cam, p);
-                assert!(off_px < 1e-3, "point {p:?}: {off_px:.2e} px off the silhouette");
+                let nv = (l.grad / g).dot(cam.view_vec(p).normalize());
+                assert!(nv.abs() < 1e-6, "point {p:?}: n·V = {nv:.2e}");
             }
         }
     }

@@ -56,17 +56,13 @@ fn sphere_silhouette_is_the_analytic_circle() {
     let rms =
         (s.points.iter().map(|p| ((*p - centre).length() - want).powi(2)).sum::<f64>() / s.points.len() as f64).sqrt();
     assert!(rms <= 0.25, "rms {rms} px");
-    // Every point satisfies both silhouette equations: on the surface to 1e-9, and within
-    // 1e-4 px of the silhouette (the corrector's contract, `silhouette::NEWTON_ACCEPT`): the
-    // first-order distance to `∇φ·w = 0` along the surface, over the pixel size; on this sphere
-    // 210 px across that is n·V under 5e-7.
+    // Every point satisfies both silhouette equations.
     let surf = Surface::new(&*sc.model);
     for &x in &s.points3 {
         let l = surf.local(x);
         let n = l.normal().unwrap();
         assert!(l.phi.abs() / l.grad.length() < 1e-9);
-        let off_px = nib_render::silhouette::offset_px(&surf, &c, x);
-        assert!(off_px < 1e-4, "{off_px:.2e} px off the silhouette (n·V {:.2e})", n.dot(c.view_dir(x)));
+        assert!(n.dot(c.view_dir(x)).abs() < 1e-8);
     }
     // The chain goes around: its points cover all directions.
     let total: f64 = s.length_px(true);

@@ -330,12 +330,9 @@ fn carried_seeds_retrace_every_contour_once_with_most_seeds_answered_early() {
         after.iter().map(|c| c.points.len()).collect::<Vec<_>>()
     );
     for (c, r) in spheres {
-        // On the sphere |x − c| = r, and within 1e-3 px of the contour seen from the new eye e
-        // (where (x − c)·(e − c) = r²; the old contour is 1.5 px away).
+        // On the sphere |x − c| = r, the contour seen from eye e is where (x − c)·(e − c) = r².
         let e = cam1.eye - c;
-        let on = |x: DVec3| {
-            ((x - c).length() - r).abs() < 1e-6 * r && nib_render::silhouette::offset_px(&s, &cam1, x) < 1e-3
-        };
+        let on = |x: DVec3| ((x - c).length() - r).abs() < 1e-6 * r && ((x - c).dot(e) - r * r).abs() < 1e-6 * r * r;
         let chain = after.iter().find(|ch| on(ch.points[0])).expect("a chain on each sphere's contour");
         assert!(chain.closed, "the contour is closed");
         assert!(chain.points.iter().all(|&x| on(x)), "every point on the new contour");

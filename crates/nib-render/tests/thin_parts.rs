@@ -120,11 +120,9 @@ fn regression_no_silhouette_on_a_planar_face() {
                     .into_iter()
                     .flatten()
                     .any(|j| st.straddles(c.points[j], p));
-            // On the silhouette to the corrector's 1e-4 px (here 1e-3 px): the stalled points
-            // this guards against lay across the hub's face, n·V ≈ 0.1–1.
             if !crease {
-                let off = silhouette::offset_px(&s, &cam, p);
-                assert!(off < 1e-3, "point {p:?} of a {:?} chain: {off:.2e} px off the silhouette", c.seeding);
+                let nv = (l.grad / g).dot(cam.view_vec(p).normalize());
+                assert!(nv.abs() < 1e-6, "point {p:?} of a {:?} chain: n·V = {nv:.2e}", c.seeding);
                 checked += 1;
             }
         }
