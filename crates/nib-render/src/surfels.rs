@@ -7,8 +7,8 @@
 //!
 //! Two sizes decide whether it works, and both come from the surface:
 //! - **Radius** from the particle spacing (`radius_scale` × the repulsion radius), so that
-//!   neighbouring discs overlap without holes, but no more than `curvature_limit / κ_max`, so
-//!   a disc stays close to the surface where it bends.
+//!   neighbouring discs overlap without holes, but no more than `limit / κ_max`, so a disc
+//!   stays close to the surface where it bends.
 //! - **Displacement behind the surface.** A tangent disc of radius `r` on a surface of
 //!   curvature `κ` stands out of it by the sagitta `κr²/2` at its rim; pushed inward along the
 //!   normal by at least that (plus `offset_px` pixels), the disc lies under the surface over its
@@ -18,7 +18,19 @@
 //!   cross the contour's view ray in front of it.
 //! - **Trimming at feature lines.** At a convex crease the tangent plane of one piece runs
 //!   outside the other piece and would hide the crease itself, so a disc never reaches past
-//!   the nearest feature-line point ([F05]: surfels are "trimmed at feature lines").
+//!   a feature-line point ([F05]: surfels are "trimmed at feature lines").
+//!
+//! **Curved surfels** (the default, [`SurfelConfig::curved`]; nib's, not [F05]'s). A flat disc
+//! must stay under `0.5/κ` to stay near a bending surface, and on the stalagmite and the
+//! seashell that shrank two thirds of the discs and left holes: a fifth of the drawn contour
+//! was hidden ink. Each surfel is instead the surface's osculating paraboloid over its disc
+//! (`w = −(κ1·u² + κ2·v²)/2` in the principal frame), which follows the surface to second order,
+//! so it may reach `1/κ`; it sinks by the flat sagitta plus the paraboloid's own excess over a
+//! sphere, `κ³r⁴/8`. And it is cut along the feature line by at most two straight lines
+//! ([`trim`]) instead of shrunk to the nearest feature point (which had left a sixth of the
+//! train's image without surfels). A pixel's depth is then the nearer root of a quadratic.
+//! Measured (`nib eval`, the scenes' own views): hidden ink stalagmite 19.5 → 7.5 %, seashell
+//! 14.7 → 6.4 %, train 14.5 → 8.2 %, at the same recall.
 //!
 //! What it does not do: discs thinner than the surface's own thickness are not checked, so a
 //! thin sheet seen edge-on can hide lines just behind it, and a region with too few particles
@@ -35,8 +47,10 @@ use rayon::prelude::*;
 pub struct SurfelConfig {
     /// Disc radius as a multiple of the particles' repulsion radius ([F05] Fig. 8 varies it).
     pub radius_scale: f64,
-    /// Largest disc radius as a multiple of `1/κ_max`.
+    /// Largest flat disc's radius as a multiple of `1/κ_max`.
     pub curvature_limit: f64,
+    /// Largest curved patch's radius as a multiple of `1/κ_max` ([`SurfelConfig::curved`]).
+    pub patch_curvature_limit: f64,
     /// Extra displacement behind the surface, in pixels, on top of the sagitta.
     pub offset_px: f64,
     /// Depth slack of the visibility test, in pixels of world size.
@@ -46,6 +60,9 @@ pub struct SurfelConfig {
     /// Close the band inside contours that the sunken discs leave uncovered with
     /// ribbons at the contour's depth ([`ZBuffer::add_contour_ribbons`]).
     pub contour_ribbons: bool,
+    /// Curved surfels: each disc bends as the surface's osculating paraboloid, and is cut along
+    /// feature lines instead of shrunk to them ([`surfels_with`]).
+    pub curved: bool,
 }
 
 impl Default for SurfelConfig {
@@ -53,24 +70,60 @@ impl Default for SurfelConfig {
         SurfelConfig {
             radius_scale: 0.75,
             curvature_limit: 0.5,
+            patch_curvature_limit: 1.0,
             offset_px: 0.5,
             tolerance_px: 0.25,
             refine_iters: 12,
             contour_ribbons: true,
+            curved: true,
         }
     }
 }
 
-/// One disc.
+/// One surfel: a disc in the tangent plane, or the osculating paraboloid over it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Surfel {
     /// Centre (already displaced behind the surface).
     pub center: DVec3,
     /// Outward unit normal.
     pub normal: DVec3,
-    /// Radius (world units).
+    /// Radius (world units), measured in the tangent plane.
     pub radius: f64,
+    /// Principal curvatures of the patch along `d1` and `d2 = normal × d1` (both 0 for a flat
+    /// disc): the patch is the graph `w = −(k1·u² + k2·v²)/2` over the disc, with `u`, `v`
+    /// along `d1`, `d2` and `w` along the normal ([`nib_field::curvature`]'s signs).
+    pub k: [f64; 2],
+    /// Unit tangent direction of `k[0]`.
+    pub d1: DVec3,
+    /// Up to two lines in the tangent plane the patch is cut at: only `(u, v)` with
+    /// `a·u + b·v ≤ c` is kept for each `[a, b, c]` (`c = ∞` for none): the trim at feature
+    /// lines ([`surfels_with`]).
+    pub clip: [[f64; 3]; 2],
 }
+
+impl Surfel {
+    /// A flat, untrimmed disc.
+    pub fn disc(center: DVec3, normal: DVec3, radius: f64) -> Surfel {
+        let (d1, _) = nib_field::curvature::tangent_basis(normal);
+        Surfel { center, normal, radius, k: [0.0; 2], d1, clip: [NO_CLIP; 2] }
+    }
+
+    /// The second tangent direction.
+    #[inline]
+    pub fn d2(&self) -> DVec3 {
+        self.normal.cross(self.d1)
+    }
+
+    /// The height range `[w_lo, w_hi]` of the patch over its disc, along the normal.
+    fn heights(&self) -> (f64, f64) {
+        let rr = self.radius * self.radius;
+        let [k1, k2] = self.k;
+        (-0.5 * k1.max(k2).max(0.0) * rr, -0.5 * k1.min(k2).min(0.0) * rr)
+    }
+}
+
+/// No clip line.
+const NO_CLIP: [f64; 3] = [0.0, 0.0, f64::INFINITY];
 
 /// The surfels' depth at the camera's resolution, evaluated where it is asked for.
 ///
@@ -234,21 +287,23 @@ struct Raster {
     h: u32,
 }
 
-/// One disc on one pixel row: pixel `x`'s ray is `a + t·b` with depth `t` (`b·forward = 1`),
-/// where `a` and `b` are affine in the pixel's image-plane offset `u`, so the plane-hit depth
-/// is `t = (num − u·dnum)/(den + u·dden)` and the hit, relative to the centre,
-/// `q0 + u·qx + t·(b0 + u·bx)` — a few multiply-adds per pixel.
+/// One surfel on one pixel row: pixel `x`'s ray is `o + t·b` with depth `t` (`b·forward = 1`),
+/// where `o − centre` and `b` are affine in the pixel's image-plane offset `x'`, and so are their
+/// coordinates along `d1`, `d2` and the normal: `u(t) = u0 + t·ub`, and so on, each pair of
+/// coefficients affine in `x'`. The patch `w + (k1·u² + k2·v²)/2 = 0` then meets the ray where a
+/// quadratic in `t` vanishes (a linear one for a flat disc) — a few multiply-adds and a square
+/// root per pixel.
 #[derive(Clone, Copy, Debug)]
 struct DiscRow {
-    q0: DVec3,
-    qx: DVec3,
-    b0: DVec3,
-    bx: DVec3,
-    num: f64,
-    dnum: f64,
-    den: f64,
-    dden: f64,
+    /// `[u0, v0, w0]` at `x' = 0` and their change per pixel.
+    q0: [f64; 3],
+    qx: [f64; 3],
+    /// `[ub, vb, wb]` likewise.
+    b0: [f64; 3],
+    bx: [f64; 3],
+    k: [f64; 2],
     rr: f64,
+    clip: [[f64; 3]; 2],
     half_w: f64,
 }
 
@@ -283,40 +338,69 @@ impl Raster {
     #[inline]
     fn row(&self, d: &Surfel, y: u32) -> DiscRow {
         let (fwd, right, up, scale) = (self.fwd, self.right, self.up, self.scale);
-        let (nr, nf) = (d.normal.dot(right) * scale, d.normal.dot(fwd));
         let sy = (0.5 * self.h as f64 - (y as f64 + 0.5)) * scale;
-        let (q0, qx, b0, bx, num, dnum, den, dden) = if self.persp {
-            let b0 = fwd + up * sy;
-            (
-                self.eye - d.center,
-                DVec3::ZERO,
-                b0,
-                right * scale,
-                (d.center - self.eye).dot(d.normal),
-                0.0,
-                b0.dot(d.normal),
-                nr,
-            )
+        // The ray origin relative to the centre and the direction, each `p + x'·px`.
+        let (q0, qx, b0, bx) = if self.persp {
+            (self.eye - d.center, DVec3::ZERO, fwd + up * sy, right * scale)
         } else {
-            let a0 = self.eye + up * sy;
-            (a0 - d.center, right * scale, fwd, DVec3::ZERO, (d.center - a0).dot(d.normal), nr, nf, 0.0)
+            (self.eye + up * sy - d.center, right * scale, fwd, DVec3::ZERO)
         };
-        DiscRow { q0, qx, b0, bx, num, dnum, den, dden, rr: d.radius * d.radius, half_w: 0.5 * self.w as f64 }
+        let axes = [d.d1, d.d2(), d.normal];
+        let on = |v: DVec3| [v.dot(axes[0]), v.dot(axes[1]), v.dot(axes[2])];
+        DiscRow {
+            q0: on(q0),
+            qx: on(qx),
+            b0: on(b0),
+            bx: on(bx),
+            k: d.k,
+            rr: d.radius * d.radius,
+            clip: d.clip,
+            half_w: 0.5 * self.w as f64,
+        }
     }
 }
 
 impl DiscRow {
-    /// The depth at which pixel `x`'s ray meets the disc, if it does.
+    /// The depth at which pixel `x`'s ray first meets the patch, if it does.
     #[inline]
     fn depth(&self, x: u32) -> Option<f64> {
-        let u = x as f64 + 0.5 - self.half_w;
-        let dn = self.den + u * self.dden;
-        if dn.abs() < 1e-12 {
+        let s = x as f64 + 0.5 - self.half_w;
+        let at = |i: usize| (self.q0[i] + s * self.qx[i], self.b0[i] + s * self.bx[i]);
+        let ((u0, ub), (v0, vb), (w0, wb)) = (at(0), at(1), at(2));
+        let [k1, k2] = self.k;
+        let on = |t: f64| {
+            let (u, v) = (u0 + t * ub, v0 + t * vb);
+            t > 0.0 && !(u * u + v * v > self.rr) && self.clip.iter().all(|&[a, b, c]| !(a * u + b * v > c))
+        };
+        // w(t) + (k1·u(t)² + k2·v(t)²)/2 = qa·t² + qb·t + qc.
+        let qa = 0.5 * (k1 * ub * ub + k2 * vb * vb);
+        let qb = wb + k1 * u0 * ub + k2 * v0 * vb;
+        let qc = w0 + 0.5 * (k1 * u0 * u0 + k2 * v0 * v0);
+        if qa == 0.0 {
+            if qb.abs() < 1e-12 {
+                return None;
+            }
+            let t = -qc / qb;
+            return on(t).then_some(t);
+        }
+        let disc = qb * qb - 4.0 * qa * qc;
+        if !(disc >= 0.0) {
             return None;
         }
-        let t = (self.num - u * self.dnum) / dn;
-        let q = self.q0 + self.qx * u + (self.b0 + self.bx * u) * t;
-        (t > 0.0 && !(q.length_squared() > self.rr)).then_some(t)
+        // The roots without cancellation: q/qa and qc/q.
+        let q = -0.5 * (qb + disc.sqrt().copysign(qb));
+        if q == 0.0 {
+            return None;
+        }
+        let (r1, r2) = (q / qa, qc / q);
+        let (lo, hi) = if r1 <= r2 { (r1, r2) } else { (r2, r1) };
+        if on(lo) {
+            Some(lo)
+        } else if on(hi) {
+            Some(hi)
+        } else {
+            None
+        }
     }
 }
 
@@ -353,20 +437,83 @@ pub fn surfels_with(
         .filter_map(|(&x, c)| {
             let c = (*c)?;
             let kmax = c.k1.abs().max(c.k2.abs());
+            let wpp = frame.world_per_px(x);
+            let curved = cfg.curved;
+            let limit = if curved { cfg.patch_curvature_limit } else { cfg.curvature_limit };
             let mut r = base;
             if kmax > 0.0 {
-                r = r.min(cfg.curvature_limit / kmax);
+                r = r.min(limit / kmax);
             }
+            let mut clip = [NO_CLIP; 2];
             if let Some(g) = &fgrid {
-                let mut d2 = f64::INFINITY;
-                g.for_neighbours(x, |j| d2 = d2.min(feature_points[j].distance_squared(x)));
-                r = r.min(d2.sqrt());
+                if curved {
+                    r = trim(g, feature_points, x, c.d1, c.d2, r, 0.5 * wpp, &mut clip);
+                } else {
+                    let mut d2 = f64::INFINITY;
+                    g.for_neighbours(x, |j| d2 = d2.min(feature_points[j].distance_squared(x)));
+                    r = r.min(d2.sqrt());
+                }
             }
-            let sag = 0.5 * kmax * r * r;
-            let back = sag + cfg.offset_px * frame.world_per_px(x);
-            Some(Surfel { center: x - c.normal * back, normal: c.normal, radius: r })
+            let flat_sag = 0.5 * kmax * r * r;
+            let (k, back) = if curved {
+                // The osculating paraboloid of a sphere stands out of it by κ³r⁴/8 at the rim;
+                // the flat disc's sagitta on top covers the surface's third-order terms
+                // (measured: half of it let patches hide 1–3 % of the seashell's and the
+                // stalagmite's visible contours).
+                ([c.k1, c.k2], 0.125 * kmax.powi(3) * r.powi(4) + flat_sag)
+            } else {
+                ([0.0; 2], flat_sag)
+            };
+            let back = back + cfg.offset_px * wpp;
+            Some(Surfel { center: x - c.normal * back, normal: c.normal, radius: r, k, d1: c.d1, clip })
         })
         .collect()
+}
+
+/// The radius of a patch at `x` (tangent frame `d1`, `d2`, at most `r`) and its clip lines so
+/// that it never reaches past a feature-line point by more than `tol` in the tangent plane.
+///
+/// A convex crease's tangent plane runs outside the other piece and would hide the crease
+/// itself, so the patch must stop at the crease. Shrinking the disc to the nearest crease
+/// point ([F05]: surfels are "trimmed at feature lines") left a fifth of the train's image
+/// without discs; a cut along the crease keeps the rest of the disc. The first line passes
+/// through the nearest feature point, across the direction to it; the second through the
+/// nearest point the first does not cut off (the other side of a thin part, a corner); the
+/// radius then stops at the nearest point neither cuts off.
+#[allow(clippy::too_many_arguments)]
+fn trim(g: &Grid, pts: &[DVec3], x: DVec3, d1: DVec3, d2: DVec3, r: f64, tol: f64, clip: &mut [[f64; 3]; 2]) -> f64 {
+    let uv = |j: usize| {
+        let d = pts[j] - x;
+        (d.dot(d1), d.dot(d2))
+    };
+    let cut = |clip: &[[f64; 3]; 2], (u, v): (f64, f64)| clip.iter().any(|&[a, b, c]| a * u + b * v >= c - tol);
+    for line in 0..2 {
+        // The nearest point within `r` not cut off yet.
+        let mut best: Option<(f64, (f64, f64))> = None;
+        g.for_neighbours(x, |j| {
+            let p = uv(j);
+            let dd = p.0 * p.0 + p.1 * p.1;
+            if dd < r * r && !cut(clip, p) && best.is_none_or(|(b, _)| dd < b) {
+                best = Some((dd, p));
+            }
+        });
+        let Some((dd, (u, v))) = best else { return r };
+        let d = dd.sqrt();
+        if d <= tol {
+            // On the crease: no direction to cut along.
+            return d;
+        }
+        clip[line] = [u / d, v / d, d];
+    }
+    let mut rr = r * r;
+    g.for_neighbours(x, |j| {
+        let p = uv(j);
+        let dd = p.0 * p.0 + p.1 * p.1;
+        if dd < rr && !cut(clip, p) {
+            rr = dd;
+        }
+    });
+    rr.sqrt()
 }
 
 /// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image).
@@ -374,15 +521,20 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32,
     let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
     let mut lo = DVec2::splat(f64::INFINITY);
     let mut hi = DVec2::splat(f64::NEG_INFINITY);
-    for &(c, s) in octagon() {
-        // The octagon through these points contains the disc when scaled by 1/cos(π/8).
-        let p = sf.center + (t1 * c + t2 * s) * (sf.radius * 1.0824);
-        let q = cam.project(p);
-        if !(q.depth > 0.0) {
-            return None;
+    // A curved patch lies in the prism over that octagon between its height bounds.
+    let (w_lo, w_hi) = sf.heights();
+    let levels: &[f64] = if w_lo == w_hi { &[w_lo] } else { &[w_lo, w_hi] };
+    for &w in levels {
+        for &(c, s) in octagon() {
+            // The octagon through these points contains the disc when scaled by 1/cos(π/8).
+            let p = sf.center + (t1 * c + t2 * s) * (sf.radius * 1.0824) + sf.normal * w;
+            let q = cam.project(p);
+            if !(q.depth > 0.0) {
+                return None;
+            }
+            lo = lo.min(q.px);
+            hi = hi.max(q.px);
         }
-        lo = lo.min(q.px);
-        hi = hi.max(q.px);
     }
     let (w, h) = (w as f64, h as f64);
     let x0 = lo.x.floor().max(0.0);
@@ -721,13 +873,151 @@ mod tests {
         !(far + tol < q.depth)
     }
 
+    fn test_camera(projection: crate::camera::Projection) -> Camera {
+        Camera { eye: DVec3::new(0.3, 0.4, 4.0), target: DVec3::ZERO, up: DVec3::Y, projection, width: 96, height: 72 }
+    }
+
+    /// `w + (k1·u² + k2·v²)/2` at the ray point `o + t·b` in the patch's frame, and whether
+    /// that point lies over the patch (disc and clip lines).
+    fn patch_eq(d: &Surfel, o: DVec3, b: DVec3, t: f64) -> (f64, bool) {
+        let q = o + b * t - d.center;
+        let (u, v, w) = (q.dot(d.d1), q.dot(d.d2()), q.dot(d.normal));
+        let on = u * u + v * v <= d.radius * d.radius && d.clip.iter().all(|&[a, b, c]| a * u + b * v <= c);
+        (w + 0.5 * (d.k[0] * u * u + d.k[1] * v * v), on)
+    }
+
+    /// A curved, clipped patch's buffer depth is the first point along each pixel's ray where
+    /// the ray crosses the paraboloid over the patch: found here by sampling the ray densely
+    /// and bisecting each sign change, for convex, concave and saddle patches, in perspective
+    /// and orthographic projection. Pixels whose ray grazes the patch, its rim or a clip line
+    /// may go either way and are skipped.
+    #[test]
+    fn curved_patch_depth_is_the_paraboloid_under_each_pixel() {
+        use crate::camera::Projection;
+        let mut rng = fastrand::Rng::with_seed(7);
+        let mut checked = 0;
+        let mut hits = 0;
+        for projection in [Projection::Perspective { fov_y_deg: 30.0 }, Projection::Orthographic { height: 3.0 }] {
+            let c = test_camera(projection);
+            let raster = Raster::new(&c);
+            for case in 0..12 {
+                // Facing the eye, tilted, and nearly edge-on (where a ray can cross a curved
+                // patch twice and the nearer crossing counts).
+                let tilt = [0.8, 0.3, 0.05][case % 3];
+                let mut n = DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, tilt).normalize();
+                let k = [8.0 * rng.f64() - 4.0, 8.0 * rng.f64() - 4.0];
+                let a = std::f64::consts::TAU * rng.f64();
+                let clip = if case % 4 == 0 { [[a.cos(), a.sin(), 0.2], NO_CLIP] } else { [NO_CLIP; 2] };
+                let center = DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5);
+                // Facing the eye (the buffer culls back-facing discs).
+                if n.dot(c.view_dir(center)) > 0.0 {
+                    n = -n;
+                }
+                let disc = Surfel { k, clip, ..Surfel::disc(center, n, 0.6) };
+                let zb = ZBuffer::draw(&c, &[disc]);
+                for y in 0..c.height {
+                    for x in 0..c.width {
+                        let (o, b) = raster.ray(x, y);
+                        // The first crossing over the patch, by sampling depths 0..8. A ray
+                        // that touches the paraboloid without crossing it, crosses it at a
+                        // shallow angle, or passes the rim or a clip line next to it grazes.
+                        let steps = 4000;
+                        let mut want = None;
+                        let mut grazes = false;
+                        let (mut t0, (mut g0, mut on0)) = (0.0, patch_eq(&disc, o, b, 0.0));
+                        for i in 1..=steps {
+                            let t1 = 8.0 * i as f64 / steps as f64;
+                            let (g1, on1) = patch_eq(&disc, o, b, t1);
+                            if want.is_some() {
+                                break;
+                            }
+                            if on0 != on1 && g1.abs().min(g0.abs()) < 5e-2 {
+                                grazes = true;
+                            }
+                            if on1 && g1.abs() < 1e-4 {
+                                grazes = true;
+                            }
+                            if g0.signum() != g1.signum() {
+                                let slope = (g1 - g0) / (t1 - t0);
+                                let (mut lo, mut hi) = (t0, t1);
+                                for _ in 0..80 {
+                                    let m = 0.5 * (lo + hi);
+                                    if patch_eq(&disc, o, b, m).0.signum() == g0.signum() {
+                                        lo = m;
+                                    } else {
+                                        hi = m;
+                                    }
+                                }
+                                let t = 0.5 * (lo + hi);
+                                if patch_eq(&disc, o, b, t).1 {
+                                    want = Some(t);
+                                    grazes |= slope.abs() < 0.05;
+                                }
+                            }
+                            (t0, g0, on0) = (t1, g1, on1);
+                        }
+                        let got = zb.depth_at(x, y);
+                        if grazes {
+                            continue;
+                        }
+                        checked += 1;
+                        match want {
+                            Some(t) => {
+                                hits += 1;
+                                assert!((got - t).abs() < 1e-9, "{projection:?} case {case} ({x}, {y}): {got} vs {t}");
+                            }
+                            None => {
+                                assert!(got.is_infinite(), "{projection:?} case {case} ({x}, {y}): {got}, no crossing")
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        assert!(checked > 100_000 && hits > 10_000, "checked {checked}, hits {hits}");
+    }
+
+    /// Points on a line across the tangent plane at distance `d`.
+    fn crease(x: DVec3, d1: DVec3, d2: DVec3, dir: f64, d: f64) -> Vec<DVec3> {
+        let (c, s) = (dir.cos(), dir.sin());
+        let across = d1 * c + d2 * s;
+        let along = d2 * c - d1 * s;
+        (-40..=40).map(|i| x + across * d + along * (0.02 * i as f64)).collect()
+    }
+
+    /// Trimmed at a straight crease, a patch is cut along it and keeps its full radius (the old
+    /// trim shrank it to the crease's distance); at a thin strip between two creases it is cut
+    /// on both sides.
+    #[test]
+    fn a_straight_crease_cuts_the_patch_instead_of_shrinking_it() {
+        let (x, d1, d2) = (DVec3::new(0.1, 0.2, 0.3), DVec3::X, DVec3::Y);
+        let tol = 1e-3;
+        let pts = crease(x, d1, d2, 0.7, 0.1);
+        let g = Grid::new(&pts, 0.5);
+        let mut clip = [NO_CLIP; 2];
+        let r = trim(&g, &pts, x, d1, d2, 0.5, tol, &mut clip);
+        assert_eq!(r, 0.5, "the patch keeps its radius");
+        let [a, b, c] = clip[0];
+        assert!((a - 0.7f64.cos()).abs() < 1e-12 && (b - 0.7f64.sin()).abs() < 1e-12 && (c - 0.1).abs() < 1e-12);
+        assert_eq!(clip[1], NO_CLIP, "one line cuts off the whole crease");
+
+        let mut pts = crease(x, d1, d2, 0.0, 0.1);
+        pts.extend(crease(x, d1, d2, std::f64::consts::PI, 0.15));
+        let g = Grid::new(&pts, 0.5);
+        let mut clip = [NO_CLIP; 2];
+        let r = trim(&g, &pts, x, d1, d2, 0.5, tol, &mut clip);
+        assert_eq!(r, 0.5);
+        assert!((clip[0][0] - 1.0).abs() < 1e-12 && (clip[0][2] - 0.1).abs() < 1e-12, "{clip:?}");
+        assert!((clip[1][0] + 1.0).abs() < 1e-12 && (clip[1][2] - 0.15).abs() < 1e-12, "{clip:?}");
+    }
+
     proptest! {
         /// The early-out test of [`ZBuffer::visible`] answers as the nearest depths do, with
         /// discs and contour ribbons, for points in front of, among and behind them.
         #[test]
         fn visibility_stops_early_with_the_nearest_depths_answer(
             discs in prop::collection::vec(
-                ((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), (-1.0f64..1.0, -1.0f64..1.0, 0.2f64..1.0), 0.05f64..0.4),
+                ((-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0), (-1.0f64..1.0, -1.0f64..1.0, 0.2f64..1.0), 0.05f64..0.4, (-3.0f64..3.0, -3.0f64..3.0)),
                 1..80,
             ),
             ribbon in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -0.5f64..0.5), 2..12),
@@ -744,10 +1034,9 @@ mod tests {
             };
             let discs: Vec<Surfel> = discs
                 .iter()
-                .map(|&((x, y, z), (a, b, c), r)| Surfel {
-                    center: DVec3::new(x, y, z),
-                    normal: DVec3::new(a, b, c).normalize(),
-                    radius: r,
+                .map(|&((x, y, z), (a, b, c), r, k)| Surfel {
+                    k: [k.0, k.1],
+                    ..Surfel::disc(DVec3::new(x, y, z), DVec3::new(a, b, c).normalize(), r)
                 })
                 .collect();
             let mut zb = ZBuffer::draw(&cam, &discs);
@@ -757,6 +1046,43 @@ mod tests {
             for &(x, y, z) in &points {
                 let p = DVec3::new(x, y, z);
                 prop_assert_eq!(zb.visible(&cam, p, tol), visible_by_nearest(&zb, &cam, p, tol), "{:?}", p);
+            }
+        }
+
+        /// Whatever feature points lie around it, a trimmed patch covers none of them by more
+        /// than the tolerance, and is never smaller than the disc shrunk to the nearest one.
+        #[test]
+        fn a_trimmed_patch_covers_no_feature_point(
+            raw in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -0.3f64..0.3), 0..40),
+            lines in prop::collection::vec((0.0f64..6.3, 0.02f64..0.6), 0..3),
+            r in 0.05f64..0.6,
+        ) {
+            let (x, n) = (DVec3::new(0.2, -0.1, 0.4), DVec3::new(0.2, 0.3, 1.0).normalize());
+            let (d1, d2) = nib_field::curvature::tangent_basis(n);
+            let mut pts: Vec<DVec3> = raw.iter().map(|&(a, b, c)| x + d1 * a + d2 * b + n * c).collect();
+            for &(dir, d) in &lines {
+                pts.extend(crease(x, d1, d2, dir, d));
+            }
+            prop_assume!(!pts.is_empty());
+            let tol = 1e-3;
+            let g = Grid::new(&pts, 1.0);
+            let mut clip = [NO_CLIP; 2];
+            let got = trim(&g, &pts, x, d1, d2, r, tol, &mut clip);
+            let nearest = pts
+                .iter()
+                .map(|p| {
+                    let d = *p - x;
+                    d.dot(d1).hypot(d.dot(d2))
+                })
+                .fold(r, f64::min);
+            prop_assert!(got >= nearest - 1e-12, "radius {} below the nearest point's {}", got, nearest);
+            prop_assert!(got <= r);
+            for p in &pts {
+                let d = *p - x;
+                let (u, v) = (d.dot(d1), d.dot(d2));
+                // (The radius is a square root of a point's `u² + v²`: one rounding.)
+                let inside = u * u + v * v < got * got * (1.0 - 1e-12) && clip.iter().all(|&[a, b, c]| a * u + b * v < c - tol);
+                prop_assert!(!inside, "feature point ({}, {}) on the patch: radius {}, clip {:?}", u, v, got, clip);
             }
         }
 

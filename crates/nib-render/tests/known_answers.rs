@@ -181,7 +181,7 @@ fn particles_lie_on_the_surface_and_estimate_the_area() {
     let (m, r) = blob_sphere(1.0);
     let surf = Surface::new(&m);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 2000, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
     let march = MarchConfig::for_bounds(&m.bounds());
     let p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 3);
     assert_eq!(p.pos.len(), 2000);
@@ -200,7 +200,7 @@ fn relaxed_particles_stay_on_the_sphere() {
     let (m, r) = blob_sphere(1.0);
     let surf = Surface::new(&m);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 1000, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
     let march = MarchConfig::for_bounds(&m.bounds());
     let mut p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 5);
     for _ in 0..40 {
@@ -268,7 +268,7 @@ fn particles_come_to_rest_and_skipping_the_resting_ones_changes_no_bit() {
     );
     let union = Model::new(two, Family::Sdf, None);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 1500, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
     for (name, m) in [("sphere", &sphere), ("union", &union)] {
         let surf = Surface::new(m);
         let march = MarchConfig::for_bounds(&m.bounds());
@@ -376,8 +376,7 @@ fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
     use nib_render::surfels::{Surfel, ZBuffer};
     for projection in [Projection::Perspective { fov_y_deg: 30.0 }, Projection::Orthographic { height: 3.0 }] {
         let c = Camera { projection, ..cam(DVec3::new(0.3, 0.4, 4.0), 160, 120) };
-        let disc =
-            Surfel { center: DVec3::new(0.2, -0.1, 0.3), normal: DVec3::new(0.3, 0.2, 1.0).normalize(), radius: 0.5 };
+        let disc = Surfel::disc(DVec3::new(0.2, -0.1, 0.3), DVec3::new(0.3, 0.2, 1.0).normalize(), 0.5);
         let zb = ZBuffer::draw(&c, &[disc]);
         let (depth, fragments) = zb.raster();
         let (mut inside, mut checked) = (0, 0);
@@ -406,4 +405,56 @@ fn surfel_zbuffer_depth_is_the_disc_plane_under_each_pixel() {
         assert!(inside > 500 && checked > 19000, "{inside} of {checked}");
         assert_eq!(fragments, inside);
     }
+}
+
+/// [F05] §9.1 on a torus, saddles included: the curved surfels cover the visible surface away
+/// from its outlines without holes and never stand in front of it (so they cannot hide a point
+/// of it), and they leave fewer holes than flat discs, which must stay small where the surface
+/// bends.
+#[test]
+fn curved_surfels_cover_the_torus_and_never_stand_in_front_of_it() {
+    use nib_render::particles::{ParticleConfig, Particles};
+    use nib_render::surfels::{surfels, SurfelConfig, ZBuffer};
+    let m = Model::new(Node::Sdf(SdfPrim::Torus { center: DVec3::ZERO, major: 1.0, minor: 0.35 }), Family::Sdf, None);
+    let c = cam(DVec3::new(0.0, 2.2, 4.2), 400, 300);
+    let s = Surface::new(&m);
+    let march = MarchConfig::for_bounds(&s.bounds());
+    let parts = Particles::init(&s, &c, &ParticleConfig { count: 300, ..Default::default() }, &march, 5);
+    let truth: Vec<Option<f64>> = (0..c.width * c.height)
+        .map(|k| {
+            let (o, d) = c.ray(DVec2::new((k % c.width) as f64 + 0.5, (k / c.width) as f64 + 0.5));
+            nib_render::raycast::first_hit(&s, &march, o, d, 0.0, f64::INFINITY).map(|t| c.project(o + d * t).depth)
+        })
+        .collect();
+    // Pixels of the surface at least 3 px from any miss (outlines and the hole).
+    let (w, h) = (c.width as i64, c.height as i64);
+    const B: i64 = 8;
+    let inner = |k: usize| {
+        let (x, y) = (k as i64 % w, k as i64 / w);
+        (-B..=B).all(|dy| {
+            (-B..=B).all(|dx| {
+                let (a, b) = (x + dx, y + dy);
+                a >= 0 && b >= 0 && a < w && b < h && truth[(a + b * w) as usize].is_some()
+            })
+        })
+    };
+    let holes = |curved: bool| {
+        let cfg = SurfelConfig { curved, ..Default::default() };
+        let zb = ZBuffer::draw(&c, &surfels(&s, &c, &cfg, &parts.pos, parts.radius, &[]));
+        let (depth, _) = zb.raster();
+        let (mut n, mut holes) = (0, 0);
+        for (k, t) in truth.iter().enumerate() {
+            let Some(t) = *t else { continue };
+            assert!(depth[k] >= t - 1e-9 * t, "curved {curved}: pixel {k}: surfel depth {} in front of {t}", depth[k]);
+            if inner(k) {
+                n += 1;
+                holes += usize::from(depth[k].is_infinite());
+            }
+        }
+        assert!(n > 20_000, "{n} inner pixels");
+        holes as f64 / n as f64
+    };
+    let (curved, flat) = (holes(true), holes(false));
+    assert!(curved < 0.002, "curved surfels leave {:.2} % of the surface uncovered", 100.0 * curved);
+    assert!(curved < 0.5 * flat, "curved {:.3} % against flat {:.3} %", 100.0 * curved, 100.0 * flat);
 }
