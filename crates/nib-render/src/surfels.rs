@@ -53,7 +53,10 @@ pub struct SurfelConfig {
     pub patch_curvature_limit: f64,
     /// Extra displacement behind the surface, in pixels, on top of the sagitta.
     pub offset_px: f64,
-    /// Depth slack of the visibility test, in pixels of world size.
+    /// Depth slack of the visibility test, in pixels of world size. Patches near a visible
+    /// contour can lie a little in front of it (the surface's third-order terms): 2 px instead
+    /// of ¼ px kept 0.3–0.7 % more of the seashell's and the stalagmite's contours (`nib eval`)
+    /// for 0.2–0.7 % more hidden ink.
     pub tolerance_px: f64,
     /// Bisection steps to place a visibility change along a chain segment.
     pub refine_iters: u32,
@@ -72,7 +75,7 @@ impl Default for SurfelConfig {
             curvature_limit: 0.5,
             patch_curvature_limit: 1.0,
             offset_px: 0.5,
-            tolerance_px: 0.25,
+            tolerance_px: 2.0,
             refine_iters: 12,
             contour_ribbons: true,
             curved: true,

@@ -181,7 +181,7 @@ fn particles_lie_on_the_surface_and_estimate_the_area() {
     let (m, r) = blob_sphere(1.0);
     let surf = Surface::new(&m);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 2000, ..Default::default() };
     let march = MarchConfig::for_bounds(&m.bounds());
     let p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 3);
     assert_eq!(p.pos.len(), 2000);
@@ -200,7 +200,7 @@ fn relaxed_particles_stay_on_the_sphere() {
     let (m, r) = blob_sphere(1.0);
     let surf = Surface::new(&m);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 1000, ..Default::default() };
     let march = MarchConfig::for_bounds(&m.bounds());
     let mut p = nib_render::particles::Particles::init(&surf, &c, &cfg, &march, 5);
     for _ in 0..40 {
@@ -268,7 +268,7 @@ fn particles_come_to_rest_and_skipping_the_resting_ones_changes_no_bit() {
     );
     let union = Model::new(two, Family::Sdf, None);
     let c = cam(DVec3::new(0.0, 0.0, 3.0), 100, 100);
-    let cfg = nib_render::particles::ParticleConfig { count: 300, ..Default::default() };
+    let cfg = nib_render::particles::ParticleConfig { count: 1500, ..Default::default() };
     for (name, m) in [("sphere", &sphere), ("union", &union)] {
         let surf = Surface::new(m);
         let march = MarchConfig::for_bounds(&m.bounds());
