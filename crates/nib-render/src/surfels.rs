@@ -148,6 +148,9 @@ pub struct ZBuffer {
     raster: Raster,
     /// Front-facing discs with their pixel rectangles `[x0, x1) × [y0, y1)`.
     discs: Vec<(Surfel, [u32; 4])>,
+    /// By disc, a lower bound of its depth at every pixel ([`footprint`]): a point nearer than
+    /// it needs no test against the disc.
+    zmin: Vec<f64>,
     /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
     tiles: Bins,
     tiles_x: usize,
@@ -520,10 +523,13 @@ fn trim(g: &Grid, pts: &[DVec3], x: DVec3, d1: DVec3, d2: DVec3, r: f64, tol: f6
 }
 
 /// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image).
-fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32, u32, u32, u32)> {
+/// Also the least depth of the prism's corners: no pixel meets the patch nearer (depth is affine
+/// in position, so its least over the prism is at a corner).
+fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<([u32; 4], f64)> {
     let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
     let mut lo = DVec2::splat(f64::INFINITY);
     let mut hi = DVec2::splat(f64::NEG_INFINITY);
+    let mut zmin = f64::INFINITY;
     // A curved patch lies in the prism over that octagon between its height bounds.
     let (w_lo, w_hi) = sf.heights();
     let levels: &[f64] = if w_lo == w_hi { &[w_lo] } else { &[w_lo, w_hi] };
@@ -537,6 +543,7 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32,
             }
             lo = lo.min(q.px);
             hi = hi.max(q.px);
+            zmin = zmin.min(q.depth);
         }
     }
     let (w, h) = (w as f64, h as f64);
@@ -544,7 +551,7 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<(u32,
     let y0 = lo.y.floor().max(0.0);
     let x1 = (hi.x.ceil() + 1.0).min(w);
     let y1 = (hi.y.ceil() + 1.0).min(h);
-    (x0 < x1 && y0 < y1).then_some((x0 as u32, x1 as u32, y0 as u32, y1 as u32))
+    (x0 < x1 && y0 < y1).then_some(([x0 as u32, x1 as u32, y0 as u32, y1 as u32], zmin))
 }
 
 /// The cosines and sines of `k·π/4`, `k = 0..8`, computed once (sixteen calls of the math
@@ -567,11 +574,12 @@ impl ZBuffer {
         let (w, h) = (cam.width, cam.height);
         let frame = cam.frame();
         // rayon's collect keeps the input order.
-        let kept: Vec<(Surfel, [u32; 4])> = discs
+        let kept: Vec<((Surfel, [u32; 4]), f64)> = discs
             .par_iter()
             .filter(|d| !(d.normal.dot(cam.view_dir(d.center)) > 0.0))
-            .filter_map(|d| footprint(&frame, (w, h), d).map(|(x0, x1, y0, y1)| (*d, [x0, x1, y0, y1])))
+            .filter_map(|d| footprint(&frame, (w, h), d).map(|(rect, zmin)| ((*d, rect), zmin)))
             .collect();
+        let (kept, zmin): (Vec<_>, Vec<_>) = kept.into_iter().unzip();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
         let tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
         ZBuffer {
@@ -580,6 +588,7 @@ impl ZBuffer {
             surfels: discs.len(),
             raster: Raster::new(cam),
             discs: kept,
+            zmin,
             tiles,
             tiles_x: tx,
             tris: vec![],
@@ -669,9 +678,18 @@ impl ZBuffer {
     /// The depths of pixel `(x, y)`'s ray at the discs of its tile that it meets.
     #[inline]
     fn disc_depths(&self, x: u32, y: u32) -> impl Iterator<Item = f64> + '_ {
+        self.disc_depths_before(x, y, 0.0, f64::INFINITY)
+    }
+
+    /// [`ZBuffer::disc_depths`] of the discs whose depth `t` may have `t + tol < depth` (by
+    /// their [`ZBuffer::zmin`] bound; rounding is monotone, so `zmin + tol < depth` misses
+    /// none): the visibility test asks only for those, and most discs around a visible point lie
+    /// behind it.
+    #[inline]
+    fn disc_depths_before(&self, x: u32, y: u32, tol: f64, depth: f64) -> impl Iterator<Item = f64> + '_ {
         self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x).iter().filter_map(move |&i| {
             let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 || !(self.zmin[i as usize] + tol < depth) {
                 return None;
             }
             self.raster.row(d, y).depth(x)
@@ -794,7 +812,7 @@ impl ZBuffer {
     /// the same answer as `depth_at(x, y) + tol < depth`.
     fn covered_in_front(&self, x: u32, y: u32, tol: f64, depth: f64) -> bool {
         let in_front = |t: f64| t + tol < depth;
-        self.disc_depths(x, y).any(in_front) || self.ribbon_depths(x, y, in_front).any(in_front)
+        self.disc_depths_before(x, y, tol, depth).any(in_front) || self.ribbon_depths(x, y, in_front).any(in_front)
     }
 }
 
