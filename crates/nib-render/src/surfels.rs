@@ -29,8 +29,9 @@
 //! sphere, `κ³r⁴/8`. And it is cut along the feature line by at most two straight lines
 //! ([`trim`]) instead of shrunk to the nearest feature point (which had left a sixth of the
 //! train's image without surfels). A pixel's depth is then the nearer root of a quadratic.
-//! Measured (`nib eval`, the scenes' own views): hidden ink stalagmite 19.5 → 7.5 %, seashell
-//! 14.7 → 6.4 %, train 14.5 → 8.2 %, at the same recall.
+//! Measured (`nib eval`, the scenes' own views, with the 2 px depth slack): hidden ink
+//! stalagmite 19.5 → 8.2 %, seashell 14.7 → 6.6 %, train 14.5 → 8.7 %, recall the same or
+//! higher (seashell 97.7 → 98.4 %).
 //!
 //! What it does not do: discs thinner than the surface's own thickness are not checked, so a
 //! thin sheet seen edge-on can hide lines just behind it, and a region with too few particles
@@ -55,8 +56,8 @@ pub struct SurfelConfig {
     pub offset_px: f64,
     /// Depth slack of the visibility test, in pixels of world size. Patches near a visible
     /// contour can lie a little in front of it (the surface's third-order terms): 2 px instead
-    /// of ¼ px kept 0.3–0.7 % more of the seashell's and the stalagmite's contours (`nib eval`)
-    /// for 0.2–0.7 % more hidden ink.
+    /// of ¼ px kept 0.65 % more of the seashell's contours and 0.15 % more of the stalagmite's
+    /// (`nib eval`) for 0.2–0.7 % more hidden ink.
     pub tolerance_px: f64,
     /// Bisection steps to place a visibility change along a chain segment.
     pub refine_iters: u32,
@@ -464,8 +465,8 @@ pub fn surfels_with(
             let (k, back) = if curved {
                 // The osculating paraboloid of a sphere stands out of it by κ³r⁴/8 at the rim;
                 // the flat disc's sagitta on top covers the surface's third-order terms
-                // (measured: half of it let patches hide 1–3 % of the seashell's and the
-                // stalagmite's visible contours).
+                // (measured with ¼ px of slack: half of it lost about 1 % of the seashell's and
+                // the stalagmite's visible contours, a tenth of it 3 %).
                 ([c.k1, c.k2], 0.125 * kmax.powi(3) * r.powi(4) + flat_sag)
             } else {
                 ([0.0; 2], flat_sag)
@@ -481,7 +482,7 @@ pub fn surfels_with(
 ///
 /// A convex crease's tangent plane runs outside the other piece and would hide the crease
 /// itself, so the patch must stop at the crease. Shrinking the disc to the nearest crease
-/// point ([F05]: surfels are "trimmed at feature lines") left a fifth of the train's image
+/// point ([F05]: surfels are "trimmed at feature lines") left a sixth of the train's image
 /// without discs; a cut along the crease keeps the rest of the disc. The first line passes
 /// through the nearest feature point, across the direction to it; the second through the
 /// nearest point the first does not cut off (the other side of a thin part, a corner); the
@@ -682,7 +683,7 @@ impl ZBuffer {
     }
 
     /// [`ZBuffer::disc_depths`] of the discs whose depth `t` may have `t + tol < depth` (by
-    /// their [`ZBuffer::zmin`] bound; rounding is monotone, so `zmin + tol < depth` misses
+    /// their `zmin` bound; rounding is monotone, so `zmin + tol < depth` misses
     /// none): the visibility test asks only for those, and most discs around a visible point lie
     /// behind it.
     #[inline]
