@@ -205,6 +205,33 @@ impl CameraFrame {
         Projected { px: DVec2::new(self.half.x + sx, self.half.y - sy), depth }
     }
 
+    /// A world vector in camera coordinates `(right, up, forward)` (a direction: no eye).
+    #[inline]
+    pub fn to_view(&self, v: DVec3) -> DVec3 {
+        DVec3::new(v.dot(self.r), v.dot(self.u), v.dot(self.f))
+    }
+
+    /// Project a point given in camera coordinates relative to the eye (`to_view(x − eye)`):
+    /// what [`CameraFrame::project`] gives for `x`, up to rounding. Lets a caller that projects
+    /// many points of one small frame (a disc's rim) transform its axes once.
+    #[inline]
+    pub fn project_view(&self, c: DVec3) -> Projected {
+        let s = self.scale;
+        let (sx, sy) = if self.perspective {
+            let z = c.z.max(1e-12);
+            (c.x / (z * s), c.y / (z * s))
+        } else {
+            (c.x / s, c.y / s)
+        };
+        Projected { px: DVec2::new(self.half.x + sx, self.half.y - sy), depth: c.z }
+    }
+
+    /// The eye.
+    #[inline]
+    pub fn eye(&self) -> DVec3 {
+        self.eye
+    }
+
     /// The camera ray through image position `px` (as [`Camera::ray`]).
     #[inline]
     pub fn ray(&self, px: DVec2) -> (DVec3, DVec3) {
@@ -249,6 +276,21 @@ pub const OFF_IMAGE_GROWTH: f64 = 0.125;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn projecting_camera_coordinates_is_projecting_the_point() {
+        for cam in [
+            Camera::default(),
+            Camera { projection: Projection::Orthographic { height: 3.0 }, ..Camera::default() },
+            Camera { eye: DVec3::new(3.0, 2.0, -4.0), target: DVec3::new(0.1, 0.2, 0.3), ..Camera::default() },
+        ] {
+            let f = cam.frame();
+            for x in [DVec3::new(0.3, -0.2, 0.1), DVec3::new(-1.0, 0.5, 2.0), DVec3::new(0.0, 1.5, -0.7)] {
+                let (a, b) = (f.project(x), f.project_view(f.to_view(x - f.eye())));
+                assert!((a.px - b.px).length() < 1e-9 && (a.depth - b.depth).abs() < 1e-12, "{a:?} vs {b:?}");
+            }
+        }
+    }
 
     #[test]
     fn project_inverts_ray() {

@@ -152,6 +152,8 @@ pub struct ZBuffer {
     /// By disc, a lower bound of its depth at every pixel ([`footprint`]): a point nearer than
     /// it needs no test against the disc.
     zmin: Vec<f64>,
+    /// By disc, its frame against the camera's ([`Raster::axes`]).
+    axes: Vec<DiscAxes>,
     /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
     tiles: Bins,
     tiles_x: usize,
@@ -342,29 +344,39 @@ impl Raster {
         }
     }
 
-    #[inline]
-    fn row(&self, d: &Surfel, y: u32) -> DiscRow {
-        let (fwd, right, up, scale) = (self.fwd, self.right, self.up, self.scale);
-        let sy = (0.5 * self.h as f64 - (y as f64 + 0.5)) * scale;
-        // The ray origin relative to the centre and the direction, each `p + x'·px`.
-        let (q0, qx, b0, bx) = if self.persp {
-            (self.eye - d.center, DVec3::ZERO, fwd + up * sy, right * scale)
-        } else {
-            (self.eye + up * sy - d.center, right * scale, fwd, DVec3::ZERO)
-        };
+    /// A disc's frame against the camera's, once per disc: each row's coefficients are then a
+    /// few multiply-adds ([`Raster::row`]) instead of a dozen dot products.
+    fn axes(&self, d: &Surfel) -> DiscAxes {
         let axes = [d.d1, d.d2(), d.normal];
         let on = |v: DVec3| [v.dot(axes[0]), v.dot(axes[1]), v.dot(axes[2])];
-        DiscRow {
-            q0: on(q0),
-            qx: on(qx),
-            b0: on(b0),
-            bx: on(bx),
-            k: d.k,
-            rr: d.radius * d.radius,
-            clip: d.clip,
-            half_w: 0.5 * self.w as f64,
-        }
+        DiscAxes { eye: on(self.eye - d.center), fwd: on(self.fwd), right: on(self.right), up: on(self.up) }
     }
+
+    #[inline]
+    fn row(&self, a: &DiscAxes, d: &Surfel, y: u32) -> DiscRow {
+        let scale = self.scale;
+        let sy = (0.5 * self.h as f64 - (y as f64 + 0.5)) * scale;
+        // The ray origin relative to the centre and the direction, each `p + x'·px`, along the
+        // disc's axes.
+        let mix = |p: [f64; 3], q: [f64; 3], t: f64| [p[0] + q[0] * t, p[1] + q[1] * t, p[2] + q[2] * t];
+        let scaled = |p: [f64; 3]| [p[0] * scale, p[1] * scale, p[2] * scale];
+        let (q0, qx, b0, bx) = if self.persp {
+            (a.eye, [0.0; 3], mix(a.fwd, a.up, sy), scaled(a.right))
+        } else {
+            (mix(a.eye, a.up, sy), scaled(a.right), a.fwd, [0.0; 3])
+        };
+        DiscRow { q0, qx, b0, bx, k: d.k, rr: d.radius * d.radius, clip: d.clip, half_w: 0.5 * self.w as f64 }
+    }
+}
+
+/// The eye (relative to a disc's centre) and the camera's axes in the disc's frame
+/// `[d1, d2, normal]`.
+#[derive(Clone, Copy, Debug)]
+struct DiscAxes {
+    eye: [f64; 3],
+    fwd: [f64; 3],
+    right: [f64; 3],
+    up: [f64; 3],
 }
 
 impl DiscRow {
@@ -534,11 +546,15 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<([u32
     // A curved patch lies in the prism over that octagon between its height bounds.
     let (w_lo, w_hi) = sf.heights();
     let levels: &[f64] = if w_lo == w_hi { &[w_lo] } else { &[w_lo, w_hi] };
+    // The prism's axes in camera coordinates once; each corner is then a few multiply-adds.
+    // The octagon through these points contains the disc when scaled by 1/cos(π/8).
+    let k = sf.radius * 1.0824;
+    let (c0, a, b, n) =
+        (cam.to_view(sf.center - cam.eye()), cam.to_view(t1 * k), cam.to_view(t2 * k), cam.to_view(sf.normal));
     for &w in levels {
+        let cw = c0 + n * w;
         for &(c, s) in octagon() {
-            // The octagon through these points contains the disc when scaled by 1/cos(π/8).
-            let p = sf.center + (t1 * c + t2 * s) * (sf.radius * 1.0824) + sf.normal * w;
-            let q = cam.project(p);
+            let q = cam.project_view(cw + a * c + b * s);
             if !(q.depth > 0.0) {
                 return None;
             }
@@ -581,15 +597,18 @@ impl ZBuffer {
             .filter_map(|d| footprint(&frame, (w, h), d).map(|(rect, zmin)| ((*d, rect), zmin)))
             .collect();
         let (kept, zmin): (Vec<_>, Vec<_>) = kept.into_iter().unzip();
+        let raster = Raster::new(cam);
+        let axes = kept.iter().map(|(d, _)| raster.axes(d)).collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
         let tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
         ZBuffer {
             width: w,
             height: h,
             surfels: discs.len(),
-            raster: Raster::new(cam),
+            raster,
             discs: kept,
             zmin,
+            axes,
             tiles,
             tiles_x: tx,
             tris: vec![],
@@ -693,7 +712,7 @@ impl ZBuffer {
             if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 || !(self.zmin[i as usize] + tol < depth) {
                 return None;
             }
-            self.raster.row(d, y).depth(x)
+            self.raster.row(&self.axes[i as usize], d, y).depth(x)
         })
     }
 
@@ -747,9 +766,9 @@ impl ZBuffer {
                 let by0 = bi as u32 * band;
                 let by1 = (by0 + band).min(h);
                 let mut frags = 0usize;
-                for (d, [x0, x1, y0, y1]) in &self.discs {
+                for ((d, [x0, x1, y0, y1]), a) in self.discs.iter().zip(&self.axes) {
                     for y in (*y0).max(by0)..(*y1).min(by1) {
-                        let r = self.raster.row(d, y);
+                        let r = self.raster.row(a, d, y);
                         let row = &mut rows[((y - by0) * w) as usize..][..w as usize];
                         for x in *x0..*x1 {
                             if let Some(t) = r.depth(x) {
