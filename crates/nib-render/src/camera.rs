@@ -277,13 +277,18 @@ pub const OFF_IMAGE_GROWTH: f64 = 0.125;
 mod tests {
     use super::*;
 
-    #[test]
-    fn projecting_camera_coordinates_is_projecting_the_point() {
-        for cam in [
+    /// Perspective, orthographic, and perspective from off the axes.
+    fn cameras() -> [Camera; 3] {
+        [
             Camera::default(),
             Camera { projection: Projection::Orthographic { height: 3.0 }, ..Camera::default() },
             Camera { eye: DVec3::new(3.0, 2.0, -4.0), target: DVec3::new(0.1, 0.2, 0.3), ..Camera::default() },
-        ] {
+        ]
+    }
+
+    #[test]
+    fn projecting_camera_coordinates_is_projecting_the_point() {
+        for cam in cameras() {
             let f = cam.frame();
             for x in [DVec3::new(0.3, -0.2, 0.1), DVec3::new(-1.0, 0.5, 2.0), DVec3::new(0.0, 1.5, -0.7)] {
                 let (a, b) = (f.project(x), f.project_view(f.to_view(x - f.eye())));
@@ -294,11 +299,7 @@ mod tests {
 
     #[test]
     fn project_inverts_ray() {
-        for cam in [
-            Camera::default(),
-            Camera { projection: Projection::Orthographic { height: 3.0 }, ..Camera::default() },
-            Camera { eye: DVec3::new(3.0, 2.0, -4.0), target: DVec3::new(0.1, 0.2, 0.3), ..Camera::default() },
-        ] {
+        for cam in cameras() {
             let px = DVec2::new(123.25, 456.5);
             let (o, d) = cam.ray(px);
             let x = o + d * 4.0;
