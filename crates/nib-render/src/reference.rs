@@ -1,7 +1,11 @@
 //! Ground truth: a ray-cast reference and the metric that scores a drawing against it.
 //!
 //! The reference casts one ray per pixel at `supersample`× the drawing's resolution, keeping
-//! depth, hit point and normal. Its visible occluding contours lie between neighbouring rays
+//! depth, hit point and normal. Its rays also find sheets thinner than the march step
+//! ([`crate::raycast::first_hit_thin`]): the drawing's own rays walk at the fixed step, and a
+//! ground truth that stepped over the goblet's knife-edge rim as they can put its rim up to
+//! 1.7 px off the traced crease (and scored the goblet's orbit frames 97.7–99.3 % recall for
+//! it). Its visible occluding contours lie between neighbouring rays
 //! where one hits and the other misses, or where both hit different sheets or one sheet folds
 //! between them ([`crate::silhouette::depth_jump`]); each such pair gives one
 //! reference point at the midpoint, within ¼ pixel of the true contour at 2×.
@@ -18,7 +22,7 @@
 
 use crate::camera::Camera;
 use crate::drawing::{clip_segment, Drawing, StrokeClass};
-use crate::raycast::{first_hit, MarchConfig};
+use crate::raycast::{first_hit_thin, MarchConfig};
 use crate::silhouette::depth_jump;
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -54,7 +58,7 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
         .map(|k| {
             let px = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
             let (o, d) = hi.ray(px);
-            first_hit(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
+            first_hit_thin(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
         })
         .collect();
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
