@@ -364,6 +364,13 @@ fn cmd_eval(
             ev.overdrawn_px + 0.0
         );
         let _ = writeln!(out, "tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
+        if ev.thin_capped_rays > 0 {
+            let _ = writeln!(
+                out,
+                "note: {} reference rays used up their bounds for thin sheets (a sheet thinner than the march step may be missed on them)",
+                ev.thin_capped_rays
+            );
+        }
     }
     Ok(())
 }

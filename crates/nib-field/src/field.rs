@@ -248,6 +248,13 @@ pub trait Field: Send + Sync {
     fn has_ranges(&self) -> bool {
         false
     }
+    /// Whether [`Field::range_on_segment`] bounds the field tightly enough for short
+    /// stretches near the surface to be cleared by halving them (the ground truth's search for
+    /// sheets thinner than the march step): a model of primitives and operators, not one
+    /// whose bounds widen a value by a Lipschitz bound (warps, SDF primitives, the default).
+    fn tight_ranges(&self) -> bool {
+        false
+    }
     /// Prepare `list` for bounds and samples along the ray `o + t·d`, `t ∈ [t0, t1]`
     /// ([`RayList`]); false where the field has no use for it (the default), and then the
     /// `_along` methods below fall back to [`Field::range_on_segment_capped`] and
@@ -343,6 +350,9 @@ macro_rules! forward_field {
             }
             fn has_ranges(&self) -> bool {
                 (**self).has_ranges()
+            }
+            fn tight_ranges(&self) -> bool {
+                (**self).tight_ranges()
             }
             fn lower_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> f64 {
                 (**self).lower_on_segment_capped(a, b, cap)
@@ -520,6 +530,10 @@ impl<'a> Surface<'a> {
     /// Whether [`Surface::phi_range`] beats Lipschitz strides ([`Field::has_ranges`]).
     pub fn has_ranges(&self) -> bool {
         self.field.has_ranges()
+    }
+    /// Whether [`Surface::phi_range`] is tight near the surface ([`Field::tight_ranges`]).
+    pub fn tight_ranges(&self) -> bool {
+        self.field.tight_ranges()
     }
     /// A bound of `|∇φ|` over `b` (see [`Field::lipschitz`]).
     pub fn lipschitz(&self, b: &Aabb) -> f64 {

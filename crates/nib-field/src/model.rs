@@ -1564,6 +1564,9 @@ pub struct Model {
     creases: bool,
     /// Whether ray marching bounds stretches by [`Field::range_on_segment`] ([`Field::has_ranges`]).
     ranges: bool,
+    /// Whether the tree has no warp or SDF primitive, whose bounds are Lipschitz-widened
+    /// values ([`Field::tight_ranges`]).
+    tight: bool,
 }
 
 impl Model {
@@ -1604,7 +1607,16 @@ impl Model {
         // cost recall).
         let ranges = family == Family::Blob
             && matches!(&root, Node::Op { op: Op::Blend, bvh: Some(b), .. } if b.nonneg() && b.len() >= RANGE_MIN_KIDS);
-        Model { root, family, iso, bounds, creases, ranges }
+        fn tight(n: &Node) -> bool {
+            match n {
+                Node::Blob(_) => true,
+                Node::Sdf(_) | Node::Warp(..) => false,
+                Node::Op { kids, .. } => kids.iter().all(tight),
+                Node::Transform { child, .. } => tight(child),
+            }
+        }
+        let tight = tight(&root);
+        Model { root, family, iso, bounds, creases, ranges, tight }
     }
     /// The tree.
     pub fn root(&self) -> &Node {
@@ -1712,6 +1724,9 @@ impl Field for Model {
     }
     fn has_ranges(&self) -> bool {
         self.ranges
+    }
+    fn tight_ranges(&self) -> bool {
+        self.tight
     }
     fn lower_on_segment_capped(&self, a: DVec3, b: DVec3, cap: f64) -> f64 {
         // A flat blend of non-negative primitives: only a primitive whose support holds both

@@ -54,7 +54,8 @@ pub fn reference(model: &MeshModel, cam: &Camera, ss: u32) -> Reference {
         let (ha, hb) = (hits[k].map(|h| h.0), hits[k2].map(|h| h.0));
         transition(&hi, &|px| cast(px).map(|h| h.0), centre(k), centre(k2), ha, hb).map(|m| m / ss as f64)
     });
-    Reference { ss, width: w, height: h, depth, normal, contours, size: model.diagonal }
+    // Triangles are hit exactly: no sheet is stepped over.
+    Reference { ss, width: w, height: h, depth, normal, contours, size: model.diagonal, thin_capped: 0 }
 }
 
 /// The occluding contour point between neighbouring rays through image points `pa` and `pb`

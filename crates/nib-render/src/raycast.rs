@@ -343,43 +343,72 @@ pub fn first_hit(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
 /// inner surfaces meet at a knife edge: the reference put the rim of orbit views up to 1.7 px
 /// off the true one). Here every short step whose ends are both outside is bounded by
 /// [`Surface::phi_range`]; one the bounds cannot clear is halved, down to
-/// `step / 2^THIN_LEVELS`, until a sample inside is found or every piece is cleared. A field
-/// without bounds over segments walks as [`first_hit`] does.
-pub fn first_hit_thin(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<f64> {
-    let (t0, t1) = clip(&s.bounds(), o, d, t_min, t_max)?;
+/// `step / 2^THIN_LEVELS`, until a sample inside is found or every piece is cleared.
+///
+/// Only fields whose bounds are tight ([`Surface::tight_ranges`]) are searched: where they
+/// are loose (a warp's, an SDF's: a value widened by a Lipschitz bound) they clear nothing
+/// and the halving would take hundreds of bounds per step. At most [`THIN_BUDGET`] bounds are
+/// taken per ray (rays that graze a surface for many steps), the rest of such a ray walking as
+/// [`first_hit`] does. Returns the hit and whether a searched ray's budget ran out before its
+/// walk ended (a thin sheet may be missed there).
+pub fn first_hit_thin(
+    s: &Surface,
+    cfg: &MarchConfig,
+    o: DVec3,
+    d: DVec3,
+    t_min: f64,
+    t_max: f64,
+) -> (Option<f64>, bool) {
+    let Some((t0, t1)) = clip(&s.bounds(), o, d, t_min, t_max) else { return (None, false) };
     if s.phi(o + d * t0) < 0.0 {
-        return Some(t0);
+        return (Some(t0), false);
     }
     let mut hit = None;
+    // Loose bounds clear nothing: the halving would take hundreds per step.
+    let mut budget = if s.tight_ranges() { THIN_BUDGET } else { 0 };
     // The ray up to here is cleared by one bound over several steps (one bound per step would
     // double the reference's cost on the stalagmite).
     let mut clear_to = t0;
     walk(s, o, d, t0, t1, cfg.step, (true, SEGMENTS), |ta, _, tb, fb| {
         if fb < 0.0 {
             hit = Some((ta, tb));
-        } else if tb - ta <= 1.5 * cfg.step && tb > clear_to {
+        } else if tb - ta <= 1.5 * cfg.step && tb > clear_to && budget > 0 {
             // Longer pairs are Lipschitz strides, which cannot pass a crossing.
             let e = (ta + THIN_SPAN as f64 * cfg.step).min(t1);
+            budget -= 1;
             if s.phi_range(o + d * ta, o + d * e).0 > 0.0 {
                 clear_to = e;
             } else {
-                hit = thin_crossing(s, o, d, ta, tb, THIN_LEVELS);
+                hit = thin_crossing(s, o, d, (ta, tb), THIN_LEVELS, &mut budget);
             }
         }
         hit.is_some()
     });
-    hit.map(|(a, b)| bisect(s, o, d, a, b, cfg.bisect))
+    (hit.map(|(a, b)| bisect(s, o, d, a, b, cfg.bisect)), hit.is_none() && budget == 0 && s.tight_ranges())
 }
 
 /// Halvings of a march step [`first_hit_thin`] looks for a thin sheet in.
 const THIN_LEVELS: u32 = 8;
 /// Steps [`first_hit_thin`] tries to clear with one bound.
 const THIN_SPAN: usize = 8;
+/// Bounds [`first_hit_thin`] may take per ray.
+pub const THIN_BUDGET: usize = 48;
 
 /// A bracket `(a, m)` with `φ(a) > 0 > φ(m)` on the stretch `[a, b]` of the ray whose ends are
 /// outside, or `None` where the bounds clear every piece down to `levels` halvings (or the
-/// field has none).
-fn thin_crossing(s: &Surface, o: DVec3, d: DVec3, a: f64, b: f64, levels: u32) -> Option<(f64, f64)> {
+/// field has none, or `budget` bounds have been taken).
+fn thin_crossing(
+    s: &Surface,
+    o: DVec3,
+    d: DVec3,
+    (a, b): (f64, f64),
+    levels: u32,
+    budget: &mut usize,
+) -> Option<(f64, f64)> {
+    if *budget == 0 {
+        return None;
+    }
+    *budget -= 1;
     let lo = s.phi_range(o + d * a, o + d * b).0;
     if !(lo < 0.0 && lo.is_finite()) || levels == 0 {
         return None;
@@ -388,7 +417,7 @@ fn thin_crossing(s: &Surface, o: DVec3, d: DVec3, a: f64, b: f64, levels: u32) -
     if s.phi(o + d * m) < 0.0 {
         return Some((a, m));
     }
-    thin_crossing(s, o, d, a, m, levels - 1).or_else(|| thin_crossing(s, o, d, m, b, levels - 1))
+    thin_crossing(s, o, d, (a, m), levels - 1, budget).or_else(|| thin_crossing(s, o, d, (m, b), levels - 1, budget))
 }
 
 /// [`first_hit`] refined to a bracket of `tol` by the Illinois variant of regula falsi instead

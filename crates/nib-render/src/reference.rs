@@ -5,7 +5,10 @@
 //! ([`crate::raycast::first_hit_thin`]): the drawing's own rays walk at the fixed step, and a
 //! ground truth that stepped over the goblet's knife-edge rim as they can put its rim up to
 //! 1.7 px off the traced crease (and scored the goblet's orbit frames 97.7–99.3 % recall for
-//! it). Its visible occluding contours lie between neighbouring rays
+//! it). Only fields that bound themselves tightly are searched (no warps, no SDF primitives:
+//! [`nib_field::Field::tight_ranges`]), and a ray that grazes a surface for long stops
+//! searching after a budget of bounds ([`Reference::thin_capped`] counts them; `nib eval`
+//! notes them). Its visible occluding contours lie between neighbouring rays
 //! where one hits and the other misses, or where both hit different sheets or one sheet folds
 //! between them ([`crate::silhouette::depth_jump`]); each such pair gives one
 //! reference point at the midpoint, within ¼ pixel of the true contour at 2×.
@@ -46,6 +49,10 @@ pub struct Reference {
     pub contours: Vec<DVec2>,
     /// Model size the depth tolerance scales with.
     pub size: f64,
+    /// Rays whose budget of bounds for thin sheets ran out before their walk ended
+    /// ([`first_hit_thin`]; rays grazing a surface for many steps): a sheet thinner than the
+    /// march step may be missed on them.
+    pub thin_capped: usize,
 }
 
 /// Sphere-trace (march) the reference for `cam` at `ss`× resolution.
@@ -53,14 +60,17 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
     let ss = ss.max(1);
     let hi = Camera { width: cam.width * ss, height: cam.height * ss, ..*cam };
     let (w, h) = (hi.width as usize, hi.height as usize);
-    let hits: Vec<Option<(f64, DVec3)>> = (0..w * h)
+    let cast: Vec<(Option<(f64, DVec3)>, bool)> = (0..w * h)
         .into_par_iter()
         .map(|k| {
             let px = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
             let (o, d) = hi.ray(px);
-            first_hit_thin(s, march, o, d, 0.0, f64::INFINITY).map(|t| (t, o + d * t))
+            let (t, capped) = first_hit_thin(s, march, o, d, 0.0, f64::INFINITY);
+            (t.map(|t| (t, o + d * t)), capped)
         })
         .collect();
+    let thin_capped = cast.iter().filter(|c| c.1).count();
+    let hits: Vec<Option<(f64, DVec3)>> = cast.into_iter().map(|c| c.0).collect();
     let depth: Vec<f64> = hits.iter().map(|h| h.map_or(f64::INFINITY, |(_, p)| cam.project(p).depth)).collect();
     let normal: Vec<DVec3> = hits.par_iter().map(|h| h.and_then(|(_, p)| s.normal(p)).unwrap_or(DVec3::ZERO)).collect();
     let contours = neighbour_contours(w, h, |k, k2| {
@@ -78,7 +88,7 @@ pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Ref
     .into_iter()
     .map(|m| m / ss as f64)
     .collect();
-    Reference { ss, width: w, height: h, depth, normal, contours, size: s.bounds().diagonal() }
+    Reference { ss, width: w, height: h, depth, normal, contours, size: s.bounds().diagonal(), thin_capped }
 }
 
 /// Contour points between each pixel and its right and lower neighbours of a `w × h` image:
@@ -123,6 +133,9 @@ pub struct EvalReport {
     pub overdrawn_px: f64,
     /// Distance tolerance, pixels.
     pub tol_px: f64,
+    /// Reference rays that may have missed a sheet thinner than the march step
+    /// ([`Reference::thin_capped`]).
+    pub thin_capped_rays: usize,
     /// Reference contour points with no drawn ink near them (for diff images).
     #[serde(skip)]
     pub missed: Vec<DVec2>,
@@ -339,6 +352,7 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         drawn_px: total,
         hidden_px: hidden.max(0.0),
         tol_px,
+        thin_capped_rays: r.thin_capped,
         hidden: hidden_samples.iter().map(|s| s.p).collect(),
         missed,
         stray,

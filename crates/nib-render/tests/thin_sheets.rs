@@ -20,6 +20,7 @@ fn a_sheet_thinner_than_the_step_is_hit_where_it_starts() {
     let m = Model::new(crescent, Family::Blob, None);
     let s = Surface::new(&m);
     let march = MarchConfig::for_bounds(&s.bounds());
+    assert!(s.tight_ranges(), "a tree of primitives and CSG bounds itself tightly");
     assert!(delta < march.step / 4.0, "the sheet must be thinner than a step: step {}", march.step);
     // Wyvill falloff (1 − d²)³ = ½ on the sphere of radius √(1 − ½^⅓).
     let r = (1.0 - 0.5f64.cbrt()).sqrt();
@@ -34,7 +35,9 @@ fn a_sheet_thinner_than_the_step_is_hit_where_it_starts() {
             rays += 1;
             let (o, d) = (DVec3::new(-2.0, y, z), DVec3::X);
             let want = 2.0 - (r * r - y * y - z * z).sqrt();
-            let got = first_hit_thin(&s, &march, o, d, 0.0, f64::INFINITY).expect("the sheet is hit");
+            let (got, capped) = first_hit_thin(&s, &march, o, d, 0.0, f64::INFINITY);
+            let got = got.expect("the sheet is hit");
+            assert!(!capped, "a hit ray has not run out of bounds");
             assert!((got - want).abs() < 1e-9, "ray at ({y}, {z}): hit at t = {got}, the sheet starts at {want}");
             if first_hit(&s, &march, o, d, 0.0, f64::INFINITY).is_none_or(|t| (t - want).abs() > 1e-6) {
                 stepped_over += 1;
@@ -60,6 +63,6 @@ fn rays_that_miss_a_thin_sheet_still_miss() {
         (DVec3::new(-2.0, 0.0, -1.02 * r), DVec3::X),
         (DVec3::new(0.5 * delta + 0.01, -2.0, 0.0), DVec3::Y),
     ] {
-        assert_eq!(first_hit_thin(&s, &march, o, d, 0.0, f64::INFINITY), None, "ray from {o} along {d}");
+        assert_eq!(first_hit_thin(&s, &march, o, d, 0.0, f64::INFINITY), (None, false), "ray from {o} along {d}");
     }
 }
