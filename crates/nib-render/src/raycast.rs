@@ -349,8 +349,8 @@ pub fn first_hit(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
 /// are loose (a warp's, an SDF's: a value widened by a Lipschitz bound) they clear nothing
 /// and the halving would take hundreds of bounds per step. At most [`THIN_BUDGET`] bounds are
 /// taken per ray (rays that graze a surface for many steps), the rest of such a ray walking as
-/// [`first_hit`] does. Returns the hit and whether a searched ray's budget ran out before its
-/// walk ended (a thin sheet may be missed there).
+/// [`first_hit`] does. Returns the hit and whether the budget ran out while a step was left to
+/// search (a thin sheet may be missed there, and the hit lie behind it).
 pub fn first_hit_thin(
     s: &Surface,
     cfg: &MarchConfig,
@@ -364,27 +364,33 @@ pub fn first_hit_thin(
         return (Some(t0), false);
     }
     let mut hit = None;
-    // Loose bounds clear nothing: the halving would take hundreds per step.
-    let mut budget = if s.tight_ranges() { THIN_BUDGET } else { 0 };
+    let mut budget = THIN_BUDGET;
     // The ray up to here is cleared by one bound over several steps (one bound per step would
     // double the reference's cost on the stalagmite).
     let mut clear_to = t0;
+    // Whether a step that should have been searched was not, or not to the end.
+    let mut ran_out = false;
     walk(s, o, d, t0, t1, cfg.step, (true, SEGMENTS), |ta, _, tb, fb| {
         if fb < 0.0 {
             hit = Some((ta, tb));
-        } else if tb - ta <= 1.5 * cfg.step && tb > clear_to && budget > 0 {
+        } else if tb - ta <= 1.5 * cfg.step && tb > clear_to && s.tight_ranges() {
             // Longer pairs are Lipschitz strides, which cannot pass a crossing.
+            if budget == 0 {
+                ran_out = true;
+                return false;
+            }
             let e = (ta + THIN_SPAN as f64 * cfg.step).min(t1);
             budget -= 1;
             if s.phi_range(o + d * ta, o + d * e).0 > 0.0 {
                 clear_to = e;
             } else {
                 hit = thin_crossing(s, o, d, (ta, tb), THIN_LEVELS, &mut budget);
+                ran_out |= hit.is_none() && budget == 0;
             }
         }
         hit.is_some()
     });
-    (hit.map(|(a, b)| bisect(s, o, d, a, b, cfg.bisect)), hit.is_none() && budget == 0 && s.tight_ranges())
+    (hit.map(|(a, b)| bisect(s, o, d, a, b, cfg.bisect)), ran_out)
 }
 
 /// Halvings of a march step [`first_hit_thin`] looks for a thin sheet in.
