@@ -13,15 +13,22 @@ fn ball(c: DVec3) -> Node {
     Node::Blob(BlobPrim { skeleton: Skeleton::Point(c), radius: 1.0, strength: 1.0, falloff: Falloff::Wyvill })
 }
 
+/// The crescent's thickness along x.
+const DELTA: f64 = 0.002;
+
+/// A unit Wyvill ball minus the same ball moved [`DELTA`] along x.
+fn crescent() -> Model {
+    let kids = vec![ball(DVec3::ZERO), ball(DVec3::new(DELTA, 0.0, 0.0))];
+    Model::new(Node::op(Op::Difference, kids, Family::Blob), Family::Blob, None)
+}
+
 #[test]
 fn a_sheet_thinner_than_the_step_is_hit_where_it_starts() {
-    let delta = 0.002;
-    let crescent = Node::op(Op::Difference, vec![ball(DVec3::ZERO), ball(DVec3::new(delta, 0.0, 0.0))], Family::Blob);
-    let m = Model::new(crescent, Family::Blob, None);
+    let m = crescent();
     let s = Surface::new(&m);
     let march = MarchConfig::for_bounds(&s.bounds());
     assert!(s.tight_ranges(), "a tree of primitives and CSG bounds itself tightly");
-    assert!(delta < march.step / 4.0, "the sheet must be thinner than a step: step {}", march.step);
+    assert!(DELTA < march.step / 4.0, "the sheet must be thinner than a step: step {}", march.step);
     // Wyvill falloff (1 − d²)³ = ½ on the sphere of radius √(1 − ½^⅓).
     let r = (1.0 - 0.5f64.cbrt()).sqrt();
     let mut stepped_over = 0;
@@ -50,9 +57,7 @@ fn a_sheet_thinner_than_the_step_is_hit_where_it_starts() {
 
 #[test]
 fn rays_that_miss_a_thin_sheet_still_miss() {
-    let delta = 0.002;
-    let crescent = Node::op(Op::Difference, vec![ball(DVec3::ZERO), ball(DVec3::new(delta, 0.0, 0.0))], Family::Blob);
-    let m = Model::new(crescent, Family::Blob, None);
+    let m = crescent();
     let s = Surface::new(&m);
     let march = MarchConfig::for_bounds(&s.bounds());
     let r = (1.0 - 0.5f64.cbrt()).sqrt();
@@ -61,7 +66,7 @@ fn rays_that_miss_a_thin_sheet_still_miss() {
     for (o, d) in [
         (DVec3::new(-2.0, 1.01 * r, 0.0), DVec3::X),
         (DVec3::new(-2.0, 0.0, -1.02 * r), DVec3::X),
-        (DVec3::new(0.5 * delta + 0.01, -2.0, 0.0), DVec3::Y),
+        (DVec3::new(0.5 * DELTA + 0.01, -2.0, 0.0), DVec3::Y),
     ] {
         assert_eq!(first_hit_thin(&s, &march, o, d, 0.0, f64::INFINITY), (None, false), "ray from {o} along {d}");
     }
