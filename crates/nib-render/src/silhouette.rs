@@ -2177,11 +2177,12 @@ type SidePoints = Option<[(DVec3, DVec3); 2]>;
 /// Side points of feature-line points ([`junction_seeds`]) kept across the frames of a
 /// sequence: placing them is most of the cost (two projections a point), and they do not
 /// depend on the view, only their distance off the crease does (a fifth of a step, a pixel
-/// count times the world size of a pixel), which the owner keeps within 25 % (clearing them
-/// when the pixel size at the model's centre moves further). Per chain of the feature lines in
-/// order, per point, filled as asked (`None`: not placed yet). Only valid with the same feature
-/// lines in the same order: a chain whose point count differs is placed afresh, and the owner
-/// drops a line's entry with the line ([`JunctionSides::retain`]).
+/// count times the world size of a pixel), which the owner keeps within a factor of two
+/// (`SIDES_RESCALE`: clearing them when the pixel size at the model's centre moves further).
+/// Per chain of the feature lines in order, per point, filled as asked (`None`: not placed
+/// yet). Only valid with the same feature lines in the same order: a chain whose point count
+/// differs is placed afresh, and the owner drops a line's entry with the line
+/// ([`JunctionSides::retain`]).
 #[derive(Clone, Debug, Default)]
 pub struct JunctionSides {
     chains: Vec<Vec<Option<SidePoints>>>,
@@ -2305,9 +2306,12 @@ pub fn junction_seeds(
 }
 
 /// The surface point on `p + t·dir`, `|t| ≤ range`, nearest to `p`: like
-/// [`crate::feature_lines::project_along`] but with 8 samples a side and 10 bisections (to a
-/// thousandth of `range`), since a side point only has to be on the right piece, a fraction of a
-/// pixel off the crease (this runs at every feature-line point of every view).
+/// [`crate::feature_lines::project_along`] but with 8 samples a side, refined to a thousandth
+/// of `range`, since a side point only has to be on the right piece, a fraction of a pixel off
+/// the crease (this runs at every feature-line point of every view). The refinement is
+/// [`crate::raycast::refine_sign_change`]'s regula falsi, 3–4 values where halving the bracket
+/// to that width took 11: on the train's orbit, placing side points had been a twentieth of
+/// the frame.
 fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
     let f0 = s.phi(p);
     if f0 == 0.0 {
@@ -2319,7 +2323,8 @@ fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> 
         let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
         for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.0, prev.2, -t, fm)] {
             if (f0 < 0.0) != (f1 < 0.0) {
-                return Some(p + dir * crate::raycast::bisect(s, p, dir, t0, t1, 10));
+                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), 1e-3 * range);
+                return Some(p + dir * t);
             }
         }
         prev = (t, fp, fm);
