@@ -170,6 +170,13 @@ fn fits_view(line: &silhouette::Chain, cam: &Camera, step_px: f64) -> bool {
     })
 }
 
+/// Junction side points ([`silhouette::JunctionSides`]) are kept while the pixel size at the
+/// model's centre stays within this factor of the one they were placed at: a fifth of a step
+/// off the crease then stays between a tenth and two fifths. Why not tighter: at 25 % they
+/// were all placed again every fourth frame of the train's orbit (its pixel size moves 6 % a
+/// frame), a twentieth of its frame time.
+pub const SIDES_RESCALE: f64 = 2.0;
+
 /// Feature lines from earlier frames are reused while their segments in the image stay under
 /// this many tracing steps ([`fits_view`]).
 pub const REUSE_STEP: f64 = 2.0;
@@ -346,8 +353,8 @@ impl Renderer {
                 self.memo.forget_near(&dropped, |x| 2.0 * cam.trace_step(x, step).min(s.bounds().diagonal()));
                 self.sides.retain(&keep);
                 // Side points lie a pixel count off the crease: placed afresh when the pixel
-                // size has moved by more than 25 %.
-                let rescaled = (scale / at - 1.0).abs() > 0.25;
+                // size has moved by more than [`SIDES_RESCALE`].
+                let rescaled = (scale / at).max(at / scale) > SIDES_RESCALE;
                 if rescaled {
                     self.sides = silhouette::JunctionSides::default();
                 }
