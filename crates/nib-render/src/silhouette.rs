@@ -1970,15 +1970,15 @@ pub fn trace_silhouettes_beside<R: Send>(
             // train's distant wheels started ~60 % more chains a frame, fragments where the
             // contour had moved, for 0.3–0.8 % more recall on its orbit frames at twice the
             // silhouette time.
-            let seeds: Vec<_> = carried
+            let per_chain: Vec<Vec<DVec3>> = carried
                 .iter()
-                .flat_map(|c| {
+                .map(|c| {
                     let n = c.points.len();
                     let stride = if n < CARRY_LONG { CARRY_STRIDE } else { 3 * CARRY_STRIDE };
-                    (0..n).filter(move |&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i])
+                    (0..n).filter(|&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i]).collect()
                 })
-                .map(|x| (x, 3.0 * tr.step_at(x), near))
                 .collect();
+            let seeds: Vec<_> = round_robin(&per_chain).map(|x| (x, 3.0 * tr.step_at(x), near)).collect();
             stats.carried_seeds = seeds.len();
             stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, true, &mut stats);
             // Where a remembered stretch comes near the ink, past the points the walks end on.
@@ -2084,6 +2084,21 @@ fn trace_seeds(
         }
     }
     chains
+}
+
+/// The seeds of each chain, dealt round: every chain's first, then every chain's second, and
+/// so on (chains in order).
+///
+/// Why: seeds are corrected [`EARLY_CHUNK`] at a time before any of them is traced, and a
+/// chain carried from the frame before gives a seed every few points. Taken chain by chain, a
+/// batch held the seeds of one or two chains: the first traced the chain and the rest had
+/// been corrected in full for nothing (on the train's orbit 1,750 of 2,500 carried seeds a
+/// frame, four to five jets each). Dealt round, a batch holds the first seeds of 32 chains,
+/// and the later rounds find their chains traced at the first corrector step
+/// ([`Tracer::first_step_covered`]).
+fn round_robin(per_chain: &[Vec<DVec3>]) -> impl Iterator<Item = DVec3> + '_ {
+    let rounds = per_chain.iter().map(Vec::len).max().unwrap_or(0);
+    (0..rounds).flat_map(move |k| per_chain.iter().filter_map(move |c| c.get(k).copied()))
 }
 
 /// Seeds for the contour on the far side of thin parts: from every other point `x` of each
