@@ -1878,6 +1878,22 @@ const EARLY_NEAR: f64 = 0.5;
 /// recall 98.7 → 99.6 % against the same reference; tests/far_car.rs).
 pub const FALLBACK_COVER: f64 = 0.25;
 
+/// A carried seed ([`trace_silhouettes_frame`]) counts as covered by a traced chain whose
+/// polyline passes within this many steps of it, on a sheet facing the same way.
+///
+/// Why not the particle seeds' reach (any traced point within two steps, 4 px): on the
+/// train's orbit it lost, from the second frame that saw them on, contours that run a few
+/// pixels beside another facing the same way, and short silhouettes between two creases next
+/// to the end of a longer one (frame 47: recall 97.3 %, now 99.4 %; tests/carried_beside.rs).
+/// Why not [`FALLBACK_COVER`]'s quarter step: on the same
+/// orbit, with the seeds then taken chain by chain, it started 60 % more chains a frame for
+/// 0.3–0.8 % more recall at twice the silhouette time. At three quarters, with the seeds dealt
+/// round ([`round_robin`]), the train's orbit (every 8th of 96 frames at 3°) has mean recall
+/// 99.28 % (was 98.68) and least 98.52 % (was 97.32), for 9 % more instructions a frame (1,060 M
+/// against 974 M, callgrind, frames 60–63); at half a step 99.30 % for 16 %. The seashell's and
+/// the stalagmite's orbits are unchanged (99.59 and 99.34 %, least 98.91 and 98.45 %).
+pub const CARRY_COVER: f64 = 0.75;
+
 /// Chains of at least this many points are carried with a seed every `3 × CARRY_STRIDE` points:
 /// on a large model the corrections of the carried seeds would otherwise cost half as much as
 /// tracing the chains.
@@ -1965,11 +1981,8 @@ pub fn trace_silhouettes_beside<R: Send>(
             stats.particle_chains = trace_seeds(&mut tr, &seeds, Seeding::Particle, true, true, &mut stats);
             // The frame before's chains: a seed every CARRY_STRIDE points, each corrected within
             // three tracing steps (a wider reach lets seeds of a small contour jump onto a
-            // neighbouring one). They count as covered by any traced point within two steps, as
-            // particle seeds do: through them only (as fallback seeds), the short chains of the
-            // train's distant wheels started ~60 % more chains a frame, fragments where the
-            // contour had moved, for 0.3–0.8 % more recall on its orbit frames at twice the
-            // silhouette time.
+            // neighbouring one), dealt round the chains. They count as covered by a traced
+            // segment within CARRY_COVER steps.
             let per_chain: Vec<Vec<DVec3>> = carried
                 .iter()
                 .map(|c| {
@@ -1978,7 +1991,8 @@ pub fn trace_silhouettes_beside<R: Send>(
                     (0..n).filter(|&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i]).collect()
                 })
                 .collect();
-            let seeds: Vec<_> = round_robin(&per_chain).map(|x| (x, 3.0 * tr.step_at(x), near)).collect();
+            let seeds: Vec<_> =
+                round_robin(&per_chain).map(|x| (x, 3.0 * tr.step_at(x), Reach::Segments(CARRY_COVER))).collect();
             stats.carried_seeds = seeds.len();
             stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, true, &mut stats);
             // Where a remembered stretch comes near the ink, past the points the walks end on.
