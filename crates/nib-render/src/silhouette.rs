@@ -1885,13 +1885,13 @@ pub const FALLBACK_COVER: f64 = 0.25;
 /// train's orbit it lost, from the second frame that saw them on, contours that run a few
 /// pixels beside another facing the same way, and short silhouettes between two creases next
 /// to the end of a longer one (frame 47: recall 97.3 %, now 99.4 %; tests/carried_beside.rs).
-/// Why not [`FALLBACK_COVER`]'s quarter step: on the same
-/// orbit, with the seeds then taken chain by chain, it started 60 % more chains a frame for
-/// 0.3–0.8 % more recall at twice the silhouette time. At three quarters, with the seeds dealt
-/// round ([`round_robin`]), the train's orbit (every 8th of 96 frames at 3°) has mean recall
-/// 99.28 % (was 98.68) and least 98.52 % (was 97.32), for 9 % more instructions a frame (1,060 M
-/// against 974 M, callgrind, frames 60–63); at half a step 99.30 % for 16 %. The seashell's and
-/// the stalagmite's orbits are unchanged (99.59 and 99.34 %, least 98.91 and 98.45 %).
+/// Why not [`FALLBACK_COVER`]'s quarter step: on the same orbit, with the seeds then taken
+/// chain by chain, it started 60 % more chains a frame for 0.3–0.8 % more recall at twice the
+/// silhouette time. At three quarters, with the seeds dealt round ([`round_robin`]), the
+/// train's orbit (every 8th of 96 frames at 3°) has mean recall 99.28 % (was 98.68) and least
+/// 98.52 % (was 97.32), for 9 % more instructions a frame (1,060 M against 974 M, callgrind,
+/// frames 60–63); at half a step 99.30 % for 16 %. The seashell's and the stalagmite's orbits
+/// are unchanged (99.59 and 99.34 %, least 98.91 and 98.45 %).
 pub const CARRY_COVER: f64 = 0.75;
 
 /// Chains of at least this many points are carried with a seed every `3 × CARRY_STRIDE` points:
@@ -2106,8 +2106,8 @@ fn trace_seeds(
 /// Why: seeds are corrected [`EARLY_CHUNK`] at a time before any of them is traced, and a
 /// chain carried from the frame before gives a seed every few points. Taken chain by chain, a
 /// batch held the seeds of one or two chains: the first traced the chain and the rest had
-/// been corrected in full for nothing (on the train's orbit 1,750 of 2,500 carried seeds a
-/// frame, four to five jets each). Dealt round, a batch holds the first seeds of 32 chains,
+/// been corrected in full for nothing (on the train's orbit about 1,500 of 2,500 carried seeds
+/// a frame, four to five jets each). Dealt round, a batch holds the first seeds of 32 chains,
 /// and the later rounds find their chains traced at the first corrector step
 /// ([`Tracer::first_step_covered`]).
 fn round_robin(per_chain: &[Vec<DVec3>]) -> impl Iterator<Item = DVec3> + '_ {
@@ -2338,9 +2338,9 @@ pub fn junction_seeds(
 /// [`crate::feature_lines::project_along`] but with 8 samples a side, refined to a thousandth
 /// of `range`, since a side point only has to be on the right piece, a fraction of a pixel off
 /// the crease (this runs at every feature-line point of every view). The refinement is
-/// [`crate::raycast::refine_sign_change`]'s regula falsi, 3–4 values where halving the bracket
-/// to that width took 11: on the train's orbit, placing side points had been a twentieth of
-/// the frame.
+/// [`crate::raycast::refine_sign_change`]'s regula falsi, a handful of values where halving
+/// the bracket to that width took 11: on the train's orbit, placing side points had been about
+/// 5 % of the sampled time.
 fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
     let f0 = s.phi(p);
     if f0 == 0.0 {
