@@ -1147,67 +1147,116 @@ impl SdfPrim {
     }
 }
 
-/// Map a point of warped space back to the child's space.
+/// A CSG region signature built bottom-up: the hash of the winning branches below a node and
+/// `PATH_PRIME^len` of that path, so that a parent puts its own branch in front in O(1) and the
+/// result is the hash of the path read from the root down (`h ← h·P + branch` at each node).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub(crate) struct PathHash {
+    h: u64,
+    pw: u64,
+}
+
+const PATH_PRIME: u64 = 0x100_0000_01B3;
+
+impl PathHash {
+    const EMPTY: PathHash = PathHash { h: 0, pw: 1 };
+
+    /// A primitive's facet (0: smooth, no branch).
+    fn leaf(facet: u64) -> PathHash {
+        if facet == 0 {
+            PathHash::EMPTY
+        } else {
+            PathHash { h: facet, pw: PATH_PRIME }
+        }
+    }
+
+    /// This path below branch `b` of its parent.
+    fn under(self, b: u64) -> PathHash {
+        PathHash { h: b.wrapping_mul(self.pw).wrapping_add(self.h), pw: self.pw.wrapping_mul(PATH_PRIME) }
+    }
+}
+
+/// [`Acc`] that also keeps the winning child of a sharp operator (union, intersection,
+/// difference) and its region signature: the child whose prepared value the operator's max or
+/// min picks, the first one in visiting order on a tie.
+struct KeyedAcc<T> {
+    acc: Acc<T>,
+    pick_max: bool,
+    best: Option<(usize, f64, PathHash)>,
+}
+
+impl<T: Num> KeyedAcc<T> {
+    #[inline(always)]
+    fn push(&mut self, i: usize, v: T, key: PathHash) {
+        let a = &self.acc;
+        let u = fold_prep(a.op, a.family == Family::Blob, a.iso, v, i == 0).val();
+        let better = match self.best {
+            None => true,
+            Some((_, b, _)) => {
+                if self.pick_max {
+                    u > b
+                } else {
+                    u < b
+                }
+            }
+        };
+        if better {
+            self.best = Some((i, u, key));
+        }
+        self.acc.push(v);
+    }
+}
+
 impl Node {
-    /// Fold the winning branch of every CSG operator on the way down into `h`.
-    fn region(&self, family: Family, iso: f64, p: &P3<f64>, h: &mut u64) {
+    /// [`Node::eval`] with the CSG region signature at `p` ([`Field::region`]) from the same
+    /// pass: every sharp operator on the way down folds in which child wins. Smooth operators
+    /// and blends end the signature (they have no creases), and their subtrees are evaluated
+    /// plainly. The value is the same bits as [`Node::eval`]'s.
+    ///
+    /// Why one pass: the signature read top-down evaluated every child of an operator to find
+    /// the winner and then descended into it, evaluating its children again — on the train
+    /// 2.3 value evaluations a key, 8 % of a frame's instructions.
+    pub(crate) fn eval_keyed<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> (T, PathHash) {
         match self {
+            Node::Sdf(prim) => (prim.eval(&p), PathHash::leaf(prim.facet(pval(&p)))),
+            Node::Blob(_) => (self.eval(family, iso, p), PathHash::EMPTY),
             Node::Op { op, kids, boxes, bvh } => {
                 let blob = family == Family::Blob;
-                // Which child wins, as the operator's max/min picks it.
                 let pick_max = match op {
                     Op::Union => blob,
                     Op::Intersection | Op::Difference => !blob,
-                    _ => return, // blends and smooth operators have no creases
+                    _ => return (self.eval(family, iso, p), PathHash::EMPTY),
                 };
-                let value = |i: usize| {
-                    let v = if blob && !boxes[i].contains(pval(p)) { 0.0 } else { kids[i].eval(family, iso, *p) };
-                    match (op, i) {
-                        (Op::Difference, i) if i > 0 => {
-                            if blob {
-                                2.0 * iso - v
+                let mut acc = KeyedAcc { acc: Acc::new(*op, family, iso), pick_max, best: None };
+                match bvh {
+                    // BVHs are built for BlobTree unions and blends only: no difference here,
+                    // so visiting order does not change which child is "first".
+                    Some(bvh) => {
+                        let coords = T::is_coords(&p);
+                        bvh.query_point_at(pval(&p), |k, i| match bvh.blob_at(k) {
+                            Some(b) => acc.push(i, b.eval_at(&p, coords), PathHash::EMPTY),
+                            None => {
+                                let (v, key) = kids[i].eval_keyed(family, iso, p);
+                                acc.push(i, v, key)
+                            }
+                        });
+                    }
+                    None => {
+                        for (i, (k, b)) in kids.iter().zip(boxes).enumerate() {
+                            if blob && !b.contains(pval(&p)) {
+                                acc.push(i, T::cst(0.0), PathHash::EMPTY);
                             } else {
-                                -v
+                                let (v, key) = k.eval_keyed(family, iso, p);
+                                acc.push(i, v, key);
                             }
                         }
-                        _ => v,
                     }
-                };
-                let mut best: Option<(usize, f64)> = None;
-                let mut consider = |i: usize| {
-                    let v = value(i);
-                    let better = match best {
-                        None => true,
-                        Some((_, b)) => {
-                            if pick_max {
-                                v > b
-                            } else {
-                                v < b
-                            }
-                        }
-                    };
-                    if better {
-                        best = Some((i, v));
-                    }
-                };
-                match (bvh, op) {
-                    (Some(bvh), Op::Union) => bvh.query_point(pval(p), &mut consider),
-                    _ => (0..kids.len()).for_each(&mut consider),
                 }
-                if let Some((i, _)) = best {
-                    *h = h.wrapping_mul(0x100_0000_01B3).wrapping_add(i as u64 + 1);
-                    kids[i].region(family, iso, p, h);
-                }
+                let key = acc.best.map_or(PathHash::EMPTY, |(i, _, key)| key.under(i as u64 + 1));
+                (acc.acc.finish(), key)
             }
-            Node::Warp(w, c) => c.region(family, iso, &warp_point(*w, p), h),
-            Node::Transform { inv, inv_t, child, .. } => child.region(family, iso, &affine_c(p, inv, *inv_t), h),
-            Node::Sdf(prim) => {
-                let r = prim.facet(pval(p));
-                if r != 0 {
-                    *h = h.wrapping_mul(0x100_0000_01B3).wrapping_add(r);
-                }
-            }
-            Node::Blob(_) => {}
+            Node::Warp(w, c) => c.eval_keyed(family, iso, warp_point(*w, &p)),
+            Node::Transform { inv, inv_t, child, .. } => child.eval_keyed(family, iso, affine_c(&p, inv, *inv_t)),
         }
     }
 }
@@ -1628,8 +1677,47 @@ impl Model {
     }
     /// The CSG region signature at `p` (see [`Field::region`]).
     pub fn region_at(&self, p: DVec3) -> u64 {
-        let mut h = 0u64;
-        self.root.region(self.family, self.iso, &p.to_array(), &mut h);
+        self.root.eval_keyed(self.family, self.iso, p.to_array()).1.h
+    }
+
+    /// The region signature read from the root down, without BVHs or box culling: at every
+    /// sharp operator, evaluate each child, then descend into the winner. The reference for
+    /// [`Model::region_at`] in tests.
+    pub fn region_brute_force(&self, p: DVec3) -> u64 {
+        fn rec(n: &Node, fam: Family, iso: f64, p: &P3<f64>, h: &mut u64) {
+            match n {
+                Node::Op { op, kids, .. } => {
+                    let blob = fam == Family::Blob;
+                    let pick_max = match op {
+                        Op::Union => blob,
+                        Op::Intersection | Op::Difference => !blob,
+                        _ => return,
+                    };
+                    let mut best: Option<(usize, f64)> = None;
+                    for (i, k) in kids.iter().enumerate() {
+                        let v = fold_prep(*op, blob, iso, k.eval(fam, iso, *p), i == 0);
+                        if best.is_none_or(|(_, b)| if pick_max { v > b } else { v < b }) {
+                            best = Some((i, v));
+                        }
+                    }
+                    if let Some((i, _)) = best {
+                        *h = h.wrapping_mul(PATH_PRIME).wrapping_add(i as u64 + 1);
+                        rec(&kids[i], fam, iso, p, h);
+                    }
+                }
+                Node::Warp(w, c) => rec(c, fam, iso, &warp_point(*w, p), h),
+                Node::Transform { inv, inv_t, child, .. } => rec(child, fam, iso, &affine_c(p, inv, *inv_t), h),
+                Node::Sdf(prim) => {
+                    let r = prim.facet(pval(p));
+                    if r != 0 {
+                        *h = h.wrapping_mul(PATH_PRIME).wrapping_add(r);
+                    }
+                }
+                Node::Blob(_) => {}
+            }
+        }
+        let mut h = 0;
+        rec(&self.root, self.family, self.iso, &p.to_array(), &mut h);
         h
     }
 

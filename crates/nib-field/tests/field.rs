@@ -913,3 +913,60 @@ fn segment_lower_bound_is_the_falloff_at_the_farther_end() {
     // Past the support the bound is exactly 0.
     assert_eq!(m.lower_on_segment_capped(x(0.5), x(1.5), f64::INFINITY), 0.0);
 }
+
+/// The one-pass region signature (winners folded in bottom-up, through BVH-culled unions)
+/// equals the signature read from the root down over every child, on CSG trees of both
+/// families with nested sharp operators, a blend that ends the signature, and box and cylinder
+/// facets. Points are taken near the surface, where every winner on the path has a nonzero
+/// value (away from it, all of a union's children can be 0 outside their boxes and the two
+/// readings name different, equally meaningless, winners).
+#[test]
+fn region_signature_equals_top_down_reading() {
+    let mut rng = fastish(11);
+    let blobs = |n: usize, rng: &mut dyn FnMut() -> f64| -> Vec<Node> {
+        (0..n).map(|_| blob(Skeleton::Point(DVec3::new(rng(), rng(), rng()) * 3.0), 0.6 + 0.4 * rng())).collect()
+    };
+    let fb = Family::Blob;
+    let inner = Node::op(
+        Op::Intersection,
+        vec![Node::op(Op::Union, blobs(8, &mut rng), fb), blob(Skeleton::Point(DVec3::splat(1.5)), 1.8)],
+        fb,
+    );
+    let mut kids = blobs(30, &mut rng);
+    kids.push(inner);
+    kids.push(Node::op(Op::Blend, blobs(3, &mut rng), fb));
+    let blob_model = Model::new(
+        Node::op(Op::Difference, vec![Node::op(Op::Union, kids, fb), Node::op(Op::Union, blobs(6, &mut rng), fb)], fb),
+        fb,
+        None,
+    );
+    let fs = Family::Sdf;
+    let sdf_kids: Vec<Node> = (0..12)
+        .map(|i| {
+            let c = DVec3::new(rng(), rng(), rng()) * 3.0;
+            if i % 2 == 0 {
+                Node::Sdf(SdfPrim::Box { center: c, half: DVec3::new(0.5, 0.4, 0.6), round: 0.0 })
+            } else {
+                Node::Sdf(SdfPrim::Cylinder { center: c, radius: 0.4, half_height: 0.6 })
+            }
+        })
+        .collect();
+    let hole = Node::Sdf(SdfPrim::Sphere { center: DVec3::splat(1.5), radius: 0.9 });
+    let sdf_model = Model::new(Node::op(Op::Difference, vec![Node::op(Op::Union, sdf_kids, fs), hole], fs), fs, None);
+    for (name, m) in [("blob", &blob_model), ("sdf", &sdf_model)] {
+        let s = Surface::new(m);
+        let (mut tested, mut distinct) = (0, std::collections::BTreeSet::new());
+        for _ in 0..20_000 {
+            let p = DVec3::new(rng(), rng(), rng()) * 3.6 - DVec3::splat(0.3);
+            if s.phi(p).abs() > 0.15 * m.iso().abs().max(0.2) {
+                continue;
+            }
+            let (fast, slow) = (m.region_at(p), m.region_brute_force(p));
+            assert_eq!(fast, slow, "{name}: signatures differ at {p}");
+            tested += 1;
+            distinct.insert(fast);
+        }
+        assert!(tested > 500, "{name}: only {tested} points near the surface");
+        assert!(distinct.len() > 20, "{name}: only {} distinct regions", distinct.len());
+    }
+}
