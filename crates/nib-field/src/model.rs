@@ -1616,6 +1616,10 @@ pub struct Model {
     /// Whether the tree has no warp or SDF primitive, whose bounds are Lipschitz-widened
     /// values ([`Field::tight_ranges`]).
     tight: bool,
+    /// Whether the region signature can be other than empty: the root, below its warps and
+    /// transforms, is a sharp operator or an SDF primitive. Under a blend root (the seashell's,
+    /// the stalagmite's) it is always 0, found without evaluating the tree.
+    signed: bool,
 }
 
 impl Model {
@@ -1665,7 +1669,16 @@ impl Model {
             }
         }
         let tight = tight(&root);
-        Model { root, family, iso, bounds, creases, ranges, tight }
+        fn signed(n: &Node) -> bool {
+            match n {
+                Node::Blob(_) => false,
+                Node::Sdf(_) => true,
+                Node::Op { op, .. } => matches!(op, Op::Union | Op::Intersection | Op::Difference),
+                Node::Warp(_, c) | Node::Transform { child: c, .. } => signed(c),
+            }
+        }
+        let signed = signed(&root);
+        Model { root, family, iso, bounds, creases, ranges, tight, signed }
     }
     /// The tree.
     pub fn root(&self) -> &Node {
@@ -1677,6 +1690,9 @@ impl Model {
     }
     /// The CSG region signature at `p` (see [`Field::region`]).
     pub fn region_at(&self, p: DVec3) -> u64 {
+        if !self.signed {
+            return 0;
+        }
         self.root.eval_keyed(self.family, self.iso, p.to_array()).1.h
     }
 

@@ -969,4 +969,18 @@ fn region_signature_equals_top_down_reading() {
         assert!(tested > 500, "{name}: only {tested} points near the surface");
         assert!(distinct.len() > 20, "{name}: only {} distinct regions", distinct.len());
     }
+    // A blend ends the signature: under a blend root the unions inside make no regions.
+    let blended = Model::new(
+        Node::op(
+            Op::Blend,
+            vec![Node::op(Op::Union, blobs(8, &mut rng), fb), blob(Skeleton::Point(DVec3::splat(1.5)), 1.0)],
+            fb,
+        ),
+        fb,
+        None,
+    );
+    for _ in 0..2_000 {
+        let p = DVec3::new(rng(), rng(), rng()) * 3.6 - DVec3::splat(0.3);
+        assert_eq!((blended.region_at(p), blended.region_brute_force(p)), (0, 0), "blend root at {p}");
+    }
 }
