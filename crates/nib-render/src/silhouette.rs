@@ -547,14 +547,22 @@ impl<'a> Tracer<'a> {
                 Some(p) if last_step > 0.0 => (t - p) / (0.5 * last_step),
                 _ => DVec3::ZERO,
             };
+            let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
             for h in 0..6 {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
-                if let Some((y, ly)) = self.correct_local(ahead, s) {
-                    let chord = y - x;
-                    if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
-                        next = Some(y);
-                        at_x = Some(ly);
-                        break;
+                // A predicted point across a crease (on another piece) gets no corrector run:
+                // the step is halved at once. On the train, 11 in 12 such runs failed, at five
+                // jets each (57 % of the corrector's jets in a steady frame), and most of the
+                // rest landed across the crease, where the walk ends anyway; a region key costs
+                // half a jet.
+                if !self.straddle.keys_straddle(kx, self.straddle.key(ahead)) {
+                    if let Some((y, ly)) = self.correct_local(ahead, s) {
+                        let chord = y - x;
+                        if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
+                            next = Some(y);
+                            at_x = Some(ly);
+                            break;
+                        }
                     }
                 }
                 // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06
@@ -562,11 +570,8 @@ impl<'a> Tracer<'a> {
                 // retrying the "stuck" end at a quarter step only failed again, a corrector
                 // run of up to 12 Hessians each time: on the train such ends cost four fifths
                 // of the corrector's work.
-                if h == 0 {
-                    let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
-                    if self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
-                        return (pts, End::Junction);
-                    }
+                if h == 0 && self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
+                    return (pts, End::Junction);
                 }
                 s *= 0.5;
             }
@@ -574,7 +579,6 @@ impl<'a> Tracer<'a> {
             if !bounds.contains(y) {
                 return (pts, End::Bounds);
             }
-            let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
             let ky = self.straddle.key(y);
             if self.straddle.keys_straddle(kx, ky) {
                 // The silhouette of one piece ends at the crease: finish exactly on it so the
