@@ -30,16 +30,17 @@ pub struct VisibilityConfig {
     /// Most bisection steps for a visibility change. Each costs a projection and a ray; 24
     /// cost the seashell a third of its visibility time for no visible difference.
     pub refine_iters: u32,
-    /// Bisection stops once the bracket spans less than this many pixels in the image. At
-    /// 1/32 px a change on a 2 px chain step takes 6 steps instead of the 12 that placed it
-    /// within 1e-3 px: the refinement rays were half of all visibility rays on the seashell
-    /// and the train, and a thirtieth of a pixel is below what any output resolves.
+    /// Bisection stops once the bracket spans less than this many pixels in the image; the
+    /// change goes at its midpoint, within half of this of the exact place. At 1/4 px (the
+    /// mesh path's figure) a change on a 2 px chain step takes 3 steps: at 1/32 px it took 6,
+    /// and those rays were 60 % of the train's visibility rays, for a change placed within
+    /// 1/64 instead of 1/8 px — under the width of the stroke that hides the line there.
     pub refine_px: f64,
 }
 
 impl Default for VisibilityConfig {
     fn default() -> Self {
-        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 12, refine_px: 1.0 / 32.0 }
+        VisibilityConfig { every: 4, normal_offset: 1e-6, skip: 2e-4, refine_iters: 12, refine_px: 0.25 }
     }
 }
 

@@ -1,7 +1,8 @@
 //! Known answer for where ray-cast visibility changes along a chain: points on a unit sphere
 //! seen past a small sphere in front of it are hidden exactly where the line to the eye comes
 //! within the small sphere's radius of its centre. The bisection places that change within
-//! `VisibilityConfig::refine_px` (1/32 px) in the image, on a chain of 2 px steps.
+//! half of `VisibilityConfig::refine_px` in the image (the default 1/4 px, and 1/32 px), on a
+//! chain of 2 px steps.
 
 use glam::DVec3;
 use nib_field::model::*;
@@ -51,19 +52,27 @@ fn visibility_changes_where_the_view_line_grazes_the_occluder() {
     let step = 2.0 * cam.world_per_px(DVec3::Z);
     let pts: Vec<DVec3> =
         (0..).map(|i| -0.6 + 0.37 * step + i as f64 * step).take_while(|&t| t < 0.6).map(on_sphere).collect();
-    let (march, vcfg) = (MarchConfig::for_bounds(&s.bounds()), VisibilityConfig::default());
-    let (out, vis) = chain_visibility(&s, &cam, &march, &vcfg, &pts, false);
+    let march = MarchConfig::for_bounds(&s.bounds());
+    // The default bracket, and a finer one: the change is the bracket's midpoint, so within
+    // half of `refine_px` of the exact place either way.
+    for vcfg in [VisibilityConfig::default(), VisibilityConfig { refine_px: 1.0 / 32.0, ..Default::default() }] {
+        check_changes(&s, &cam, &march, &vcfg, &pts, exact);
+    }
+}
+
+fn check_changes(s: &Surface, cam: &Camera, march: &MarchConfig, vcfg: &VisibilityConfig, pts: &[DVec3], exact: DVec3) {
+    let (out, vis) = chain_visibility(s, cam, march, vcfg, pts, false);
     // Answers known beforehand (as the fallback scan's coverage test leaves them, every other
     // point) give the same bits; wrong ones are taken as given, so they are used.
     let mut known = KnownVisibility::default();
     let mut wrong = KnownVisibility::default();
     for &x in pts.iter().step_by(2) {
-        let v = point_visible(&s, &cam, &march, &vcfg, x);
+        let v = point_visible(s, cam, march, vcfg, x);
         known.insert(x, v);
         wrong.insert(x, !v);
     }
-    assert_eq!(chain_visibility_known(&s, &cam, &march, &vcfg, &pts, false, &known), (out.clone(), vis.clone()));
-    assert_ne!(chain_visibility_known(&s, &cam, &march, &vcfg, &pts, false, &wrong).1, vis);
+    assert_eq!(chain_visibility_known(s, cam, march, vcfg, pts, false, &known), (out.clone(), vis.clone()));
+    assert_ne!(chain_visibility_known(s, cam, march, vcfg, pts, false, &wrong).1, vis);
     let changes: Vec<DVec3> =
         (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).map(|i| out[i]).collect();
     assert_eq!(changes.len(), 2, "two visibility changes, got {changes:?}");
@@ -71,6 +80,7 @@ fn visibility_changes_where_the_view_line_grazes_the_occluder() {
         // The chain is symmetric about x = 0: compare with the exact change on its side.
         let want = DVec3::new(exact.x.copysign(c.x), 0.0, exact.z);
         let err = (cam.project(c).px - cam.project(want).px).length();
-        assert!(err < 1.0 / 32.0 + 0.005, "change at {c} is {err} px from the exact {want}");
+        let bound = 0.5 * vcfg.refine_px + 0.005;
+        assert!(err < bound, "change at {c} is {err} px from the exact {want} (bound {bound} px)");
     }
 }
