@@ -59,8 +59,14 @@ pub struct SurfelConfig {
     /// of ¼ px kept 0.65 % more of the seashell's contours and 0.15 % more of the stalagmite's
     /// (`nib eval`) for 0.2–0.7 % more hidden ink.
     pub tolerance_px: f64,
-    /// Bisection steps to place a visibility change along a chain segment.
+    /// Most bisection steps to place a visibility change along a chain segment.
     pub refine_iters: u32,
+    /// Bisection stops once the bracket spans less than this many pixels in the image (as
+    /// [`crate::visibility::VisibilityConfig::refine_px`]): the buffer answers per pixel
+    /// neighbourhood, so halving past a fraction of a pixel only re-reads the same pixels. At
+    /// 1/4 px a change on a 2 px step takes 3 lookups instead of 12; on the train those
+    /// lookups were 60 % of the buffer's work.
+    pub refine_px: f64,
     /// Close the band inside contours that the sunken discs leave uncovered with
     /// ribbons at the contour's depth ([`ZBuffer::add_contour_ribbons`]).
     pub contour_ribbons: bool,
@@ -78,6 +84,7 @@ impl Default for SurfelConfig {
             offset_px: 0.5,
             tolerance_px: 2.0,
             refine_iters: 12,
+            refine_px: 0.25,
             contour_ribbons: true,
             curved: true,
         }
@@ -861,6 +868,9 @@ pub fn chain_visibility(
         if i < segs && vis[i] != vis[j] {
             let (mut a, mut b) = (pts[i], pts[j]);
             for _ in 0..cfg.refine_iters {
+                if !(frame.project(a).px.distance(frame.project(b).px) >= cfg.refine_px) {
+                    break;
+                }
                 let m = 0.5 * (a + b);
                 if zb.visible_in(&frame, m, tol(m)) == vis[i] {
                     a = m;
@@ -912,6 +922,40 @@ mod tests {
             }
         }
         !(far + tol < q.depth)
+    }
+
+    /// A chain segment running from behind a disc out past its rim: the change is placed within
+    /// half of `refine_px` (the bracket's midpoint) of where the buffer's answer flips, found
+    /// by sampling the segment at 1/1000 px. With the default 1/4 px and with 1/32 px.
+    #[test]
+    fn surfel_visibility_change_lies_within_half_the_bracket() {
+        let c = test_camera(crate::camera::Projection::Perspective { fov_y_deg: 30.0 });
+        let frame = c.frame();
+        // A disc in front, facing the eye, and a chain behind it running out past its rim.
+        let disc = Surfel::disc(DVec3::new(0.0, 0.0, 1.0), (c.eye - DVec3::new(0.0, 0.0, 1.0)).normalize(), 0.4);
+        let zb = ZBuffer::draw(&c, &[disc]);
+        // About 2 px apart (30 px per unit at this depth).
+        let pts: Vec<DVec3> = (0..40).map(|i| DVec3::new(0.07 * i as f64, 0.05, -0.5)).collect();
+        for refine_px in [0.25, 1.0 / 32.0] {
+            let cfg = SurfelConfig { refine_px, ..Default::default() };
+            let tol = |x: DVec3| cfg.tolerance_px * frame.world_per_px(x);
+            let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false);
+            let changes: Vec<usize> =
+                (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).collect();
+            assert_eq!(changes.len(), 1, "one change (hidden behind the disc, then visible past it)");
+            let at = out[changes[0]];
+            // The segment holding it, and the flip by dense sampling.
+            let k = pts.iter().position(|p| p.x > at.x).expect("the change lies inside the chain") - 1;
+            let (p, q) = (pts[k], pts[k + 1]);
+            let v0 = zb.visible_in(&frame, p, tol(p));
+            let flip = (1..=1000)
+                .map(|i| p + (q - p) * (i as f64 / 1000.0))
+                .find(|&m| zb.visible_in(&frame, m, tol(m)) != v0)
+                .expect("the answer flips on the segment");
+            let err = frame.project(at).px.distance(frame.project(flip).px);
+            assert!(err <= 0.5 * refine_px + 2e-3, "refine_px {refine_px}: change {err} px from the flip");
+            assert!(!vis[0] && *vis.last().unwrap(), "hidden behind the disc, visible past its rim");
+        }
     }
 
     fn test_camera(projection: crate::camera::Projection) -> Camera {
