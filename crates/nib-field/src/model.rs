@@ -1696,9 +1696,9 @@ impl Model {
         self.root.eval_keyed(self.family, self.iso, p.to_array()).1.h
     }
 
-    /// The region signature read from the root down, without BVHs or box culling: at every
-    /// sharp operator, evaluate each child, then descend into the winner. The reference for
-    /// [`Model::region_at`] in tests.
+    /// The region signature read from the root down: at every sharp operator, evaluate every
+    /// child (no BVH query for which ones hold the point), then descend into the winner and
+    /// evaluate its children again. The reference for [`Model::region_at`] in tests.
     pub fn region_brute_force(&self, p: DVec3) -> u64 {
         fn rec(n: &Node, fam: Family, iso: f64, p: &P3<f64>, h: &mut u64) {
             match n {

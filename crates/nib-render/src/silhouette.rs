@@ -552,9 +552,8 @@ impl<'a> Tracer<'a> {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
                 // A predicted point across a crease (on another piece) gets no corrector run:
                 // the step is halved at once. On the train, 11 in 12 such runs failed, at five
-                // jets each (57 % of the corrector's jets in a steady frame), and most of the
-                // rest landed across the crease, where the walk ends anyway; a region key costs
-                // half a jet.
+                // jets each (57 % of the corrector's jets in a steady frame), and its orbit's
+                // recall did not drop without them; a region key costs half a jet.
                 if !self.straddle.keys_straddle(kx, self.straddle.key(ahead)) {
                     if let Some((y, ly)) = self.correct_local(ahead, s) {
                         let chord = y - x;
