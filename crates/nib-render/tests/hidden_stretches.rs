@@ -34,6 +34,10 @@ fn orbit(margin_px: f64, deg: f64) -> Vec<(f64, f64, usize, usize, nib_render::s
     };
     let mut config = RenderConfig::default();
     config.features.enabled = false;
+    // Visibility changes placed within 1/64 px, not the default 1/8: the two renders' walks
+    // take different points, so their changes land differently within the bracket, and the
+    // 0.1 px test below must see the pruning's effect, not that.
+    config.visibility.refine_px = 1.0 / 32.0;
     let full = Scene { model: Arc::new(model), camera: cam0, lights: vec![], config, seed: 2, nodes: 3 };
     let mut pruned = full.clone();
     pruned.config.silhouette.prune_hidden_px = margin_px;
