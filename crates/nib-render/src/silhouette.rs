@@ -234,6 +234,9 @@ pub struct SilhouetteStats {
     /// Particle and carried seeds counted as covered after the corrector's first step
     /// ([`Tracer::first_step_covered`]).
     pub early_covered: usize,
+    /// Walk steps' corrector runs not made because the predicted point lay across a crease
+    /// (another piece's region key): the step was halved at once.
+    pub crease_skips: usize,
 }
 
 /// A traced point in the [`Tracer`]'s grid: its chain, its index there, and its position (a
@@ -554,14 +557,14 @@ impl<'a> Tracer<'a> {
                 // the step is halved at once. On the train, 11 in 12 such runs failed, at five
                 // jets each (57 % of the corrector's jets in a steady frame), and its orbit's
                 // recall did not drop without them; a region key costs half a jet.
-                if !self.straddle.keys_straddle(kx, self.straddle.key(ahead)) {
-                    if let Some((y, ly)) = self.correct_local(ahead, s) {
-                        let chord = y - x;
-                        if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
-                            next = Some(y);
-                            at_x = Some(ly);
-                            break;
-                        }
+                if self.straddle.keys_straddle(kx, self.straddle.key(ahead)) {
+                    stats.crease_skips += 1;
+                } else if let Some((y, ly)) = self.correct_local(ahead, s) {
+                    let chord = y - x;
+                    if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
+                        next = Some(y);
+                        at_x = Some(ly);
+                        break;
                     }
                 }
                 // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06

@@ -164,7 +164,9 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
 /// Each sphere's silhouette in a union of two ends where it enters the other sphere: on the
 /// junction circle. The walks end there as junctions, on the circle within a tenth of a pixel,
 /// and no end is left "stuck" to be retried (a walk whose next step crosses the crease within
-/// 1/32 of a step ends at once instead of failing its corrector at ever smaller steps).
+/// 1/32 of a step ends at once instead of failing its corrector at ever smaller steps). On the
+/// way there, a step whose predicted point lies inside the other sphere's piece halves without
+/// a corrector run (`crease_skips`), and the ends are still on the circle.
 #[test]
 fn silhouettes_of_a_union_end_on_the_junction_circle() {
     use nib_render::feature_lines::Straddle;
@@ -190,6 +192,7 @@ fn silhouettes_of_a_union_end_on_the_junction_circle() {
         }
     }
     assert!(junction_ends >= 2, "{} chains, {junction_ends} junction ends", chains.len());
+    assert!(stats.crease_skips > 0, "no step's predicted point fell across the crease: {stats:?}");
 }
 
 /// The neighbour pairs a memo keeps from the frame before, updated where particles moved, are
