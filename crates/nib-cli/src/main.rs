@@ -357,6 +357,15 @@ fn cmd_eval(
         let _ = writeln!(out, "silhouette precision {:7.3} %  ({:.1} px drawn)", 100.0 * ev.precision, ev.drawn_px);
         let _ =
             writeln!(out, "hidden ink           {:7.3} %  ({:.1} px)", 100.0 * ev.hidden_ink + 0.0, ev.hidden_px + 0.0);
+        if ev.feature_px > 0.0 {
+            let _ = writeln!(
+                out,
+                "hidden feature ink   {:7.3} %  ({:.1} of {:.1} px)",
+                100.0 * ev.hidden_feature_ink + 0.0,
+                ev.hidden_feature_px + 0.0,
+                ev.feature_px
+            );
+        }
         let _ = writeln!(
             out,
             "overdrawn ink        {:7.3} %  ({:.1} px)",

@@ -21,7 +21,8 @@
 //! - hidden ink: the fraction of drawn visible silhouette length that the reference says is
 //!   hidden (the
 //!   surface is nearer than the ink by more than 1 % of the model size at the ink's pixel and
-//!   all its neighbours).
+//!   all its neighbours);
+//! - hidden feature ink: the same for the drawn visible feature lines.
 
 use crate::camera::Camera;
 use crate::drawing::{clip_segment, Drawing, StrokeClass};
@@ -123,6 +124,13 @@ pub struct EvalReport {
     pub drawn_px: f64,
     /// Drawn visible length the reference says is hidden, pixels.
     pub hidden_px: f64,
+    /// Fraction of drawn visible feature-line length that is hidden in the reference (the same
+    /// depth test as [`EvalReport::hidden_ink`]).
+    pub hidden_feature_ink: f64,
+    /// Drawn visible feature-line length, pixels.
+    pub feature_px: f64,
+    /// Drawn visible feature-line length the reference says is hidden, pixels.
+    pub hidden_feature_px: f64,
     /// Fraction of drawn visible outline length (silhouettes and feature lines) lying on other
     /// drawn ink: within [`OVERDRAW_PX`] of another stroke, or of the same stroke more than
     /// [`OVERDRAW_ARC_PX`] along it, in runs of at least [`OVERDRAW_RUN_PX`] (shorter runs are
@@ -142,7 +150,7 @@ pub struct EvalReport {
     /// Drawn silhouette samples far from any reference contour.
     #[serde(skip)]
     pub stray: Vec<DVec2>,
-    /// Drawn silhouette samples the reference says are hidden.
+    /// Drawn silhouette and feature-line samples the reference says are hidden.
     #[serde(skip)]
     pub hidden: Vec<DVec2>,
 }
@@ -323,24 +331,35 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     let stray: Vec<DVec2> = samples.iter().zip(&near_flags).filter(|(_, &f)| !f).map(|(s, _)| s.p).collect();
     let total: f64 = samples.iter().map(|s| s.len).sum();
     let tol_depth = 0.01 * r.size;
-    let hidden_samples: Vec<&Sample> = samples
-        .par_iter()
-        .filter(|&&Sample { p, x, .. }| {
-            let depth = cam.project(x).depth;
-            let ci = (p.x * r.ss as f64).floor() as i64;
-            let cj = (p.y * r.ss as f64).floor() as i64;
-            (-1..=1).all(|dj| {
-                (-1..=1).all(|di| {
-                    let (i, j) = (ci + di, cj + dj);
-                    if i < 0 || j < 0 || i >= r.width as i64 || j >= r.height as i64 {
-                        return false;
-                    }
-                    r.depth[i as usize + j as usize * r.width] < depth - tol_depth
+    let hidden_in = |samples: &[Sample]| -> Vec<(DVec2, f64)> {
+        samples
+            .par_iter()
+            .filter(|&&Sample { p, x, .. }| {
+                let depth = cam.project(x).depth;
+                let ci = (p.x * r.ss as f64).floor() as i64;
+                let cj = (p.y * r.ss as f64).floor() as i64;
+                (-1..=1).all(|dj| {
+                    (-1..=1).all(|di| {
+                        let (i, j) = (ci + di, cj + dj);
+                        if i < 0 || j < 0 || i >= r.width as i64 || j >= r.height as i64 {
+                            return false;
+                        }
+                        r.depth[i as usize + j as usize * r.width] < depth - tol_depth
+                    })
                 })
             })
-        })
-        .collect();
-    let hidden: f64 = hidden_samples.iter().map(|s| s.len).sum();
+            .map(|s| (s.p, s.len))
+            .collect()
+    };
+    let hidden_samples = hidden_in(&samples);
+    let hidden: f64 = hidden_samples.iter().map(|s| s.1).sum();
+    // Feature lines get the same depth test (the test needs only the ink's depth, so an
+    // interior crease is judged like a contour): a crease drawn through the solid in front of
+    // it is phantom ink as much as a contour is.
+    let feature_samples = visible_samples(d, 0.25, &[StrokeClass::Feature]);
+    let feature_total: f64 = feature_samples.iter().map(|s| s.len).sum();
+    let hidden_features = hidden_in(&feature_samples);
+    let hidden_feature: f64 = hidden_features.iter().map(|s| s.1).sum();
     let (over, outline_px) = overdraw(d);
     EvalReport {
         overdraw: if outline_px > 0.0 { over / outline_px } else { 0.0 },
@@ -351,9 +370,12 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         reference_points: r.contours.len(),
         drawn_px: total,
         hidden_px: hidden.max(0.0),
+        hidden_feature_ink: if feature_total > 0.0 { (hidden_feature / feature_total).clamp(0.0, 1.0) } else { 0.0 },
+        feature_px: feature_total,
+        hidden_feature_px: hidden_feature.max(0.0),
         tol_px,
         thin_capped_rays: r.thin_capped,
-        hidden: hidden_samples.iter().map(|s| s.p).collect(),
+        hidden: hidden_samples.iter().chain(&hidden_features).map(|s| s.0).collect(),
         missed,
         stray,
     }

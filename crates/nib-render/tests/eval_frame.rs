@@ -40,3 +40,50 @@ fn ink_outside_the_image_is_not_scored() {
     let e = reference::evaluate(&r, &d, 1.0);
     assert!(e.recall > 0.99 && e.precision > 0.99, "recall {} precision {}", e.recall, e.precision);
 }
+
+/// A feature line drawn visible behind a sphere is hidden feature ink, one in front of it is
+/// not; the silhouette figures do not see either.
+#[test]
+fn feature_lines_behind_the_solid_are_hidden_feature_ink() {
+    use nib_render::drawing::{Drawing, Stroke, StrokeClass};
+    let model = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
+    let cam = Camera {
+        eye: DVec3::new(0.0, 0.0, 5.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 40.0 },
+        width: 400,
+        height: 400,
+    };
+    // Closed circles about the view axis at depth `z`, drawn visible.
+    let circle = |r: f64, z: f64| {
+        let points3: Vec<DVec3> = (0..200)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 200.0;
+                DVec3::new(r * a.cos(), r * a.sin(), z)
+            })
+            .collect();
+        Stroke {
+            class: Some(StrokeClass::Feature),
+            points: points3.iter().map(|&x| cam.project(x).px).collect(),
+            visible: vec![true; points3.len()],
+            points3,
+            closed: true,
+            ..Stroke::default()
+        }
+    };
+    let length =
+        |s: &Stroke| (0..s.points.len()).map(|i| s.points[i].distance(s.points[(i + 1) % s.points.len()])).sum::<f64>();
+    let s = nib_field::Surface::new(&model);
+    let r = reference::reference(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), 2);
+    // Behind the sphere's front (its surface is at z ≈ 0.87 over this circle), in front of it.
+    let (behind, front) = (circle(0.5, -0.2), circle(0.3, 1.2));
+    let (lb, lf) = (length(&behind), length(&front));
+    let d = Drawing { camera: Some(cam), strokes: vec![behind, front] };
+    let e = reference::evaluate(&r, &d, 1.0);
+    assert!((e.feature_px - (lb + lf)).abs() < 0.01 * (lb + lf), "{e:?}");
+    assert!((e.hidden_feature_px - lb).abs() < 0.02 * lb, "the circle behind: {lb} px; {e:?}");
+    assert!((e.hidden_feature_ink - lb / (lb + lf)).abs() < 0.02, "{e:?}");
+    assert_eq!((e.hidden_ink, e.drawn_px), (0.0, 0.0), "no silhouettes drawn");
+    assert!(e.hidden.len() as f64 > 3.0 * lb, "diff-image samples every 1/4 px: {}", e.hidden.len());
+}
