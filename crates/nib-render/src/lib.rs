@@ -426,6 +426,17 @@ impl Renderer {
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.
         let t = Instant::now();
+        // The outward normal at every contour point, for the surfels: the contour ribbons reach
+        // inwards along it, and the buffer's test of a contour point asks only the pixels
+        // outside its outline. In parallel over all points (one or two long contours kept one
+        // core).
+        let chain_normals: Vec<Vec<Option<DVec3>>> = if want_surfels {
+            let all: Vec<DVec3> = chains.iter().flat_map(|c| c.points.iter().copied()).collect();
+            let mut normals = all.par_iter().map(|&x| s.normal(x)).collect::<Vec<_>>().into_iter();
+            chains.iter().map(|c| normals.by_ref().take(c.points.len()).collect()).collect()
+        } else {
+            vec![]
+        };
         let zbuf = want_surfels.then(|| {
             let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
             let discs = surfels::surfels_with(cam, &cfg.surfels, &parts.pos, parts.curvatures(), parts.radius, &fpts);
@@ -440,16 +451,10 @@ impl Renderer {
                     let wpp = cam.world_per_px(x);
                     ((0.25 * base / wpp + sc.offset_px + 1.0).min(6.0)) * wpp
                 };
-                // In parallel over all points (one or two long contours kept one core).
-                let all: Vec<DVec3> = chains.iter().flat_map(|c| c.points.iter().copied()).collect();
-                let mut normals = all.par_iter().map(|&x| s.normal(x)).collect::<Vec<_>>().into_iter();
                 let with: Vec<surfels::RibbonChain> = chains
                     .iter()
-                    .map(|c| surfels::RibbonChain {
-                        points: &c.points,
-                        normals: normals.by_ref().take(c.points.len()).collect(),
-                        closed: c.closed,
-                    })
+                    .zip(&chain_normals)
+                    .map(|(c, normals)| surfels::RibbonChain { points: &c.points, normals, closed: c.closed })
                     .collect();
                 zb.add_contour_ribbons(cam, &width, &with);
             }
@@ -511,17 +516,19 @@ impl Renderer {
         let known = if cfg.visibility == visibility::VisibilityConfig::default() { &known } else { &none };
         // Chains in parallel as well as the points within each: hundreds of short chains (the
         // train's wheels) each gave the cores a few rays at a time.
-        let classed: Vec<(StrokeClass, &silhouette::Chain)> = chains
+        let kinds = chain_normals.iter().map(|n| surfels::ChainKind::Contour(n));
+        let classed: Vec<(StrokeClass, &silhouette::Chain, surfels::ChainKind)> = chains
             .iter()
-            .map(|c| (StrokeClass::Silhouette, c))
-            .chain(features.iter().map(|c| (StrokeClass::Feature, c)))
+            .zip(kinds.chain(std::iter::repeat(surfels::ChainKind::Crease)))
+            .map(|(c, k)| (StrokeClass::Silhouette, c, k))
+            .chain(features.iter().map(|c| (StrokeClass::Feature, c, surfels::ChainKind::Crease)))
             .collect();
         let strokes: Vec<Stroke> = classed
             .par_iter()
-            .map(|&(class, c)| {
+            .map(|&(class, c, kind)| {
                 let (pts, vis) = match &zbuf {
                     Some(zb) if cfg.hidden == HiddenLines::Surfel => {
-                        surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed)
+                        surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed, kind)
                     }
                     _ => {
                         visibility::chain_visibility_known(&s, cam, &march, &cfg.visibility, &c.points, c.closed, known)
@@ -540,12 +547,16 @@ impl Renderer {
             })
             .collect();
         if let (Some(a), Some(zb)) = (&mut agreement, &zbuf) {
-            for (k, list) in [(0, &chains), (1, &features)] {
-                let pts: Vec<DVec3> = list.iter().flat_map(|c| c.points.iter().copied()).collect();
-                let tol = |x: DVec3| cfg.surfels.tolerance_px * cam.world_per_px(x);
+            for k in 0..2 {
+                // The surfel answers as the drawing takes them (each class its pixels).
+                let of = |class| classed.iter().filter(move |c| c.0 == class);
+                let class = if k == 0 { StrokeClass::Silhouette } else { StrokeClass::Feature };
+                let pts: Vec<DVec3> = of(class).flat_map(|c| c.1.points.iter().copied()).collect();
                 let r: Vec<bool> =
                     pts.par_iter().map(|&x| visibility::point_visible(&s, cam, &march, &cfg.visibility, x)).collect();
-                let z: Vec<bool> = pts.iter().map(|&x| zb.visible(cam, x, tol(x))).collect();
+                let z: Vec<bool> = of(class)
+                    .flat_map(|&(_, c, kind)| surfels::vertex_visibility(zb, cam, &cfg.surfels, &c.points, kind))
+                    .collect();
                 let (f, n) = agree(&r, &z, &vec![true; pts.len()]);
                 if k == 0 {
                     a.silhouette = f;

@@ -67,6 +67,22 @@ pub struct SurfelConfig {
     /// 1/4 px a change on a 2 px step takes 3 lookups instead of 12; on the train those
     /// lookups were 60 % of the buffer's work.
     pub refine_px: f64,
+    /// A contour point is hidden when the pixels of its 3×3 neighbourhood whose centres lie at
+    /// least this many pixels outside its outline all have something in front, and one of the
+    /// rest has too ([`Neighbourhood::Outward`]): the contour's own surface lies on the inner
+    /// side only, and past the sunk discs' band (at least `offset_px`) stands in front of the
+    /// contour, so holes between an occluder's discs there showed hidden contours through when
+    /// all nine had to be covered. Train, single view: 8.7 → 6.1 % hidden ink, seashell 6.7 →
+    /// 4.8 %, stalagmite 8.2 → 5.2 %, for 0.06 % of the train's recall and 0.3 % of the
+    /// stalagmite's (contours seen through a pixel or two between patches in front).
+    pub contour_outside_px: f64,
+    /// Pixels of a feature-line point's nine that may be open (no disc or ribbon in front)
+    /// while it still counts as hidden ([`Neighbourhood::AllBut`]). A crease's own pieces lie
+    /// on both sides of it, trimmed at it and sunk, so a visible crease leaves the row of pixels
+    /// it runs through open; one or two open pixels around a hidden crease are holes between
+    /// an occluder's discs (train: 7.0 → 4.7 % hidden feature ink at 2; the goblet, whose rim
+    /// is a knife edge, loses 0.06 % of its recall, and 0.27 % at 3).
+    pub crease_open: u32,
     /// Close the band inside contours that the sunken discs leave uncovered with
     /// ribbons at the contour's depth ([`ZBuffer::add_contour_ribbons`]).
     pub contour_ribbons: bool,
@@ -85,6 +101,8 @@ impl Default for SurfelConfig {
             tolerance_px: 2.0,
             refine_iters: 12,
             refine_px: 0.25,
+            contour_outside_px: 0.5,
+            crease_open: 2,
             contour_ribbons: true,
             curved: true,
         }
@@ -246,7 +264,7 @@ pub struct RibbonChain<'a> {
     /// Its points.
     pub points: &'a [DVec3],
     /// The outward unit normal at each point (`None` where the gradient vanishes).
-    pub normals: Vec<Option<DVec3>>,
+    pub normals: &'a [Option<DVec3>],
     /// Whether the last point joins the first.
     pub closed: bool,
 }
@@ -590,6 +608,28 @@ fn octagon() -> &'static [(f64, f64); 8] {
     })
 }
 
+/// Which pixels of a point's 3×3 neighbourhood the visibility test asks
+/// ([`ZBuffer::visible_by`]), and how many must have a disc or ribbon in front of the point for
+/// it to be hidden.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Neighbourhood {
+    /// All nine.
+    All,
+    /// All nine, but up to this many may be open (only where all nine lie in the image).
+    AllBut(u32),
+    /// A contour's: the point is hidden when each pixel whose centre lies at least
+    /// `outside_px` beyond the line through it across the unit image direction `dir` (its
+    /// outward direction) has something in front, and so does one of the others at least
+    /// (where none does, the contour is seen in a sliver between its own surface and a nearer
+    /// outline beside it). All nine if `dir` is zero.
+    Outward {
+        /// Outward unit direction in the image.
+        dir: DVec2,
+        /// How far outside, in pixels, a pixel centre must lie to be asked.
+        outside_px: f64,
+    },
+}
+
 impl ZBuffer {
     /// Bin the discs. A back-facing disc lies behind the front of a closed solid everywhere it
     /// could be seen, so it is culled: it would only double the work. Deterministic: bins list
@@ -809,30 +849,64 @@ impl ZBuffer {
     /// point. The neighbourhood keeps a contour visible and costs at most a pixel of hidden
     /// line next to an occluding outline.
     pub fn visible(&self, cam: &Camera, x: DVec3, tol: f64) -> bool {
-        self.visible_in(&cam.frame(), x, tol)
+        self.visible_in(&cam.frame(), x, tol, Neighbourhood::All)
     }
 
-    /// [`ZBuffer::visible`] with the camera's frame computed once by the caller.
-    fn visible_in(&self, frame: &CameraFrame, x: DVec3, tol: f64) -> bool {
+    /// [`ZBuffer::visible`] asking the pixels `nb` names.
+    pub fn visible_by(&self, cam: &Camera, x: DVec3, tol: f64, nb: Neighbourhood) -> bool {
+        self.visible_in(&cam.frame(), x, tol, nb)
+    }
+
+    /// [`ZBuffer::visible_by`] with the camera's frame computed once by the caller.
+    fn visible_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, nb: Neighbourhood) -> bool {
         let q = frame.project(x);
         let (px, py) = (q.px.x.floor(), q.px.y.floor());
         if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
             return true;
         }
         let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
-        // Hidden only if each of the nine pixels has a disc or ribbon in front. A pixel's
-        // nearest depth `t` is in front when `t + tol < depth`, which holds exactly when some
-        // disc's or ribbon's does (the nearest is one of them): the search of a pixel stops at
-        // the first (on the peanut's large discs a tile held dozens, and the nearest of all was
-        // taken for every pixel).
-        for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
-            for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
-                if !self.covered_in_front(x, y, tol, q.depth) {
-                    return true;
+        let full = px >= 1 && py >= 1 && px + 1 < w && py + 1 < h;
+        let (allow, side) = match nb {
+            Neighbourhood::All => (0, None),
+            // At the image's edge the neighbourhood is cut short: all of it is asked.
+            Neighbourhood::AllBut(k) => (if full { k } else { 0 }, None),
+            Neighbourhood::Outward { dir, outside_px } => (0, (dir != DVec2::ZERO).then_some((dir, outside_px))),
+        };
+        // Hidden only if each pixel asked has a disc or ribbon in front (all but `allow`). A
+        // pixel's nearest depth `t` is in front when `t + tol < depth`, which holds exactly
+        // when some disc's or ribbon's does (the nearest is one of them): the search of a
+        // pixel stops at the first (on the peanut's large discs a tile held dozens, and the
+        // nearest of all was taken for every pixel).
+        let outer = |x: u32, y: u32| {
+            side.is_none_or(|(d, outside)| (DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - q.px).dot(d) >= outside)
+        };
+        let (xs, ys) = (px.saturating_sub(1)..=(px + 1).min(w - 1), py.saturating_sub(1)..=(py + 1).min(h - 1));
+        let mut open = 0;
+        for y in ys.clone() {
+            for x in xs.clone() {
+                if outer(x, y) && !self.covered_in_front(x, y, tol, q.depth) {
+                    open += 1;
+                    if open > allow {
+                        return true;
+                    }
                 }
             }
         }
-        false
+        if side.is_none() {
+            return false;
+        }
+        // Outside the outline all in front: hidden if something in front shows inside it too.
+        // Where nothing does, the contour is seen in a sliver between its own surface and a
+        // nearer outline running beside it (the train seen end on, each car's top just under
+        // the next one's).
+        for y in ys {
+            for x in xs.clone() {
+                if !outer(x, y) && self.covered_in_front(x, y, tol, q.depth) {
+                    return false;
+                }
+            }
+        }
+        true
     }
 
     /// Whether some disc or ribbon at pixel `(x, y)` has a depth `t` with `t + tol < depth`:
@@ -843,21 +917,34 @@ impl ZBuffer {
     }
 }
 
+/// What a chain's points are, for the pixels their test asks ([`Neighbourhood`]).
+#[derive(Clone, Copy, Debug)]
+pub enum ChainKind<'a> {
+    /// A contour, with the surface's outward normal at each point (`None` where it has none):
+    /// its own surface lies on the side of `−n`.
+    Contour(&'a [Option<DVec3>]),
+    /// A feature line: its own pieces lie on both sides.
+    Crease,
+}
+
 /// Surfel visibility of a chain's points: every vertex is tested (a buffer lookup is cheap),
 /// and each change is placed by bisection on the straight segment, with a visible and a hidden
-/// copy of the crossing point inserted, as in the ray-cast version.
+/// copy of the crossing point inserted, as in the ray-cast version. A contour's points ask
+/// only the pixels outside its outline ([`SurfelConfig::contour_outside_px`]); a crease's
+/// all nine but [`SurfelConfig::crease_open`].
 pub fn chain_visibility(
     zb: &ZBuffer,
     cam: &Camera,
     cfg: &SurfelConfig,
     pts: &[DVec3],
     closed: bool,
+    kind: ChainKind,
 ) -> (Vec<DVec3>, Vec<bool>) {
     let n = pts.len();
     let frame = cam.frame();
-    let tol = |x: DVec3| cfg.tolerance_px * frame.world_per_px(x);
-    // In parallel over the points: one or two long contours (the peanut's) kept one core.
-    let vis: Vec<bool> = pts.par_iter().map(|&x| zb.visible_in(&frame, x, tol(x))).collect();
+    let test =
+        |x: DVec3, nrm: Option<DVec3>| zb.visible_in(&frame, x, tol(cfg, &frame, x), kind.at(cfg, &frame, x, nrm));
+    let vis = vertex_visibility(zb, cam, cfg, pts, kind);
     let segs = if closed { n } else { n.saturating_sub(1) };
     let mut out_p = Vec::with_capacity(n + 4);
     let mut out_v = Vec::with_capacity(n + 4);
@@ -867,12 +954,17 @@ pub fn chain_visibility(
         let j = (i + 1) % n;
         if i < segs && vis[i] != vis[j] {
             let (mut a, mut b) = (pts[i], pts[j]);
+            // Between two contour points the normal turns little (a step is 2 px): their mean.
+            let nm = match (kind.normal(i), kind.normal(j)) {
+                (Some(p), Some(q)) => (p + q).try_normalize(),
+                (p, q) => p.or(q),
+            };
             for _ in 0..cfg.refine_iters {
                 if !(frame.project(a).px.distance(frame.project(b).px) >= cfg.refine_px) {
                     break;
                 }
                 let m = 0.5 * (a + b);
-                if zb.visible_in(&frame, m, tol(m)) == vis[i] {
+                if test(m, nm) == vis[i] {
                     a = m;
                 } else {
                     b = m;
@@ -884,6 +976,48 @@ pub fn chain_visibility(
         }
     }
     (out_p, out_v)
+}
+
+/// The surfel test of each of a chain's points, as [`chain_visibility`] takes it (in parallel
+/// over the points: one or two long contours, the peanut's, kept one core).
+pub fn vertex_visibility(zb: &ZBuffer, cam: &Camera, cfg: &SurfelConfig, pts: &[DVec3], kind: ChainKind) -> Vec<bool> {
+    let frame = cam.frame();
+    (0..pts.len())
+        .into_par_iter()
+        .map(|i| {
+            let x = pts[i];
+            zb.visible_in(&frame, x, tol(cfg, &frame, x), kind.at(cfg, &frame, x, kind.normal(i)))
+        })
+        .collect()
+}
+
+/// The visibility test's depth slack at `x`, in world units.
+fn tol(cfg: &SurfelConfig, frame: &CameraFrame, x: DVec3) -> f64 {
+    cfg.tolerance_px * frame.world_per_px(x)
+}
+
+impl ChainKind<'_> {
+    /// The normal at point `i` (a contour's).
+    fn normal(&self, i: usize) -> Option<DVec3> {
+        match self {
+            ChainKind::Contour(ns) => ns.get(i).copied().flatten(),
+            ChainKind::Crease => None,
+        }
+    }
+
+    /// The pixels asked for a point `x` of this kind with normal `nrm`: a contour's normal
+    /// points out of its outline in the image, since `n·V = 0` there.
+    fn at(&self, cfg: &SurfelConfig, frame: &CameraFrame, x: DVec3, nrm: Option<DVec3>) -> Neighbourhood {
+        match (self, nrm) {
+            (ChainKind::Crease, _) => Neighbourhood::AllBut(cfg.crease_open),
+            (ChainKind::Contour(_), Some(nrm)) => {
+                let wpp = frame.world_per_px(x);
+                let dir = (frame.project(x + nrm * wpp).px - frame.project(x).px).normalize_or_zero();
+                Neighbourhood::Outward { dir, outside_px: cfg.contour_outside_px }
+            }
+            (ChainKind::Contour(_), None) => Neighbourhood::All,
+        }
+    }
 }
 
 /// Surfel visibility of particles: front-facing wanted particles whose depth passes the buffer.
@@ -898,7 +1032,7 @@ pub fn particle_visibility(
     particles
         .par_iter()
         .zip(wanted)
-        .map(|(&x, &w)| w && zb.visible_in(&frame, x, cfg.tolerance_px * frame.world_per_px(x)))
+        .map(|(&x, &w)| w && zb.visible_in(&frame, x, cfg.tolerance_px * frame.world_per_px(x), Neighbourhood::All))
         .collect()
 }
 
@@ -924,6 +1058,41 @@ mod tests {
         !(far + tol < q.depth)
     }
 
+    /// [`ZBuffer::visible_by`] from the nearest depths: the pixels asked (those at least
+    /// `outside` beyond the line across `dir`, or all), counted open where the nearest depth is
+    /// not in front, visible once more than `allow` are, or with a side where none of the rest
+    /// is in front.
+    fn visible_by_nearest_of(
+        zb: &ZBuffer,
+        cam: &Camera,
+        x: DVec3,
+        tol: f64,
+        allow: u32,
+        side: Option<(DVec2, f64)>,
+    ) -> bool {
+        let q = cam.frame().project(x);
+        let (px, py) = (q.px.x.floor(), q.px.y.floor());
+        if px < 0.0 || py < 0.0 || px >= zb.width as f64 || py >= zb.height as f64 {
+            return true;
+        }
+        let (px, py) = (px as u32, py as u32);
+        let full = px >= 1 && py >= 1 && px + 1 < zb.width && py + 1 < zb.height;
+        let (mut open, mut inside_front) = (0, false);
+        for y in py.saturating_sub(1)..=(py + 1).min(zb.height - 1) {
+            for x in px.saturating_sub(1)..=(px + 1).min(zb.width - 1) {
+                let asked = side.is_none_or(|(d, o)| (DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - q.px).dot(d) >= o);
+                let front = zb.depth_at(x, y) + tol < q.depth;
+                if asked && !front {
+                    open += 1;
+                }
+                if !asked && front {
+                    inside_front = true;
+                }
+            }
+        }
+        open > (if full { allow } else { 0 }) || (side.is_some() && !inside_front)
+    }
+
     /// A chain segment running from behind a disc out past its rim: the change is placed within
     /// half of `refine_px` (the bracket's midpoint) of where the buffer's answer flips, found
     /// by sampling the segment at 1/1000 px. With the default 1/4 px and with 1/32 px.
@@ -936,10 +1105,23 @@ mod tests {
         let zb = ZBuffer::draw(&c, &[disc]);
         // About 2 px apart (30 px per unit at this depth).
         let pts: Vec<DVec3> = (0..40).map(|i| DVec3::new(0.07 * i as f64, 0.05, -0.5)).collect();
-        for refine_px in [0.25, 1.0 / 32.0] {
+        let normals = vec![Some(DVec3::Y); pts.len()];
+        for (kind, refine_px) in [
+            (ChainKind::Crease, 0.25),
+            (ChainKind::Crease, 1.0 / 32.0),
+            (ChainKind::Contour(&normals), 0.25),
+            (ChainKind::Contour(&normals), 1.0 / 32.0),
+        ] {
             let cfg = SurfelConfig { refine_px, ..Default::default() };
             let tol = |x: DVec3| cfg.tolerance_px * frame.world_per_px(x);
-            let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false);
+            let nb = |x: DVec3| match kind {
+                ChainKind::Crease => Neighbourhood::AllBut(cfg.crease_open),
+                ChainKind::Contour(_) => {
+                    let dir = (frame.project(x + DVec3::Y * 1e-3).px - frame.project(x).px).normalize();
+                    Neighbourhood::Outward { dir, outside_px: cfg.contour_outside_px }
+                }
+            };
+            let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false, kind);
             let changes: Vec<usize> =
                 (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).collect();
             assert_eq!(changes.len(), 1, "one change (hidden behind the disc, then visible past it)");
@@ -947,15 +1129,58 @@ mod tests {
             // The segment holding it, and the flip by dense sampling.
             let k = pts.iter().position(|p| p.x > at.x).expect("the change lies inside the chain") - 1;
             let (p, q) = (pts[k], pts[k + 1]);
-            let v0 = zb.visible_in(&frame, p, tol(p));
+            let v0 = zb.visible_in(&frame, p, tol(p), nb(p));
             let flip = (1..=1000)
                 .map(|i| p + (q - p) * (i as f64 / 1000.0))
-                .find(|&m| zb.visible_in(&frame, m, tol(m)) != v0)
+                .find(|&m| zb.visible_in(&frame, m, tol(m), nb(m)) != v0)
                 .expect("the answer flips on the segment");
             let err = frame.project(at).px.distance(frame.project(flip).px);
-            assert!(err <= 0.5 * refine_px + 2e-3, "refine_px {refine_px}: change {err} px from the flip");
+            assert!(err <= 0.5 * refine_px + 2e-3, "{kind:?} refine_px {refine_px}: change {err} px from the flip");
             assert!(!vis[0] && *vis.last().unwrap(), "hidden behind the disc, visible past its rim");
         }
+    }
+
+    /// A chain point behind two discs that leave a narrow gap beside it: a contour's test asks
+    /// the pixels outside its outline, so the gap shows the point only when it lies on the
+    /// outer side; a crease's allows [`SurfelConfig::crease_open`] open pixels, fewer than the
+    /// gap's column of three; the test of all nine sees the gap. And a contour whose outside is
+    /// covered but nothing in front shows inside is seen, in a sliver beside a nearer outline.
+    #[test]
+    fn a_hole_inside_a_contour_does_not_show_it() {
+        let c = test_camera(crate::camera::Projection::Perspective { fov_y_deg: 30.0 });
+        let facing = |p: DVec3| (c.eye - p).normalize();
+        let (a, b) = (DVec3::new(-0.43, 0.0, 1.0), DVec3::new(0.43, 0.0, 1.0));
+        let zb = ZBuffer::draw(&c, &[Surfel::disc(a, facing(a), 0.4), Surfel::disc(b, facing(b), 0.4)]);
+        // The first open pixel of the gap on the row through the discs' centres, and its width.
+        let row = c.project(DVec3::new(0.0, 0.0, 1.0)).px.y.floor() as u32;
+        let from = c.project(a).px.x as u32;
+        let gap = (from..c.width).find(|&x| zb.depth_at(x, row).is_infinite()).expect("a gap between the discs");
+        let width = (gap..c.width).take_while(|&x| zb.depth_at(x, row).is_infinite()).count();
+        assert!((1..=3).contains(&width), "gap {width} px wide");
+        for y in row - 1..=row + 1 {
+            assert!(
+                zb.depth_at(gap - 1, y).is_finite() && zb.depth_at(gap, y).is_infinite(),
+                "the gap's edge is straight"
+            );
+        }
+        // A point behind the discs, at the centre of the pixel left of the gap.
+        let (o, d) = c.ray(DVec2::new(gap as f64 - 0.5, row as f64 + 0.5));
+        let p = o + d * ((-0.5 - o.z) / d.z);
+        let cfg = SurfelConfig::default();
+        let vis = |kind| vertex_visibility(&zb, &c, &cfg, &[p], kind)[0];
+        assert!(vis(ChainKind::Contour(&[Some(DVec3::X)])), "the gap lies outside the outline");
+        assert!(!vis(ChainKind::Contour(&[Some(DVec3::NEG_X)])), "the gap lies inside the outline");
+        assert!(vis(ChainKind::Contour(&[None])), "no normal: all nine asked");
+        assert!(zb.visible(&c, p, tol(&cfg, &c.frame(), p)), "all nine");
+        assert!(vis(ChainKind::Crease), "three open pixels are more than a crease's two");
+        let lax = SurfelConfig { crease_open: 3, ..cfg };
+        assert!(!vertex_visibility(&zb, &c, &lax, &[p], ChainKind::Crease)[0], "three allowed");
+        // A contour seen in the sliver beside a nearer outline: covered outside, nothing in
+        // front inside (the left disc alone, the point on the first pixel past its rim).
+        let zb = ZBuffer::draw(&c, &[Surfel::disc(a, facing(a), 0.4)]);
+        let (o, d) = c.ray(DVec2::new(gap as f64 + 0.5, row as f64 + 0.5));
+        let p = o + d * ((-0.5 - o.z) / d.z);
+        assert!(vertex_visibility(&zb, &c, &cfg, &[p], ChainKind::Contour(&[Some(DVec3::NEG_X)]))[0], "the sliver");
     }
 
     fn test_camera(projection: crate::camera::Projection) -> Camera {
@@ -1098,7 +1323,8 @@ mod tests {
 
     proptest! {
         /// The early-out test of [`ZBuffer::visible`] answers as the nearest depths do, with
-        /// discs and contour ribbons, for points in front of, among and behind them.
+        /// discs and contour ribbons, for points in front of, among and behind them; so do
+        /// [`ZBuffer::visible_by`]'s other neighbourhoods.
         #[test]
         fn visibility_stops_early_with_the_nearest_depths_answer(
             discs in prop::collection::vec(
@@ -1127,10 +1353,18 @@ mod tests {
             let mut zb = ZBuffer::draw(&cam, &discs);
             let pts: Vec<DVec3> = ribbon.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect();
             let normals = vec![Some(DVec3::X); pts.len()];
-            zb.add_contour_ribbons(&cam, &|_| 0.1, &[RibbonChain { points: &pts, normals, closed: false }]);
+            zb.add_contour_ribbons(&cam, &|_| 0.1, &[RibbonChain { points: &pts, normals: &normals, closed: false }]);
             for &(x, y, z) in &points {
                 let p = DVec3::new(x, y, z);
                 prop_assert_eq!(zb.visible(&cam, p, tol), visible_by_nearest(&zb, &cam, p, tol), "{:?}", p);
+                // The other neighbourhoods, with a direction and an allowance from the point.
+                let dir = DVec2::new(x + 0.3, y - 0.2).normalize_or_zero();
+                let (allow, outside) = ((x.abs() * 10.0) as u32 % 4, z * 0.6);
+                let nb = Neighbourhood::AllBut(allow);
+                prop_assert_eq!(zb.visible_by(&cam, p, tol, nb), visible_by_nearest_of(&zb, &cam, p, tol, allow, None));
+                let nb = Neighbourhood::Outward { dir, outside_px: outside };
+                let side = (dir != DVec2::ZERO).then_some((dir, outside));
+                prop_assert_eq!(zb.visible_by(&cam, p, tol, nb), visible_by_nearest_of(&zb, &cam, p, tol, 0, side));
             }
         }
 
