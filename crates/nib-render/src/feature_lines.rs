@@ -636,10 +636,7 @@ impl PairMemo {
             self.rejected.clear();
             return;
         }
-        let key = |x: DVec3| {
-            let q = (x / h).floor();
-            (q.x as i64, q.y as i64, q.z as i64)
-        };
+        let key = |x: DVec3| crate::cells::key3(x, h);
         let mut grid: crate::particles::CellMap<(i64, i64, i64), Vec<usize>> = Default::default();
         for (i, &x) in pts.iter().enumerate() {
             grid.entry(key(x)).or_default().push(i);

@@ -46,6 +46,7 @@
 //! within [`crate::silhouette::HIDDEN_MATCH`] steps and is traced again: many stretches are
 //! pruned only every other frame.
 
+use crate::cells::floor;
 use crate::particles::{any_cell_within, CellMap};
 use glam::{DVec2, DVec3};
 
@@ -114,7 +115,7 @@ impl Ink {
     }
 
     fn key(q: DVec2) -> (i64, i64, i64) {
-        ((q.x / CLEAR_PX).floor() as i64, (q.y / CLEAR_PX).floor() as i64, 0)
+        (floor(q.x / CLEAR_PX) as i64, floor(q.y / CLEAR_PX) as i64, 0)
     }
 
     /// Distance from `q` to the nearest ink point, capped at [`CLEAR_PX`] (0 off the image
@@ -138,8 +139,7 @@ impl Ink {
 
 impl HiddenStretches {
     fn key(cell: f64, x: DVec3) -> (i64, i64, i64) {
-        let q = (x / cell).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
+        crate::cells::key3(x, cell)
     }
 
     /// Number of points remembered.

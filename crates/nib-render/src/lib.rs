@@ -16,6 +16,7 @@
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod camera;
+pub mod cells;
 pub mod drawing;
 pub mod feature_lines;
 pub mod hidden_stretches;

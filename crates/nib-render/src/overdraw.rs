@@ -15,6 +15,7 @@
 //! shorter, ties by drawing order — so the result is deterministic. Hidden stretches are not
 //! touched.
 
+use crate::cells::floor;
 use crate::drawing::{clip_segment, Stroke, StrokeClass};
 use crate::particles::CellMap;
 use glam::DVec2;
@@ -47,7 +48,7 @@ struct Ink {
 
 impl Ink {
     fn key(&self, p: DVec2) -> (i64, i64) {
-        ((p.x / self.cell).floor() as i64, (p.y / self.cell).floor() as i64)
+        (floor(p.x / self.cell) as i64, floor(p.y / self.cell) as i64)
     }
 
     fn inside(&self, p: DVec2) -> bool {

@@ -30,6 +30,7 @@
 //! previous positions, computed in parallel and written in index order: deterministic.
 
 use crate::camera::Camera;
+use crate::cells::{floor3, key3};
 use crate::raycast::{crossings, MarchConfig};
 use glam::DVec3;
 use nib_field::Surface;
@@ -564,9 +565,9 @@ pub fn any_cell_within<V>(
     let reach = reach as i64;
     // The box's cells, widened a little against rounding in `x ± r` (an entry at distance just
     // under `r` along one axis must not fall outside), and never past the cells around `x`'s.
-    let k = (x / cell).floor();
+    let k = floor3(x / cell);
     let grow = 1.001 * r + 1e-12 * x.abs().max_element();
-    let (lo, hi) = (((x - grow) / cell).floor(), ((x + grow) / cell).floor());
+    let (lo, hi) = (floor3((x - grow) / cell), floor3((x + grow) / cell));
     let range = |k: f64, lo: f64, hi: f64| {
         let k = k as i64;
         (lo as i64).max(k - reach)..=(hi as i64).min(k + reach)
@@ -609,8 +610,7 @@ impl<V: Copy> CellGrid<V> {
     }
 
     fn key(cell: f64, x: DVec3) -> (i64, i64, i64) {
-        let q = (x / cell).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
+        key3(x, cell)
     }
 
     /// Add `v`, at `x`.
@@ -725,8 +725,7 @@ impl Grid {
         }
     }
     fn key_of(p: DVec3, h: f64) -> (i64, i64, i64) {
-        let q = (p / h).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
+        key3(p, h)
     }
     /// Calls `f(j)` for every point in the 3×3×3 cells around `p`, in a fixed order: by `x`,
     /// then `y`, then `z` cell, and increasing index within a cell.
@@ -796,8 +795,7 @@ mod tests {
                 // The first entry within `r` by cell key, as the walk over the 27 cells around
                 // `q`'s gives it (for a reach of one cell).
                 if r < cell {
-                    let k = (q / cell).floor();
-                    let k = (k.x as i64, k.y as i64, k.z as i64);
+                    let k = key3(q, cell);
                     let mut first_full = None;
                     'full: for dx in -1..=1 {
                         for dy in -1..=1 {

@@ -413,8 +413,7 @@ impl<'a> Tracer<'a> {
     }
 
     fn key(&self, x: DVec3) -> (i64, i64, i64) {
-        let q = (x / (2.0 * self.nominal)).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
+        crate::cells::key3(x, 2.0 * self.nominal)
     }
 
     /// Whether a traced point of a chain other than `skip` lies within `r` of `x` on a sheet
@@ -1074,7 +1073,7 @@ impl ScanGrid {
     fn cast(&self, s: &Surface, march: &MarchConfig, p: DVec2) -> Option<(f64, DVec3)> {
         let (o, d) = self.frame.ray(p);
         let cell = LEAF as f64 * self.px;
-        let (li, lj) = ((p.x / cell).floor(), (p.y / cell).floor());
+        let (li, lj) = (crate::cells::floor(p.x / cell), crate::cells::floor(p.y / cell));
         let mut t0 = 0.0;
         if li >= 0.0 && lj >= 0.0 && (li as usize) < self.lx && (lj as usize) < self.leaves.len() / self.lx {
             match self.leaves[li as usize + lj as usize * self.lx] {

@@ -38,6 +38,7 @@
 //! leaves holes through which hidden lines show. `nib eval` measures both effects.
 
 use crate::camera::{Camera, CameraFrame};
+use crate::cells::floor;
 use crate::particles::Grid;
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
@@ -589,8 +590,8 @@ fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<([u32
         }
     }
     let (w, h) = (w as f64, h as f64);
-    let x0 = lo.x.floor().max(0.0);
-    let y0 = lo.y.floor().max(0.0);
+    let x0 = floor(lo.x).max(0.0);
+    let y0 = floor(lo.y).max(0.0);
     let x1 = (hi.x.ceil() + 1.0).min(w);
     let y1 = (hi.y.ceil() + 1.0).min(h);
     (x0 < x1 && y0 < y1).then_some(([x0 as u32, x1 as u32, y0 as u32, y1 as u32], zmin))
@@ -697,7 +698,7 @@ impl ZBuffer {
                 lo = lo.min(q.px);
                 hi = hi.max(q.px);
             }
-            let (x0, y0) = (lo.x.floor().max(0.0), lo.y.floor().max(0.0));
+            let (x0, y0) = (floor(lo.x).max(0.0), floor(lo.y).max(0.0));
             let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
             (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
         };
@@ -860,7 +861,7 @@ impl ZBuffer {
     /// [`ZBuffer::visible_by`] with the camera's frame computed once by the caller.
     fn visible_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, nb: Neighbourhood) -> bool {
         let q = frame.project(x);
-        let (px, py) = (q.px.x.floor(), q.px.y.floor());
+        let (px, py) = (floor(q.px.x), floor(q.px.y));
         if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
             return true;
         }

@@ -206,10 +206,7 @@ pub fn particle_visibility(
     cell: f64,
 ) -> (Vec<bool>, usize) {
     use std::collections::HashMap;
-    let key = |p: DVec3| {
-        let q = (p / cell).floor();
-        (q.x as i64, q.y as i64, q.z as i64)
-    };
+    let key = |p: DVec3| crate::cells::key3(p, cell);
     // Cells in order of their first wanted particle (deterministic), with that test particle.
     let mut cells: HashMap<(i64, i64, i64), usize> = HashMap::new();
     let mut order = vec![];
