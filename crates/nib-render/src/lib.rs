@@ -600,7 +600,9 @@ impl Renderer {
 
         let t = Instant::now();
         let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw, Some((cam.width, cam.height)));
-        for stroke in &mut strokes {
+        // Each stroke on its own, in parallel (on the small models a frame's few outlines had
+        // one core for a fifth of the frame).
+        strokes.par_iter_mut().for_each(|stroke| {
             let style = match stroke.class() {
                 StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),
                 _ => &cfg.style,
@@ -608,7 +610,7 @@ impl Renderer {
             let weight = width_weights(&s, cam, stroke, style, dnear, dfar);
             stylize::set_widths(stroke, style, &weight);
             stylize::outline(stroke, style);
-        }
+        });
         let mark_style = StrokeStyle {
             width_px: cfg.interior.width_px,
             min_width_px: cfg.interior.width_px,
@@ -619,7 +621,7 @@ impl Renderer {
             ..cfg.style
         };
         let mut interior_strokes: Vec<Stroke> = marks
-            .iter()
+            .par_iter()
             .map(|m| {
                 let n = m.points.len();
                 let mut st = Stroke {
