@@ -622,7 +622,8 @@ pub enum Neighbourhood {
     /// `outside_px` beyond the line through it across the unit image direction `dir` (its
     /// outward direction) has something in front, and so does one of the others at least
     /// (where none does, the contour is seen in a sliver between its own surface and a nearer
-    /// outline beside it). All nine if `dir` is zero.
+    /// outline beside it). All nine if `dir` is zero, or if none of those pixels lies in the
+    /// image.
     Outward {
         /// Outward unit direction in the image.
         dir: DVec2,
@@ -882,19 +883,26 @@ impl ZBuffer {
             side.is_none_or(|(d, outside)| (DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - q.px).dot(d) >= outside)
         };
         let (xs, ys) = (px.saturating_sub(1)..=(px + 1).min(w - 1), py.saturating_sub(1)..=(py + 1).min(h - 1));
-        let mut open = 0;
+        let (mut open, mut asked) = (0, 0);
         for y in ys.clone() {
             for x in xs.clone() {
-                if outer(x, y) && !self.covered_in_front(x, y, tol, q.depth) {
-                    open += 1;
-                    if open > allow {
-                        return true;
+                if outer(x, y) {
+                    asked += 1;
+                    if !self.covered_in_front(x, y, tol, q.depth) {
+                        open += 1;
+                        if open > allow {
+                            return true;
+                        }
                     }
                 }
             }
         }
         if side.is_none() {
             return false;
+        }
+        if asked == 0 {
+            // The pixels outside the outline lie off the image: all nine are asked.
+            return self.visible_in(frame, x, tol, Neighbourhood::All);
         }
         // Outside the outline all in front: hidden if something in front shows inside it too.
         // Where nothing does, the contour is seen in a sliver between its own surface and a
@@ -1062,7 +1070,7 @@ mod tests {
     /// [`ZBuffer::visible_by`] from the nearest depths: the pixels asked (those at least
     /// `outside` beyond the line across `dir`, or all), counted open where the nearest depth is
     /// not in front, visible once more than `allow` are, or with a side where none of the rest
-    /// is in front.
+    /// is in front (all nine if no pixel of that side lies in the image).
     fn visible_by_nearest_of(
         zb: &ZBuffer,
         cam: &Camera,
@@ -1078,11 +1086,13 @@ mod tests {
         }
         let (px, py) = (px as u32, py as u32);
         let full = px >= 1 && py >= 1 && px + 1 < zb.width && py + 1 < zb.height;
-        let (mut open, mut inside_front) = (0, false);
+        let (mut open, mut asked_any, mut inside_front, mut any_open) = (0, false, false, false);
         for y in py.saturating_sub(1)..=(py + 1).min(zb.height - 1) {
             for x in px.saturating_sub(1)..=(px + 1).min(zb.width - 1) {
                 let asked = side.is_none_or(|(d, o)| (DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - q.px).dot(d) >= o);
                 let front = zb.depth_at(x, y) + tol < q.depth;
+                asked_any |= asked;
+                any_open |= !front;
                 if asked && !front {
                     open += 1;
                 }
@@ -1090,6 +1100,9 @@ mod tests {
                     inside_front = true;
                 }
             }
+        }
+        if side.is_some() && !asked_any {
+            return any_open;
         }
         open > (if full { allow } else { 0 }) || (side.is_some() && !inside_front)
     }
@@ -1182,6 +1195,31 @@ mod tests {
         let (o, d) = c.ray(DVec2::new(gap as f64 + 0.5, row as f64 + 0.5));
         let p = o + d * ((-0.5 - o.z) / d.z);
         assert!(vertex_visibility(&zb, &c, &cfg, &[p], ChainKind::Contour(&[Some(DVec3::NEG_X)]))[0], "the sliver");
+    }
+
+    /// A contour point on the image's first column whose outward side lies off the image: all
+    /// nine are asked, so the open pixel beside it (a disc's rim between the first and second
+    /// columns) shows it, as the plain test does.
+    #[test]
+    fn a_contour_facing_off_the_image_asks_all_nine() {
+        let c = test_camera(crate::camera::Projection::Perspective { fov_y_deg: 30.0 });
+        let facing = |p: DVec3| (c.eye - p).normalize();
+        let row = c.height / 2;
+        // Slide a disc leftwards until its right rim lies between columns 0 and 1 on `row`.
+        let (o, d) = c.ray(DVec2::new(1.0, row as f64 + 0.5));
+        let edge = o + d * ((1.0 - o.z) / d.z);
+        let zb = (0..2000)
+            .map(|k| {
+                let a = edge - DVec3::new(0.3 + 0.0002 * k as f64, 0.0, 0.0);
+                ZBuffer::draw(&c, &[Surfel::disc(a, facing(a), 0.4)])
+            })
+            .find(|zb| (row - 1..=row + 1).all(|y| zb.depth_at(0, y).is_finite() && zb.depth_at(1, y).is_infinite()))
+            .expect("a disc whose rim runs between the first two columns");
+        let (o, d) = c.ray(DVec2::new(0.5, row as f64 + 0.5));
+        let p = o + d * ((-0.5 - o.z) / d.z);
+        let cfg = SurfelConfig::default();
+        assert!(zb.visible(&c, p, tol(&cfg, &c.frame(), p)), "all nine: the second column is open");
+        assert!(vertex_visibility(&zb, &c, &cfg, &[p], ChainKind::Contour(&[Some(DVec3::NEG_X)]))[0]);
     }
 
     fn test_camera(projection: crate::camera::Projection) -> Camera {
@@ -1325,7 +1363,8 @@ mod tests {
     proptest! {
         /// The early-out test of [`ZBuffer::visible`] answers as the nearest depths do, with
         /// discs and contour ribbons, for points in front of, among and behind them; so do
-        /// [`ZBuffer::visible_by`]'s other neighbourhoods.
+        /// [`ZBuffer::visible_by`]'s other neighbourhoods. Points reach past the image's edges,
+        /// where the neighbourhood is cut short.
         #[test]
         fn visibility_stops_early_with_the_nearest_depths_answer(
             discs in prop::collection::vec(
@@ -1333,7 +1372,7 @@ mod tests {
                 1..80,
             ),
             ribbon in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0, -0.5f64..0.5), 2..12),
-            points in prop::collection::vec((-1.2f64..1.2, -1.2f64..1.2, -1.5f64..1.5), 1..60),
+            points in prop::collection::vec((-2.6f64..2.6, -2.0f64..2.0, -1.5f64..1.5), 1..60),
             tol in 0.0f64..0.05,
         ) {
             let cam = Camera {
