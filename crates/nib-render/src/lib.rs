@@ -219,6 +219,9 @@ pub struct FrameStats {
     pub particle_rays: usize,
     /// Surfels drawn (0 with ray-cast visibility).
     pub surfels: usize,
+    /// Rays the surfel test asked for stroke points it could not vouch for
+    /// ([`surfels::SurfelConfig::verify_rays`]).
+    pub surfel_rays: usize,
     /// Surfel/ray-cast agreement, when [`RenderConfig::compare_hidden`] is set.
     pub agreement: Option<Agreement>,
 }
@@ -524,12 +527,26 @@ impl Renderer {
             .map(|(c, k)| (StrokeClass::Silhouette, c, k))
             .chain(features.iter().map(|c| (StrokeClass::Feature, c, surfels::ChainKind::Crease)))
             .collect();
+        // The rays the surfel test asks where it cannot vouch for a point (a chain point's
+        // answer may be known from the scan); a chord's midpoint is projected onto the surface
+        // first, as the ray-cast bisection does.
+        let diag = s.bounds().diagonal();
+        let rays = std::sync::atomic::AtomicUsize::new(0);
+        let ray = |x: DVec3, on_surface: bool| {
+            if let Some(v) = known.get(x).filter(|_| on_surface) {
+                return v;
+            }
+            rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let x = if on_surface { x } else { s.project(x, 1e-12 * diag, 8, 2.0 * cam.world_per_px(x)).0 };
+            visibility::point_visible(&s, cam, &march, &cfg.visibility, x)
+        };
+        let verify = cfg.surfels.verify_rays.then_some(&ray as surfels::Verify);
         let strokes: Vec<Stroke> = classed
             .par_iter()
             .map(|&(class, c, kind)| {
                 let (pts, vis) = match &zbuf {
                     Some(zb) if cfg.hidden == HiddenLines::Surfel => {
-                        surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed, kind)
+                        surfels::chain_visibility(zb, cam, &cfg.surfels, &c.points, c.closed, kind, verify)
                     }
                     _ => {
                         visibility::chain_visibility_known(&s, cam, &march, &cfg.visibility, &c.points, c.closed, known)
@@ -547,6 +564,7 @@ impl Renderer {
                 }
             })
             .collect();
+        st.surfel_rays = rays.into_inner();
         if let (Some(a), Some(zb)) = (&mut agreement, &zbuf) {
             for k in 0..2 {
                 // The surfel answers as the drawing takes them (each class its pixels).

@@ -90,7 +90,23 @@ pub struct SurfelConfig {
     /// Curved surfels: each disc bends as the surface's osculating paraboloid, and is cut along
     /// feature lines instead of shrunk to them ([`surfels_with`]).
     pub curved: bool,
+    /// Cast a ray for each stroke point the buffer finds visible but cannot vouch for (see
+    /// [`ZBuffer::uncertain_in`]); the buffer's "hidden" stands. Off, the drawing is [F05]'s
+    /// surfel method alone.
+    pub verify_rays: bool,
+    /// How far behind a point, in pixels of world size, a disc still counts as its own surface
+    /// for [`SurfelConfig::verify_rays`] (the discs are sunk by the offset and their sagitta):
+    /// at 6 px instead of 3, discs of a surface just behind passed for a crease's own on the
+    /// train and the goblet (0.12 and 0.13 % hidden ink).
+    pub own_px: f64,
+    /// Along a run of points the buffer cannot vouch for, a ray at every this many
+    /// ([`SurfelConfig::verify_rays`]; as [`crate::visibility::VisibilityConfig::every`]).
+    pub verify_every: usize,
 }
+
+/// The ray test [`SurfelConfig::verify_rays`] asks: whether a point is visible, given whether it
+/// lies on the surface (a chain's vertex) or only near it (a chord's midpoint, to be projected).
+pub type Verify<'a> = &'a (dyn Fn(DVec3, bool) -> bool + Sync);
 
 impl Default for SurfelConfig {
     fn default() -> Self {
@@ -106,6 +122,9 @@ impl Default for SurfelConfig {
             crease_open: 2,
             contour_ribbons: true,
             curved: true,
+            verify_rays: false,
+            own_px: 3.0,
+            verify_every: 4,
         }
     }
 }
@@ -918,6 +937,39 @@ impl ZBuffer {
         true
     }
 
+    /// Whether the buffer's "visible" for `x` may be wrong ([`SurfelConfig::verify_rays`]):
+    /// something lies in front of it at one of its nine pixels, or no disc at any of them lies
+    /// near its own depth (within `tol` in front and `own` behind), so that the buffer holds no
+    /// surface there to test it against (parts too small for the particles to give them discs:
+    /// the train's wheels and hubs). A contour's ribbons do not count as its surface: they are
+    /// drawn from the contour itself, and counting them let contours just behind the train's
+    /// disc-less wheel faces through (94.8 % precision on a frame where rays score 99.9 %).
+    /// All nine pixels are asked, a contour's inner ones too, although
+    /// its own surface stands in front of it there: asking only those outside its outline cast
+    /// a third of the rays on the seashell and stalagmite, and left 1.4 and 2.4 % hidden ink
+    /// instead of 0.36 and 0.03 % (contours behind an occluder whose outline runs just outside
+    /// them, and holes between the occluder's discs).
+    fn uncertain_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, own: f64) -> bool {
+        let q = frame.project(x);
+        let (px, py) = (floor(q.px.x), floor(q.px.y));
+        if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
+            return false;
+        }
+        let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
+        let (lo, hi) = (q.depth - tol, q.depth + own);
+        let near = |t: f64| t >= lo && t <= hi;
+        let mut seen_own = false;
+        for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
+            for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
+                if self.covered_in_front(x, y, tol, q.depth) {
+                    return true;
+                }
+                seen_own = seen_own || self.disc_depths_before(x, y, -own, q.depth).any(near);
+            }
+        }
+        !seen_own
+    }
+
     /// Whether some disc or ribbon at pixel `(x, y)` has a depth `t` with `t + tol < depth`:
     /// the same answer as `depth_at(x, y) + tol < depth`.
     fn covered_in_front(&self, x: u32, y: u32, tol: f64, depth: f64) -> bool {
@@ -948,13 +1000,21 @@ pub fn chain_visibility(
     pts: &[DVec3],
     closed: bool,
     kind: ChainKind,
+    verify: Option<Verify>,
 ) -> (Vec<DVec3>, Vec<bool>) {
     let n = pts.len();
     let frame = cam.frame();
-    let test =
-        |x: DVec3, nrm: Option<DVec3>| zb.visible_in(&frame, x, tol(cfg, &frame, x), kind.at(cfg, &frame, x, nrm));
-    let vis = vertex_visibility(zb, cam, cfg, pts, kind);
     let segs = if closed { n } else { n.saturating_sub(1) };
+    let (vis, by_ray) = match verify {
+        None => (vertex_visibility(zb, cam, cfg, pts, kind), vec![]),
+        Some(ray) => verified_vertices(zb, &frame, cfg, pts, closed, kind, ray),
+    };
+    // A change with a ray's answer at either end is placed by rays (the buffer's answer there
+    // is the one in doubt); the others by the buffer, with rays where it cannot vouch.
+    let test = |x: DVec3, nrm: Option<DVec3>, rays: bool| match verify {
+        Some(ray) if rays => ray(x, false),
+        _ => judge(zb, &frame, cfg, x, kind.at(cfg, &frame, x, nrm), verify),
+    };
     let mut out_p = Vec::with_capacity(n + 4);
     let mut out_v = Vec::with_capacity(n + 4);
     for i in 0..n {
@@ -968,12 +1028,13 @@ pub fn chain_visibility(
                 (Some(p), Some(q)) => (p + q).try_normalize(),
                 (p, q) => p.or(q),
             };
+            let rays = by_ray.get(i).is_some_and(|&r| r) || by_ray.get(j).is_some_and(|&r| r);
             for _ in 0..cfg.refine_iters {
                 if !(frame.project(a).px.distance(frame.project(b).px) >= cfg.refine_px) {
                     break;
                 }
                 let m = 0.5 * (a + b);
-                if test(m, nm) == vis[i] {
+                if test(m, nm, rays) == vis[i] {
                     a = m;
                 } else {
                     b = m;
@@ -998,6 +1059,135 @@ pub fn vertex_visibility(zb: &ZBuffer, cam: &Camera, cfg: &SurfelConfig, pts: &[
             zb.visible_in(&frame, x, tol(cfg, &frame, x), kind.at(cfg, &frame, x, kind.normal(i)))
         })
         .collect()
+}
+
+/// [`vertex_visibility`] with `ray` asked where the buffer may be wrong
+/// ([`SurfelConfig::verify_rays`]), and whether each answer is a ray's.
+///
+/// Where the buffer finds a point visible but cannot vouch for it: along a run of such points,
+/// as in the ray-cast test, a ray is cast at every [`SurfelConfig::verify_every`]-th point and
+/// at the run's ends, and at the points between two that disagree; the others take their
+/// neighbours' answer. Where it finds a point hidden next to a visible one: an occluder's discs
+/// overhang its outline by up to their radius, so the buffer hides a contour a little before it
+/// passes behind (the seashell lost 1.1 % of its recall so); rays walk into the hidden run
+/// until one agrees.
+fn verified_vertices(
+    zb: &ZBuffer,
+    frame: &CameraFrame,
+    cfg: &SurfelConfig,
+    pts: &[DVec3],
+    closed: bool,
+    kind: ChainKind,
+    ray: Verify,
+) -> (Vec<bool>, Vec<bool>) {
+    let judged: Vec<(bool, bool)> = (0..pts.len())
+        .into_par_iter()
+        .map(|i| {
+            let x = pts[i];
+            let (t, nb) = (tol(cfg, frame, x), kind.at(cfg, frame, x, kind.normal(i)));
+            let seen = zb.visible_in(frame, x, t, nb);
+            (seen, seen && zb.uncertain_in(frame, x, t, cfg.own_px * frame.world_per_px(x)))
+        })
+        .collect();
+    let mut vis: Vec<bool> = judged.iter().map(|j| j.0).collect();
+    let every = cfg.verify_every.max(1);
+    // The runs of uncertain points, `[a, b]`, and the points of each asked first.
+    let mut runs = vec![];
+    let mut i = 0;
+    while i < pts.len() {
+        if judged[i].1 {
+            let a = i;
+            while i + 1 < pts.len() && judged[i + 1].1 {
+                i += 1;
+            }
+            runs.push((a, i));
+        }
+        i += 1;
+    }
+    let first: Vec<usize> =
+        runs.iter().flat_map(|&(a, b)| (a..=b).step_by(every).chain(((b - a) % every != 0).then_some(b))).collect();
+    let answers: Vec<bool> = first.par_iter().map(|&i| ray(pts[i], true)).collect();
+    let mut between = vec![];
+    for (w, (&i, &v)) in first.iter().zip(&answers).enumerate() {
+        vis[i] = v;
+        if let (Some(&j), Some(&u)) = (first.get(w + 1), answers.get(w + 1)) {
+            // Consecutive tested points of one run are at most `every` apart.
+            if j > i && j - i <= every && judged[i + 1..j].iter().all(|p| p.1) {
+                if u == v {
+                    vis[i + 1..j].iter_mut().for_each(|x| *x = v);
+                } else {
+                    between.extend(i + 1..j);
+                }
+            }
+        }
+    }
+    let rest: Vec<bool> = between.par_iter().map(|&i| ray(pts[i], true)).collect();
+    let mut by_ray: Vec<bool> = judged.iter().map(|j| j.1).collect();
+    for (&i, v) in between.iter().zip(rest) {
+        vis[i] = v;
+    }
+    // Into each hidden run from its visible neighbour, while the rays see the points.
+    let n = pts.len();
+    let segs = if closed { n } else { n.saturating_sub(1) };
+    let step = |k: usize, fwd: bool| match (fwd, closed) {
+        (true, _) if k + 1 < n => Some(k + 1),
+        (true, true) => Some(0),
+        (false, _) if k > 0 => Some(k - 1),
+        (false, true) => Some(n - 1),
+        _ => None,
+    };
+    let entries: Vec<(usize, bool)> = (0..segs)
+        .filter_map(|i| {
+            let j = (i + 1) % n;
+            match (vis[i], vis[j]) {
+                (true, false) if !by_ray[j] => Some((j, true)),
+                (false, true) if !by_ray[i] => Some((i, false)),
+                _ => None,
+            }
+        })
+        .collect();
+    let walked: Vec<(Vec<usize>, Option<usize>)> = entries
+        .par_iter()
+        .map(|&(h, fwd)| {
+            let (mut seen, mut k) = (vec![], Some(h));
+            // At most the chain's length: each point is asked once.
+            while let Some(i) = k.filter(|&i| !vis[i] && !by_ray[i] && seen.len() < n) {
+                if !ray(pts[i], true) {
+                    return (seen, Some(i));
+                }
+                seen.push(i);
+                k = step(i, fwd);
+            }
+            (seen, None)
+        })
+        .collect();
+    for (seen, confirmed) in walked {
+        for i in seen {
+            (vis[i], by_ray[i]) = (true, true);
+        }
+        if let Some(i) = confirmed {
+            by_ray[i] = true;
+        }
+    }
+    (vis, by_ray)
+}
+
+/// The buffer's answer for `x`, asked of `verify` instead where it finds `x` visible but
+/// uncertain.
+fn judge(
+    zb: &ZBuffer,
+    frame: &CameraFrame,
+    cfg: &SurfelConfig,
+    x: DVec3,
+    nb: Neighbourhood,
+    verify: Option<Verify>,
+) -> bool {
+    let t = tol(cfg, frame, x);
+    let seen = zb.visible_in(frame, x, t, nb);
+    match verify {
+        Some(ray) if seen && zb.uncertain_in(frame, x, t, cfg.own_px * frame.world_per_px(x)) => ray(x, false),
+        _ => seen,
+    }
 }
 
 /// The visibility test's depth slack at `x`, in world units.
@@ -1135,7 +1325,7 @@ mod tests {
                     Neighbourhood::Outward { dir, outside_px: cfg.contour_outside_px }
                 }
             };
-            let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false, kind);
+            let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false, kind, None);
             let changes: Vec<usize> =
                 (1..out.len()).filter(|&i| out[i] == out[i - 1] && vis[i] != vis[i - 1]).collect();
             assert_eq!(changes.len(), 1, "one change (hidden behind the disc, then visible past it)");
@@ -1220,6 +1410,78 @@ mod tests {
         let cfg = SurfelConfig::default();
         assert!(zb.visible(&c, p, tol(&cfg, &c.frame(), p)), "all nine: the second column is open");
         assert!(vertex_visibility(&zb, &c, &cfg, &[p], ChainKind::Contour(&[Some(DVec3::NEG_X)]))[0]);
+    }
+
+    /// [`SurfelConfig::verify_rays`] asks a ray only where the buffer cannot vouch for its
+    /// "visible": not for a point on its own disc with nothing in front, nor for a point the
+    /// buffer hides with no visible neighbour, but for a point with no disc of its own (a part
+    /// the particles gave no discs), whose ray's answer is taken.
+    #[test]
+    fn verify_asks_rays_only_where_the_buffer_cannot_vouch() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let c = test_camera(crate::camera::Projection::Perspective { fov_y_deg: 30.0 });
+        let facing = |p: DVec3| (c.eye - p).normalize();
+        let d = DVec3::new(0.0, 0.0, 1.0);
+        let zb = ZBuffer::draw(&c, &[Surfel::disc(d, facing(d), 0.4)]);
+        let cfg = SurfelConfig { verify_rays: true, ..SurfelConfig::default() };
+        let asked = AtomicUsize::new(0);
+        let hidden_by_ray = |_: DVec3, _: bool| {
+            asked.fetch_add(1, Ordering::Relaxed);
+            false
+        };
+        let one = |p: DVec3| {
+            asked.store(0, Ordering::Relaxed);
+            let (_, vis) = chain_visibility(&zb, &c, &cfg, &[p], false, ChainKind::Crease, Some(&hidden_by_ray));
+            (vis[0], asked.load(Ordering::Relaxed))
+        };
+        assert_eq!(one(d), (true, 0), "on its own disc, nothing in front");
+        assert_eq!(one(DVec3::new(0.0, 0.0, -0.5)), (false, 0), "behind the disc");
+        let bare = DVec3::new(-0.7, 0.0, 1.0);
+        assert!(vertex_visibility(&zb, &c, &cfg, &[bare], ChainKind::Crease)[0], "the buffer alone sees it");
+        assert_eq!(one(bare), (false, 1), "no disc of its own: the ray decides");
+    }
+
+    /// An occluder's discs overhang its outline: a chain running behind it is hidden by the
+    /// buffer a few pixels early. With [`SurfelConfig::verify_rays`] rays walk from the last
+    /// visible point into the hidden run until one agrees, the change is placed by rays, and
+    /// the points deeper in the run are not asked.
+    #[test]
+    fn verify_walks_into_a_hidden_run_while_rays_see_it() {
+        use std::sync::atomic::{AtomicUsize, Ordering};
+        let c = test_camera(crate::camera::Projection::Perspective { fov_y_deg: 30.0 });
+        let facing = |p: DVec3| (c.eye - p).normalize();
+        let (front, back) = (DVec3::new(0.2, 0.0, 1.0), DVec3::new(0.0, 0.0, -0.5));
+        // The chain's own surface behind (a large disc it lies on), the occluder in front.
+        let zb = ZBuffer::draw(&c, &[Surfel::disc(back, facing(back), 3.0), Surfel::disc(front, facing(front), 0.4)]);
+        let row = c.project(front).px.y.floor() as u32;
+        let mid = 0.5 * (c.frame().project(front).depth + c.frame().project(back).depth);
+        let rim = (0..c.width).find(|&x| zb.depth_at(x, row) < mid).expect("the occluder's left rim");
+        let on_back = |px: f64| {
+            let (o, d) = c.ray(DVec2::new(px, row as f64 + 0.5));
+            o + d * ((back.z - o.z) / d.z)
+        };
+        let pts: Vec<DVec3> = (0..24).map(|k| on_back(rim as f64 - 14.5 + 2.0 * k as f64)).collect();
+        // The true outline lies 6 px inside the discs' rim.
+        let cut = rim as f64 + 6.0;
+        let asked = AtomicUsize::new(0);
+        let truth = |x: DVec3, _: bool| {
+            asked.fetch_add(1, Ordering::Relaxed);
+            c.project(x).px.x < cut
+        };
+        let plain = SurfelConfig::default();
+        let cfg = SurfelConfig { verify_rays: true, ..plain };
+        let px = |x: &DVec3| c.project(*x).px.x;
+        let (_, alone) = chain_visibility(&zb, &c, &plain, &pts, false, ChainKind::Crease, None);
+        assert!(pts.iter().zip(&alone).any(|(x, &v)| !v && px(x) < cut), "the buffer hides some seen points");
+        let (out, vis) = chain_visibility(&zb, &c, &cfg, &pts, false, ChainKind::Crease, Some(&truth));
+        let at_vertices: Vec<bool> = out.iter().zip(&vis).filter(|(x, _)| pts.contains(x)).map(|(_, &v)| v).collect();
+        let want: Vec<bool> = pts.iter().map(|x| px(x) < cut).collect();
+        assert_eq!(at_vertices, want);
+        let changes: Vec<f64> =
+            out.windows(2).zip(vis.windows(2)).filter(|(_, v)| v[0] != v[1]).map(|(x, _)| px(&x[1])).collect();
+        assert_eq!(changes.len(), 1, "one change: {changes:?}");
+        assert!((changes[0] - cut).abs() <= plain.refine_px, "placed by rays: {} against {cut}", changes[0]);
+        assert!(asked.load(Ordering::Relaxed) < pts.len(), "the run's far end is not asked");
     }
 
     fn test_camera(projection: crate::camera::Projection) -> Camera {

@@ -462,6 +462,7 @@ const SCENE_KEYS: &[&str] = &[
     "surfel_scale",
     "surfel_ribbons",
     "surfel_curved",
+    "surfel_verify",
     "overdraw_px",
     "technique",
     "points",
@@ -661,6 +662,7 @@ fn scene(m: &Map) -> R<SceneSpec> {
             "surfel_scale" => cfg.surfels.radius_scale = positive(v, &what)?,
             "surfel_ribbons" => cfg.surfels.contour_ribbons = bool_of(v, &what)?,
             "surfel_curved" => cfg.surfels.curved = bool_of(v, &what)?,
+            "surfel_verify" => cfg.surfels.verify_rays = bool_of(v, &what)?,
             "overdraw_px" => {
                 let px = num(v, &what)?;
                 if px < 0.0 {
@@ -1228,10 +1230,12 @@ mod tests {
     fn surfel_and_overdraw_options_reach_the_renderer_config() {
         let src = |extra: &str| format!("let m = point([0,0,0], 1);\nscene(#{{ model: m, camera: {CAM}{extra} }})");
         let d = load(&src("")).unwrap().config;
-        assert!(d.surfels.contour_ribbons && d.surfels.curved);
+        assert!(d.surfels.contour_ribbons && d.surfels.curved && !d.surfels.verify_rays);
         assert_eq!(d.overdraw.within_px, 0.75);
-        let s = load(&src(", surfel_ribbons: false, surfel_curved: false, overdraw_px: 0")).unwrap().config;
-        assert!(!s.surfels.contour_ribbons && !s.surfels.curved);
+        let s = load(&src(", surfel_ribbons: false, surfel_curved: false, surfel_verify: true, overdraw_px: 0"))
+            .unwrap()
+            .config;
+        assert!(!s.surfels.contour_ribbons && !s.surfels.curved && s.surfels.verify_rays);
         assert_eq!(s.overdraw.within_px, 0.0);
         let e = load(&src(", overdraw_px: -1")).unwrap_err();
         assert!(e.message.contains("scene.overdraw_px: expected 0 (off) or a positive number"), "{e}");
