@@ -90,8 +90,9 @@ pub struct SurfelConfig {
     /// Curved surfels: each disc bends as the surface's osculating paraboloid, and is cut along
     /// feature lines instead of shrunk to them ([`surfels_with`]).
     pub curved: bool,
-    /// Cast a ray for each stroke point the buffer finds visible but cannot vouch for (see
-    /// [`ZBuffer::uncertain_in`]); the buffer's "hidden" stands. Off, the drawing is [F05]'s
+    /// Cast rays where the buffer's answer for a stroke point may be wrong: a "visible" it
+    /// cannot vouch for ([`ZBuffer::uncertain_in`]), and a "hidden" next to a visible point
+    /// (see `verified_vertices`); every other "hidden" stands. Off, the drawing is [F05]'s
     /// surfel method alone.
     pub verify_rays: bool,
     /// How far behind a point, in pixels of world size, a disc still counts as its own surface
@@ -947,7 +948,8 @@ impl ZBuffer {
     /// All nine pixels are asked, a contour's inner ones too, although
     /// its own surface stands in front of it there: asking only those outside its outline cast
     /// a third of the rays on the seashell and stalagmite, and left 1.4 and 2.4 % hidden ink
-    /// instead of 0.36 and 0.03 % (contours behind an occluder whose outline runs just outside
+    /// instead of 0.36 and 0.03 % (single views, measured with ribbons counted and before the
+    /// walk into hidden runs: contours behind an occluder whose outline runs just outside
     /// them, and holes between the occluder's discs).
     fn uncertain_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, own: f64) -> bool {
         let q = frame.project(x);
