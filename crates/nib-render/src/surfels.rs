@@ -881,12 +881,8 @@ impl ZBuffer {
 
     /// [`ZBuffer::visible_by`] with the camera's frame computed once by the caller.
     fn visible_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, nb: Neighbourhood) -> bool {
-        let q = frame.project(x);
-        let (px, py) = (floor(q.px.x), floor(q.px.y));
-        if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
-            return true;
-        }
-        let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
+        let Some((q, px, py)) = self.pixel_of(frame, x) else { return true };
+        let (w, h) = (self.width, self.height);
         let full = px >= 1 && py >= 1 && px + 1 < w && py + 1 < h;
         let (allow, side) = match nb {
             Neighbourhood::All => (0, None),
@@ -952,12 +948,8 @@ impl ZBuffer {
     /// walk into hidden runs: contours behind an occluder whose outline runs just outside
     /// them, and holes between the occluder's discs).
     fn uncertain_in(&self, frame: &CameraFrame, x: DVec3, tol: f64, own: f64) -> bool {
-        let q = frame.project(x);
-        let (px, py) = (floor(q.px.x), floor(q.px.y));
-        if px < 0.0 || py < 0.0 || px >= self.width as f64 || py >= self.height as f64 {
-            return false;
-        }
-        let (px, py, w, h) = (px as u32, py as u32, self.width, self.height);
+        let Some((q, px, py)) = self.pixel_of(frame, x) else { return false };
+        let (w, h) = (self.width, self.height);
         let (lo, hi) = (q.depth - tol, q.depth + own);
         let near = |t: f64| t >= lo && t <= hi;
         let mut seen_own = false;
@@ -970,6 +962,14 @@ impl ZBuffer {
             }
         }
         !seen_own
+    }
+
+    /// `x` projected, with the pixel it falls in; `None` outside the image.
+    fn pixel_of(&self, frame: &CameraFrame, x: DVec3) -> Option<(crate::camera::Projected, u32, u32)> {
+        let q = frame.project(x);
+        let (px, py) = (floor(q.px.x), floor(q.px.y));
+        let inside = px >= 0.0 && py >= 0.0 && px < self.width as f64 && py < self.height as f64;
+        inside.then_some((q, px as u32, py as u32))
     }
 
     /// Whether some disc or ribbon at pixel `(x, y)` has a depth `t` with `t + tol < depth`:
