@@ -352,14 +352,15 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
             .collect()
     };
     let hidden_samples = hidden_in(&samples);
-    let hidden: f64 = hidden_samples.iter().map(|s| s.1).sum();
+    // Folded from +0: an empty `sum` of f64 is −0, which `nib eval --json` printed as `-0.0`.
+    let hidden = hidden_samples.iter().fold(0.0, |a, s| a + s.1);
     // Feature lines get the same depth test (the test needs only the ink's depth, so an
     // interior crease is judged like a contour): a crease drawn through the solid in front of
     // it is phantom ink as much as a contour is.
     let feature_samples = visible_samples(d, 0.25, &[StrokeClass::Feature]);
     let feature_total: f64 = feature_samples.iter().map(|s| s.len).sum();
     let hidden_features = hidden_in(&feature_samples);
-    let hidden_feature: f64 = hidden_features.iter().map(|s| s.1).sum();
+    let hidden_feature = hidden_features.iter().fold(0.0, |a, s| a + s.1);
     let (over, outline_px) = overdraw(d);
     EvalReport {
         overdraw: if outline_px > 0.0 { over / outline_px } else { 0.0 },

@@ -39,6 +39,9 @@ fn ink_outside_the_image_is_not_scored() {
     let r = reference::reference(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), 2);
     let e = reference::evaluate(&r, &d, 1.0);
     assert!(e.recall > 0.99 && e.precision > 0.99, "recall {} precision {}", e.recall, e.precision);
+    // Nothing hidden, no feature lines: the shares read +0 (`nib eval --json` had printed -0.0).
+    assert!(e.hidden_ink == 0.0 && e.hidden_ink.is_sign_positive(), "hidden ink {:?}", e.hidden_ink);
+    assert!(e.hidden_feature_ink.is_sign_positive() && e.hidden_feature_px.is_sign_positive());
 }
 
 /// A feature line drawn visible behind a sphere is hidden feature ink, one in front of it is
