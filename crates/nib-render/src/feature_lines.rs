@@ -108,6 +108,11 @@ pub struct FeatureStats {
     pub image_chains: usize,
     /// Neighbour pairs rejected again from the frame before without tightening ([`PairMemo`]).
     pub memo_rejected: usize,
+    /// Start pairs beside the points of lines traced again ([`trace_features_seeded`]'s
+    /// `retrace`: earlier frames' lines too coarse for this view).
+    pub retrace_pairs: usize,
+    /// Chains traced from those pairs.
+    pub retrace_chains: usize,
 }
 
 /// A point's smooth-piece identity for the straddling test ([`Straddle::key`]).
@@ -537,6 +542,72 @@ impl Tracker<'_> {
     }
 }
 
+/// A line traced again ([`trace_features_seeded`]'s `retrace`) gets a start pair at every this
+/// many of its points: its first pair finds it all unless the walk from there is lost, and the
+/// others cost a grid lookup each once it is traced.
+pub const RETRACE_STRIDE: usize = 8;
+
+/// How far beside a line traced again its start pairs are placed, in pixels: well inside the
+/// pieces' sides on a wheel's creases 3 px apart, and tightened to δ before the walk.
+pub const RETRACE_SIDE_PX: f64 = 0.5;
+
+/// Two surface points beside point `i` of the crease `line`, `r` off it on either side, one on
+/// each smooth piece: the start pair of a walk along that crease, or the side points of
+/// [`crate::silhouette::junction_seeds`]. `None` where they do not straddle.
+///
+/// They go out across the line (normal × the line's direction) and back onto the surface along
+/// the normal of the piece the normal was taken on: a point off the other piece meets that
+/// piece within `r / tan(dihedral)` (3.5 r on a wheel's 74° valley), so the search reaches 8 r.
+pub fn side_pair(s: &Surface, st: &Straddle, line: &Chain, i: usize, r: f64) -> Option<(DVec3, DVec3)> {
+    let (pts, n) = (&line.points, line.points.len());
+    if n < 2 || i >= n {
+        return None;
+    }
+    let (ip, inx) = match (line.closed, i) {
+        (true, _) => ((i + n - 1) % n, (i + 1) % n),
+        (false, 0) => (0, 1),
+        (false, _) if i == n - 1 => (n - 2, n - 1),
+        _ => (i - 1, i + 1),
+    };
+    let x = pts[i];
+    let d = (pts[inx] - pts[ip]).normalize_or_zero();
+    let nrm = s.normal(x)?;
+    let u = nrm.cross(d).normalize_or_zero();
+    if u == DVec3::ZERO {
+        return None;
+    }
+    let place = |sg: f64| surface_near(s, x + u * (sg * r), nrm, 8.0 * r);
+    let (a, b) = (place(1.0)?, place(-1.0)?);
+    st.straddles(a, b).then_some((a, b))
+}
+
+/// The surface point on `p + t·dir`, `|t| ≤ range`, nearest to `p`: like
+/// [`crate::feature_lines::project_along`] but with 8 samples a side, refined to a thousandth
+/// of `range`, since a side point only has to be on the right piece, a fraction of a pixel off
+/// the crease (this runs at every feature-line point of every view). The refinement is
+/// [`crate::raycast::refine_sign_change`]'s regula falsi, a handful of values where halving
+/// the bracket to that width took 11: on the train's orbit, placing side points had been about
+/// 5 % of the sampled time.
+pub(crate) fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
+    let f0 = s.phi(p);
+    if f0 == 0.0 {
+        return Some(p);
+    }
+    let mut prev = (0.0, f0, f0);
+    for k in 1..=8 {
+        let t = range * k as f64 / 8.0;
+        let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
+        for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.0, prev.2, -t, fm)] {
+            if (f0 < 0.0) != (f1 < 0.0) {
+                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), 1e-3 * range);
+                return Some(p + dir * t);
+            }
+        }
+        prev = (t, fp, fm);
+    }
+    None
+}
+
 /// Neighbour pairs of particles (by index) that a frame tightened and rejected, with the
 /// positions they had then, for [`trace_features_seeded`] on the next frame of a sequence. Only
 /// valid with the same known lines (cleared whenever they are); lookups only, so its hashing
@@ -689,13 +760,21 @@ pub fn trace_features_with(
     radius: f64,
     known: &[Chain],
 ) -> (Vec<Chain>, FeatureStats) {
-    trace_features_seeded(s, cam, cfg, particles, prev, radius, known, &[], None)
+    trace_features_seeded(s, cam, cfg, particles, prev, radius, known, &[], &[], None)
 }
 
 /// [`trace_features_with`] with further start pairs, traced after the particles' ones: the
 /// fallback scan's straddling neighbour rays ([`crate::silhouette::fallback_scan_with`]), two
 /// surface points on different pieces a few pixels apart. Each is tightened and traced like a
 /// particle pair, and skipped when a traced line already passes there.
+///
+/// `retrace` holds lines of earlier frames that are not kept (too coarse for this view, see
+/// `fits_view` in the renderer): they are traced again, first, from pairs beside every
+/// [`RETRACE_STRIDE`]-th of their own points ([`side_pair`], [`RETRACE_SIDE_PX`] off the line).
+/// Why: left to the particles and the scan, a small crease — the loop where a distant wheel's
+/// disc enters its ring, a dozen pixels across — that no two particles straddle vanished from
+/// the train's orbit for the three frames until the scan's stripe came by (frame recall
+/// 98.0–98.8 %), although the frame before had its every point.
 #[allow(clippy::too_many_arguments)]
 pub fn trace_features_seeded(
     s: &Surface,
@@ -705,6 +784,7 @@ pub fn trace_features_seeded(
     prev: Option<&[DVec3]>,
     radius: f64,
     known: &[Chain],
+    retrace: &[Chain],
     image_pairs: &[(DVec3, DVec3)],
     memo: Option<&mut PairMemo>,
 ) -> (Vec<Chain>, FeatureStats) {
@@ -754,6 +834,20 @@ pub fn trace_features_seeded(
     stats.neighbour_pairs = neighbour_pairs.len();
     let mut chains = known.to_vec();
     stats.known = known.len();
+    let retrace_pairs: Vec<(DVec3, DVec3)> = retrace
+        .par_iter()
+        .flat_map_iter(|c| {
+            let side = |i: usize| side_pair(s, &tr.st, c, i, RETRACE_SIDE_PX * tr.frame.world_per_px(c.points[i]));
+            (0..c.points.len()).step_by(RETRACE_STRIDE).filter_map(side).collect::<Vec<_>>()
+        })
+        .collect();
+    stats.retrace_pairs = retrace_pairs.len();
+    for (p, q) in retrace_pairs {
+        if let Some(c) = tr.trace_pair(p, q, Seeding::Carried, &mut stats) {
+            stats.retrace_chains += 1;
+            chains.push(c);
+        }
+    }
     for (p, q) in step_pairs {
         if let Some(c) = tr.trace_pair(p, q, Seeding::Particle, &mut stats) {
             stats.step_chains += 1;

@@ -341,19 +341,21 @@ impl Renderer {
         // Reuse each line of earlier frames while its segments in the image stay under two
         // steps: each later frame only traces creases no earlier frame found, or found coarser.
         let scale = cam.world_per_px(s.bounds().center());
-        let (known, at) = match self.features.take() {
+        // Lines too coarse for this view are traced again from their own points.
+        let (known, retrace, at) = match self.features.take() {
             Some((lines, at)) => {
                 let keep: Vec<bool> = lines.iter().map(|c| fits_view(c, cam, cfg.features.step_px)).collect();
-                let (mut known, mut dropped) = (vec![], vec![]);
+                let (mut known, mut retrace) = (vec![], vec![]);
                 for (c, &k) in lines.into_iter().zip(&keep) {
                     if k {
                         known.push(c);
                     } else {
-                        dropped.extend(c.points);
+                        retrace.push(c);
                     }
                 }
                 // Rejections near the lines dropped may have stood against them.
                 let step = cfg.features.step_px;
+                let dropped: Vec<DVec3> = retrace.iter().flat_map(|c| c.points.iter().copied()).collect();
                 self.memo.forget_near(&dropped, |x| 2.0 * cam.trace_step(x, step).min(s.bounds().diagonal()));
                 self.sides.retain(&keep);
                 // Side points lie a pixel count off the crease: placed afresh when the pixel
@@ -362,9 +364,9 @@ impl Renderer {
                 if rescaled {
                     self.sides = silhouette::JunctionSides::default();
                 }
-                (known, if rescaled { scale } else { at })
+                (known, retrace, if rescaled { scale } else { at })
             }
-            None => (vec![], scale),
+            None => (vec![], vec![], scale),
         };
         // The feature lines are traced from the scan's crease pairs while the silhouettes of
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
@@ -391,6 +393,7 @@ impl Renderer {
                     prev,
                     parts.radius,
                     &known,
+                    &retrace,
                     crease_pairs,
                     Some(memo),
                 );

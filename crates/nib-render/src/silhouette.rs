@@ -2268,27 +2268,8 @@ pub fn junction_seeds(
             }
             // Side points (left, right of the chain's direction) with their gradients.
             let place_at = |i: usize| -> SidePoints {
-                let x = c.points[i];
-                let (ip, inx) = match (c.closed, i) {
-                    (true, _) => ((i + n - 1) % n, (i + 1) % n),
-                    (false, 0) => (0, 1),
-                    (false, _) if i == n - 1 => (n - 2, n - 1),
-                    _ => (i - 1, i + 1),
-                };
-                let d = (c.points[inx] - c.points[ip]).normalize_or_zero();
-                let nrm = s.normal(x)?;
-                let u = nrm.cross(d).normalize_or_zero();
-                if u == DVec3::ZERO {
-                    return None;
-                }
-                let r = side * cam.world_per_px(x);
-                // Along the normal of the piece `u` was taken on: a point off the other piece
-                // meets that piece within `r / tan(dihedral)` (3.5 r on a wheel's 74° valley).
-                let place = |sg: f64| surface_near(s, x + u * (sg * r), nrm, 8.0 * r);
-                let (a, b) = (place(1.0)?, place(-1.0)?);
-                if !straddle.straddles(a, b) {
-                    return None;
-                }
+                let r = side * cam.world_per_px(c.points[i]);
+                let (a, b) = crate::feature_lines::side_pair(s, straddle, c, i, r)?;
                 Some([(a, s.grad_local(a).1), (b, s.grad_local(b).1)])
             };
             // Side points with the sign of n·V there, placed once per sequence.
@@ -2337,33 +2318,6 @@ pub fn junction_seeds(
         })
         .collect();
     per_chain.into_iter().flatten().collect()
-}
-
-/// The surface point on `p + t·dir`, `|t| ≤ range`, nearest to `p`: like
-/// [`crate::feature_lines::project_along`] but with 8 samples a side, refined to a thousandth
-/// of `range`, since a side point only has to be on the right piece, a fraction of a pixel off
-/// the crease (this runs at every feature-line point of every view). The refinement is
-/// [`crate::raycast::refine_sign_change`]'s regula falsi, a handful of values where halving
-/// the bracket to that width took 11: on the train's orbit, placing side points had been about
-/// 5 % of the sampled time.
-fn surface_near(s: &Surface, p: DVec3, dir: DVec3, range: f64) -> Option<DVec3> {
-    let f0 = s.phi(p);
-    if f0 == 0.0 {
-        return Some(p);
-    }
-    let mut prev = (0.0, f0, f0);
-    for k in 1..=8 {
-        let t = range * k as f64 / 8.0;
-        let (fp, fm) = (s.phi(p + dir * t), s.phi(p - dir * t));
-        for (t0, f0, t1, f1) in [(prev.0, prev.1, t, fp), (-prev.0, prev.2, -t, fm)] {
-            if (f0 < 0.0) != (f1 < 0.0) {
-                let t = crate::raycast::refine_sign_change(s, p, dir, (t0, f0), (t1, f1), 1e-3 * range);
-                return Some(p + dir * t);
-            }
-        }
-        prev = (t, fp, fm);
-    }
-    None
 }
 
 /// Trace the silhouettes that end on feature lines ([`junction_seeds`]) and add them to

@@ -89,6 +89,7 @@ fn junction_chains_lie_on_the_silhouette() {
             None,
             parts.radius,
             &[],
+            &[],
             &pairs,
             None,
         );

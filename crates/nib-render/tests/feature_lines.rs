@@ -222,3 +222,47 @@ fn neighbour_pairs_kept_across_frames_are_the_pairs_found_afresh() {
         assert!(partly > 10, "{mode:?}: only {partly} frames with some particles at rest");
     }
 }
+
+/// A line kept from an earlier frame that is too coarse for this view (eight points of the
+/// two spheres' junction circle, segments of 60 px) is traced again from pairs beside its own
+/// points, although no particle lies near the crease: the circle comes back whole, at the
+/// tracing step, on its known centre and radius. Given to nobody, the particles alone find
+/// nothing (the fixture shows the case).
+#[test]
+fn a_line_too_coarse_for_the_view_is_traced_again_from_its_own_points() {
+    use nib_render::feature_lines::trace_features_seeded;
+    use nib_render::silhouette::{Chain, End, Seeding};
+    let (x0, rho) = (0.18, (1.0f64 - 0.68 * 0.68).sqrt());
+    let coarse = Chain {
+        points: (0..8)
+            .map(|k| {
+                let a = std::f64::consts::TAU * k as f64 / 8.0;
+                DVec3::new(x0, rho * a.cos(), rho * a.sin())
+            })
+            .collect(),
+        closed: true,
+        ends: [End::Loop; 2],
+        seeding: Seeding::Carried,
+    };
+    let m = two_spheres(Op::Union);
+    let s = Surface::new(&m);
+    let c = cam();
+    // One particle, on the big sphere's far pole: no pair straddles the crease.
+    let particles = [DVec3::new(-1.5, 0.0, 0.0)];
+    for mode in [StraddleMode::Tree, StraddleMode::BlackBox] {
+        let cfg = FeatureConfig { mode, ..Default::default() };
+        let run =
+            |retrace: &[Chain]| trace_features_seeded(&s, &c, &cfg, &particles, None, 0.1, &[], retrace, &[], None);
+        let (none, _) = run(&[]);
+        assert!(none.is_empty(), "{mode:?}: the particle found {} lines by itself", none.len());
+        let (lines, stats) = run(std::slice::from_ref(&coarse));
+        assert_eq!(stats.retrace_chains, 1, "{mode:?}: {stats:?}");
+        assert_eq!(lines.len(), 1, "{mode:?}: {} lines", lines.len());
+        assert!(lines[0].closed, "{mode:?}: the circle did not close");
+        check_circle(&lines, &format!("retraced {mode:?}"));
+        // At this view's step: no image segment longer than the reuse bound of two steps.
+        let px: Vec<_> = lines[0].points.iter().map(|&x| c.project(x).px).collect();
+        let longest = px.windows(2).map(|w| w[0].distance(w[1])).fold(0.0, f64::max);
+        assert!(longest <= 2.0 * cfg.step_px, "{mode:?}: a segment of {longest:.1} px");
+    }
+}
