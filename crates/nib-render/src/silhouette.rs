@@ -77,7 +77,13 @@ pub const HIDDEN_MATCH: f64 = 1.5;
 /// Silhouette settings.
 #[derive(Clone, Copy, Debug)]
 pub struct SilhouetteConfig {
-    /// Seed test `|n·V| < threshold` for particles ([F05] Eq. 12: 0.05).
+    /// Seed test `|n·V| < threshold` for particles ([F05] Eq. 12 uses 0.05; the default is
+    /// 0.1). Why wider: a contour loop born on an orbit frame (a fold's lips, a pixel or two
+    /// wide) is seeded by a particle in the band or waits for its scan stripe, and at 0.05 no
+    /// particle lay in it for up to three frames. A 60-frame 3° stalagmite orbit (every 2nd
+    /// frame from the 8th): recall mean 99.54 → 99.65 %, least frame 98.47 → 98.74 %; the
+    /// seashell's 40-frame 99.67 → 99.72 %; single views unchanged. The extra seeds cost
+    /// little: most find their chain traced at the corrector's first step.
     pub seed_threshold: f64,
     /// Target step along the silhouette, in image pixels.
     pub step_px: f64,
@@ -122,7 +128,7 @@ pub struct SilhouetteConfig {
 impl Default for SilhouetteConfig {
     fn default() -> Self {
         SilhouetteConfig {
-            seed_threshold: 0.05,
+            seed_threshold: 0.1,
             step_px: 2.0,
             max_step_frac: 0.01,
             newton_iters: 12,
