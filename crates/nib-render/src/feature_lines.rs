@@ -7,7 +7,9 @@
 //! particles that straddle before/after a relaxation step (the paper's seeds), for
 //! completeness from neighbouring particles that straddle, and — for visible creases too small
 //! for particles (a distant wheel's, a few pixels across) — from neighbouring rays of the
-//! silhouette fallback scan that hit different pieces ([`FeatureConfig::image_seeds`]).
+//! silhouette fallback scan that hit different pieces ([`FeatureConfig::image_seeds`]). On
+//! the frames of a sequence the lines already traced are kept; one too coarse for the new view
+//! is traced again from pairs beside its own points ([`trace_features_seeded`]'s `retrace`).
 //!
 //! Each pair is tightened by the Shrinkwrap-like bisection of §6.1 (midpoint, project, keep the
 //! side it belongs to) until the two points are `δ` from the crease. Tracking then keeps one

@@ -2144,37 +2144,45 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
     // not chains, since one long chain held most of the points (the seashell's) and kept one core.
     let at = every_kth_point(chains, 2);
     let frame = cam.frame();
-    let found: Vec<Option<DVec3>> = at
-        .par_iter()
-        .map(|&x| {
-            let n = s.normal(x)?;
-            let range = thin_px * frame.world_per_px(x);
-            let t = |k: usize| range * k as f64 / SAMPLES as f64;
-            // Where the field bounds its values over a segment (large blends), a proof that the
-            // line stays inside from the second sample on (no seed, as the samples would find)
-            // costs less than the samples; the first sample decides on its own. Only a lower
-            // bound of the field is needed, from the primitives holding both ends: on the
-            // seashell this test answered for all but a dozen of the 3,300 points a frame, and
-            // with the full range bound it was 6 % of the frame.
-            if s.has_ranges() && s.inside_segment(x - n * t(2), x - n * t(SAMPLES)) {
-                return None;
-            }
-            // The samples in one batch (the field's values, bit for bit; on a thick part all
-            // sixteen are inside, so taking them one by one saved nothing).
-            let (mut xs, mut ys, mut zs, mut phi) = ([0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES]);
-            for k in 0..SAMPLES {
-                let p = x - n * t(k + 1);
-                (xs[k], ys[k], zs[k]) = (p.x, p.y, p.z);
-            }
-            s.phis(&xs, &ys, &zs, &mut phi);
-            // Skip a sign change within the first sample (a point just off the surface): the
-            // line never entered the solid.
-            let k = phi.iter().position(|&v| v >= 0.0).filter(|&k| k > 0)?;
-            let y = x - n * crate::raycast::bisect(s, x, -n, t(k), t(k + 1), 20);
-            s.normal(y).is_some_and(|m| m.dot(n) < 0.0).then_some(y)
-        })
-        .collect();
-    found.into_iter().flatten().collect()
+    // A proof that the line stays inside from the second sample on (no seed, as the samples
+    // would find; the first sample decides on its own) costs less than the samples where the
+    // field bounds its values over a segment well. Large blends bound them from the primitives
+    // holding both ends: on the seashell it answered for all but a dozen of the 3,300 points
+    // a frame (with the full range bound it was 6 % of the frame). Other trees of primitives
+    // and operators, SDFs included, answer 80–97 % of the points through the tree's range
+    // (the stage 5.5 → 4.3 ms a frame on the train's orbit, 0.34 → 0.17 ms on the goblet's);
+    // a warp's or an HRBF's bounds answer none and only add their cost. So the first
+    // `PROBE` points try it, and the rest only where it answered a quarter of them. The seeds
+    // are the same either way (the proof never changes an answer).
+    const PROBE: usize = 32;
+    // The seed from `x`, or `Err` where the proof answered.
+    let seed_at = |x: DVec3, try_proof: bool| -> Result<Option<DVec3>, ()> {
+        let Some(n) = s.normal(x) else { return Ok(None) };
+        let range = thin_px * frame.world_per_px(x);
+        let t = |k: usize| range * k as f64 / SAMPLES as f64;
+        if try_proof && s.inside_segment(x - n * t(2), x - n * t(SAMPLES)) {
+            return Err(());
+        }
+        // The samples in one batch (the field's values, bit for bit; on a thick part all
+        // sixteen are inside, so taking them one by one saved nothing).
+        let (mut xs, mut ys, mut zs, mut phi) = ([0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES], [0.0; SAMPLES]);
+        for k in 0..SAMPLES {
+            let p = x - n * t(k + 1);
+            (xs[k], ys[k], zs[k]) = (p.x, p.y, p.z);
+        }
+        s.phis(&xs, &ys, &zs, &mut phi);
+        // Skip a sign change within the first sample (a point just off the surface): the
+        // line never entered the solid.
+        let Some(k) = phi.iter().position(|&v| v >= 0.0).filter(|&k| k > 0) else { return Ok(None) };
+        let y = x - n * crate::raycast::bisect(s, x, -n, t(k), t(k + 1), 20);
+        Ok(s.normal(y).is_some_and(|m| m.dot(n) < 0.0).then_some(y))
+    };
+    let probe = at.len().min(PROBE);
+    let mut found: Vec<Result<Option<DVec3>, ()>> = at[..probe].par_iter().map(|&x| seed_at(x, true)).collect();
+    let proved = found.iter().filter(|r| r.is_err()).count();
+    let try_proof = s.has_ranges() || 4 * proved >= probe;
+    found.par_extend(at[probe..].par_iter().map(|&x| seed_at(x, try_proof)));
+    found.into_iter().filter_map(|r| r.ok().flatten()).collect()
 }
 
 /// Every `k`-th point of each chain, and its last, in chain order: `kth_count(n, k)` points
