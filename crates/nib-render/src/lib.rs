@@ -454,8 +454,9 @@ impl Renderer {
                 // the 3×3 test; capped so that a ribbon stays inside all but the thinnest parts.
                 let base = cfg.surfels.radius_scale * parts.radius;
                 let sc = &cfg.surfels;
+                let frame = cam.frame();
                 let width = |x: DVec3| {
-                    let wpp = cam.world_per_px(x);
+                    let wpp = frame.world_per_px(x);
                     ((0.25 * base / wpp + sc.offset_px + 1.0).min(6.0)) * wpp
                 };
                 let with: Vec<surfels::RibbonChain> = chains
@@ -544,6 +545,8 @@ impl Renderer {
             visibility::point_visible(&s, cam, &march, &cfg.visibility, x)
         };
         let verify = cfg.surfels.verify_rays.then_some(&ray as surfels::Verify);
+        // The camera frame once, for every stroke point's projection.
+        let view = cam.frame();
         let strokes: Vec<Stroke> = classed
             .par_iter()
             .map(|&(class, c, kind)| {
@@ -557,7 +560,7 @@ impl Renderer {
                 };
                 Stroke {
                     class: Some(class),
-                    points: pts.iter().map(|&x| cam.project(x).px).collect(),
+                    points: pts.iter().map(|&x| view.project(x).px).collect(),
                     points3: pts,
                     width: vec![],
                     visible: vis,
@@ -706,7 +709,12 @@ fn width_weights(s: &Surface, cam: &Camera, stroke: &Stroke, style: &StrokeStyle
     match style.mode {
         WidthMode::Constant => vec![1.0; stroke.points3.len()],
         WidthMode::Depth => {
-            stroke.points3.iter().map(|&x| 1.0 - (cam.project(x).depth - dnear) / (dfar - dnear).max(1e-300)).collect()
+            let frame = cam.frame();
+            stroke
+                .points3
+                .iter()
+                .map(|&x| 1.0 - (frame.project(x).depth - dnear) / (dfar - dnear).max(1e-300))
+                .collect()
         }
         WidthMode::Curvature => {
             let size = s.bounds().diagonal();

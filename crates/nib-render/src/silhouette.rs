@@ -1180,11 +1180,13 @@ impl Coverage {
         // its seed then found covered by the chain, at the cost of a few rays.
         let k = vcfg.every.max(1);
         let tested = every_kth_point(chains, k);
+        // The camera frame once: every chain point is projected (twice), on one core.
+        let view = cam.frame();
         // Only points within two grid rows of a row being scanned can cover one of its pairs
         // (neighbouring tested points are about one row apart); the others count as hidden,
         // which leaves the pairs far from them unaffected and saves their visibility rays.
         let near_rows = |x: DVec3| {
-            let y = cam.project(x).px.y / px - 0.5;
+            let y = view.project(x).px.y / px - 0.5;
             if !y.is_finite() {
                 return true;
             }
@@ -1198,7 +1200,7 @@ impl Coverage {
         for ch in chains {
             let n = ch.points.len();
             let m = kth_count(n, k);
-            let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
+            let q: Vec<DVec2> = ch.points.iter().map(|&x| view.project(x).px).collect();
             // The tested points whose answers point `i`'s visibility is made of.
             let deps = |i: usize| if i % k == 0 { (i / k, i / k) } else { (i / k, i / k + 1) };
             let mut want = |i: usize| {
@@ -1237,7 +1239,7 @@ impl Coverage {
             let t = &tv[first..first + m];
             first += m;
             let vis: Vec<bool> = (0..n).map(|i| if i % k == 0 { t[i / k] } else { t[i / k] && t[i / k + 1] }).collect();
-            let q: Vec<DVec2> = ch.points.iter().map(|&x| cam.project(x).px).collect();
+            let q: Vec<DVec2> = ch.points.iter().map(|&x| view.project(x).px).collect();
             let n = q.len();
             let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
             for k in 0..segs {
