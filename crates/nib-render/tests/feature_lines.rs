@@ -152,11 +152,15 @@ fn orbit_frames_reuse_the_feature_lines_already_traced() {
         memo_before = st.features.memo_rejected;
     }
     // Zooming in until the lines' segments are more than two steps long in the image traces
-    // them afresh at the finer step, and forgets the rejections of the pairs near the lines it
-    // dropped (some of which stood against them): the circle is whole again.
+    // them afresh at the finer step — first from pairs beside their own points — and forgets
+    // the rejections of the pairs near the lines it dropped (some of which stood against
+    // them): the circle is whole again.
     let close = Camera { eye: DVec3::new(0.25, 1.0, 2.0), ..cam() };
     let (d, st) = r.frame(&close);
     assert_eq!(st.features.known, 0);
+    assert!(st.features.retrace_pairs > 0 && st.features.retrace_chains >= 1, "{:?}", st.features);
+    let f = &st.features;
+    assert_eq!(st.feature_chains, f.retrace_chains + f.step_chains + f.neighbour_chains + f.image_chains);
     assert!(st.features.memo_rejected < memo_before, "{:?}", st.features);
     check_circle(&as_chains(&d), "zoomed in");
 }
