@@ -141,3 +141,37 @@ fn segments_reaching_far_off_the_image_are_clipped() {
     assert!((total - 2.0 * inside).abs() < 0.5, "{total} px in the image, expected {}", 2.0 * inside);
     assert!(over > 0.99 * total, "both copies are drawn twice in the image: {over} of {total}");
 }
+
+/// A drawing large enough to be judged on both cores (hundreds of circles, each drawn twice,
+/// offset by a fraction of a pixel, over 4,096 points) comes out the same with one thread and
+/// with two, and keeps one copy of each circle.
+#[test]
+fn removal_on_both_cores_is_the_answer_on_one() {
+    use nib_render::overdraw::{remove_overdraw, OverdrawConfig};
+    let mut strokes = vec![];
+    for i in 0..300 {
+        let c = DVec2::new(30.0 * (i % 20) as f64, 30.0 * (i / 20) as f64);
+        let ring = |dx: f64| {
+            (0..24).map(move |k| {
+                let a = std::f64::consts::TAU * k as f64 / 24.0;
+                c + DVec2::new(10.0 * a.cos() + dx, 10.0 * a.sin())
+            })
+        };
+        strokes.push(stroke(ring(0.0).collect(), true));
+        strokes.push(stroke(ring(0.2).collect(), true));
+    }
+    let cfg = OverdrawConfig::default();
+    let run = |threads: usize| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| remove_overdraw(strokes.clone(), &cfg, None))
+    };
+    let (one, two) = (run(1), run(2));
+    assert_eq!(one.len(), two.len());
+    for (a, b) in one.iter().zip(&two) {
+        assert_eq!((&a.points, &a.visible, a.closed), (&b.points, &b.visible, b.closed));
+    }
+    let (over, total) = overdraw(&Drawing { camera: None, strokes: two.clone() });
+    assert_eq!(over, 0.0, "one copy of each circle is left");
+    let one_copy = 300.0 * 24.0 * 2.0 * 10.0 * (std::f64::consts::PI / 24.0).sin();
+    assert!((total - one_copy).abs() < 0.02 * one_copy, "{total} px kept, one copy of each is {one_copy}");
+}
