@@ -46,8 +46,20 @@ impl Default for VisibilityConfig {
 
 /// Ray-cast visibility of one surface point.
 pub fn point_visible(s: &Surface, cam: &Camera, march: &MarchConfig, cfg: &VisibilityConfig, x: DVec3) -> bool {
+    visible_along(s, cam, march, cfg, x, s.normal(x))
+}
+
+/// [`point_visible`] given the outward unit normal `n` at `x` (`None` where it has none).
+fn visible_along(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    cfg: &VisibilityConfig,
+    x: DVec3,
+    n: Option<DVec3>,
+) -> bool {
     let diag = s.bounds().diagonal();
-    let n = s.normal(x).unwrap_or(DVec3::ZERO);
+    let n = n.unwrap_or(DVec3::ZERO);
     let start = x + n * (cfg.normal_offset * diag);
     let (d, dist) = cam.towards_eye(start);
     !blocked(s, march, start, d, cfg.skip * diag, dist)
@@ -165,8 +177,15 @@ pub fn chain_visibility_known(
                 if !(cam.project(a).px.distance(cam.project(b).px) >= cfg.refine_px) {
                     break;
                 }
-                let m = s.project(0.5 * (a + b), 1e-12 * s.bounds().diagonal(), 8, (b - a).length()).0;
-                if point_visible(s, cam, march, cfg, m) == va {
+                // The normal for the ray's start from the projection's last gradient, taken a
+                // step under 1e-12 of the model's size away (one gradient a bisection step less:
+                // these projections were a third of the train's visibility instructions).
+                let (m, _, last) = s.newton_last(0.5 * (a + b), 1e-12 * s.bounds().diagonal(), 8, (b - a).length());
+                let n = last.and_then(|(_, g)| {
+                    let l = g.length();
+                    (l > 1e-300 && l.is_finite()).then(|| g / l)
+                });
+                if visible_along(s, cam, march, cfg, m, n) == va {
                     a = m;
                 } else {
                     b = m;

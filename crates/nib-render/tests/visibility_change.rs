@@ -84,3 +84,42 @@ fn check_changes(s: &Surface, cam: &Camera, march: &MarchConfig, vcfg: &Visibili
         assert!(err < bound, "change at {c} is {err} px from the exact {want} (bound {bound} px)");
     }
 }
+
+/// Rays across a flat model cross a few march steps of its box and are sampled at the fixed
+/// step without bounds (`raycast::blocked`'s short rays): points on a wide slab under a plate
+/// three steps thick, seen from straight above, are hidden exactly under the plate (beyond a
+/// step of its edge, where the view line's offset from the vertical decides), visible elsewhere.
+#[test]
+fn short_rays_across_a_flat_model_find_what_hides_a_point() {
+    let slab = SdfPrim::Box { center: DVec3::ZERO, half: DVec3::new(10.0, 10.0, 0.05), round: 0.0 };
+    let plate = SdfPrim::Box { center: DVec3::new(0.0, 0.0, 0.4), half: DVec3::new(1.0, 1.0, 0.1), round: 0.0 };
+    let model =
+        Model::new(Node::op(Op::Union, vec![Node::Sdf(slab), Node::Sdf(plate)], Family::Sdf), Family::Sdf, None);
+    let s = Surface::new(&model);
+    let cam = Camera {
+        eye: DVec3::new(0.0, 0.0, 30.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 40.0 },
+        width: 400,
+        height: 400,
+    };
+    let march = MarchConfig::for_bounds(&s.bounds());
+    let box_depth = s.bounds().max.z - s.bounds().min.z;
+    assert!(box_depth < 8.0 * march.step && 0.2 > 2.5 * march.step, "a short ray, a plate of steps");
+    let vcfg = VisibilityConfig::default();
+    for i in 0..=60 {
+        let x = -3.0 + 0.1 * i as f64;
+        let p = DVec3::new(x, 0.3 * x, 0.05);
+        // The view line from p leaves the plate's column by at most |x| · 0.5 / 30 sideways.
+        let under = x.abs().max(0.3 * x.abs()) < 1.0 - 0.02;
+        let clear = x.abs() > 1.0 + 0.05;
+        let seen = point_visible(&s, &cam, &march, &vcfg, p);
+        if under {
+            assert!(!seen, "{p} lies under the plate");
+        }
+        if clear {
+            assert!(seen, "{p} lies beside the plate");
+        }
+    }
+}
