@@ -439,7 +439,8 @@ impl Renderer {
         // core).
         let chain_normals: Vec<Vec<Option<DVec3>>> = if want_surfels {
             let all: Vec<DVec3> = chains.iter().flat_map(|c| c.points.iter().copied()).collect();
-            let mut normals = all.par_iter().map(|&x| s.normal(x)).collect::<Vec<_>>().into_iter();
+            // Those the tracer found are taken as they are.
+            let mut normals = all.par_iter().map(|&x| known.normals.normal(&s, x)).collect::<Vec<_>>().into_iter();
             chains.iter().map(|c| normals.by_ref().take(c.points.len()).collect()).collect()
         } else {
             vec![]
@@ -542,7 +543,7 @@ impl Renderer {
             }
             rays.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
             let x = if on_surface { x } else { s.project(x, 1e-12 * diag, 8, 2.0 * cam.world_per_px(x)).0 };
-            visibility::point_visible(&s, cam, &march, &cfg.visibility, x)
+            visibility::point_visible_known(&s, cam, &march, &cfg.visibility, x, &known.normals)
         };
         let verify = cfg.surfels.verify_rays.then_some(&ray as surfels::Verify);
         // The camera frame once, for every stroke point's projection.

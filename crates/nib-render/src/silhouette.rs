@@ -270,6 +270,8 @@ pub struct Tracer<'a> {
     chains: Vec<Chain>,
     /// Stretches remembered hidden and the frame's number, when walks may end on them.
     hidden: Option<(&'a HiddenStretches, u64)>,
+    /// The outward normals at the traced points, from the corrector's jets.
+    normals: crate::visibility::KnownNormals,
 }
 
 impl<'a> Tracer<'a> {
@@ -297,6 +299,7 @@ impl<'a> Tracer<'a> {
             grid: CellGrid::new(2.0 * nominal),
             chains: vec![],
             hidden: None,
+            normals: Default::default(),
         }
     }
 
@@ -477,7 +480,7 @@ impl<'a> Tracer<'a> {
     /// Whether the outward normal at `p` is less than 90° from `nrm` (true where either is
     /// unknown).
     fn facing_alike(&self, p: DVec3, nrm: DVec3) -> bool {
-        match self.s.normal(p) {
+        match self.normals.normal(self.s, p) {
             Some(n) => !(n.dot(nrm) < 0.0),
             None => true,
         }
@@ -489,7 +492,8 @@ impl<'a> Tracer<'a> {
     }
 
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
-    /// (excluding `x`) and how the walk ended. `own` is the chain being built (for loops);
+    /// (excluding `x`), the outward normal at each from its corrector's jet (`None` where it has
+    /// none: a crease point), and how the walk ended. `own` is the chain being built (for loops);
     /// `prior` are its points this walk must not run onto (it ends there: `Loop` next to
     /// `own_start`, else `Joined`).
     #[allow(clippy::too_many_arguments)]
@@ -502,8 +506,8 @@ impl<'a> Tracer<'a> {
         scale: f64,
         prior: &[DVec3],
         stats: &mut SilhouetteStats,
-    ) -> (Vec<DVec3>, End) {
-        let mut pts = vec![];
+    ) -> (Vec<DVec3>, Vec<Option<DVec3>>, End) {
+        let (mut pts, mut nrm) = (vec![], vec![]);
         let mut x = x0;
         let mut prev_t: Option<DVec3> = None;
         let bounds = self.s.bounds().expand(0.01 * self.diag);
@@ -526,12 +530,12 @@ impl<'a> Tracer<'a> {
             let l = at_x.take().unwrap_or_else(|| self.s.local(x));
             let n = match l.normal() {
                 Some(n) => n,
-                None => return (pts, End::Stuck),
+                None => return (pts, nrm, End::Stuck),
             };
             let mut t = self.tangent(&l, x, n);
             let tl = t.length();
             if tl < 1e-12 {
-                return (pts, End::Stuck);
+                return (pts, nrm, End::Stuck);
             }
             t /= tl;
             t *= match prev_t {
@@ -578,13 +582,15 @@ impl<'a> Tracer<'a> {
                 // run of up to 12 Hessians each time: on the train such ends cost four fifths
                 // of the corrector's work.
                 if h == 0 && self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
-                    return (pts, End::Junction);
+                    return (pts, nrm, End::Junction);
                 }
                 s *= 0.5;
             }
-            let Some(y) = next else { return (pts, End::Stuck) };
+            let Some(y) = next else { return (pts, nrm, End::Stuck) };
+            // The normal at `y`, from the corrector's jet there.
+            let ny = at_x.as_ref().and_then(|l| l.normal());
             if !bounds.contains(y) {
-                return (pts, End::Bounds);
+                return (pts, nrm, End::Bounds);
             }
             let ky = self.straddle.key(y);
             if self.straddle.keys_straddle(kx, ky) {
@@ -593,8 +599,9 @@ impl<'a> Tracer<'a> {
                 let (a, b) = self.straddle.tighten(x, y, 1e-6 * self.diag, 40);
                 if let Some(c) = self.straddle.crease_point(a, b).filter(|c| (*c - x).length() < 2.0 * s) {
                     pts.push(c);
+                    nrm.push(None);
                 }
-                return (pts, End::Junction);
+                return (pts, nrm, End::Junction);
             }
             let step = (y - x).length();
             // A walk that comes back onto an earlier point of its own is cycling (seen on the
@@ -607,7 +614,7 @@ impl<'a> Tracer<'a> {
             // stalagmite 14 times (0.45 s of one orbit frame) before a point came within a
             // quarter step of one.
             if pts.len() > check.1 + 2 && segment_distance(check.0, x, y) < 0.25 * step {
-                return (pts, End::Stuck);
+                return (pts, nrm, End::Stuck);
             }
             if pts.len() == next_check {
                 check = (y, pts.len());
@@ -626,7 +633,8 @@ impl<'a> Tracer<'a> {
                 // Keep the last point: the closing chord is then at most the reach above,
                 // not a step more (a loop ends on its contour, not a chord short of it).
                 pts.push(y);
-                return (pts, End::Loop);
+                nrm.push(ny);
+                return (pts, nrm, End::Loop);
             }
             // A walk that a near-touch of two contours took off its own loop circles another:
             // Brent's checkpoints need two or three of its periods to see that (the stalagmite's
@@ -638,47 +646,61 @@ impl<'a> Tracer<'a> {
             for &(i, p) in cell.iter() {
                 if (i == PRIOR || i as usize + 8 < pts.len()) && segment_distance(p, x, y) < 0.25 * step {
                     if i != PRIOR {
-                        return (pts, End::Stuck);
+                        return (pts, nrm, End::Stuck);
                     }
                     // Onto the rest of its chain next to where that ends (this walk's
                     // `own_start`): the loop is closed, a little past the start test's reach.
                     if (p - own_start).length() < 4.0 * step {
                         pts.push(y);
-                        return (pts, End::Loop);
+                        nrm.push(ny);
+                        return (pts, nrm, End::Loop);
                     }
-                    return (pts, End::Joined);
+                    return (pts, nrm, End::Joined);
                 }
             }
             cell.push((pts.len() as u32, y));
-            let ny = at_x.as_ref().and_then(|l| l.normal()).unwrap_or(DVec3::ZERO);
-            if self.near_other(y, 0.75 * step, Some(own), ny) {
-                return (pts, End::Joined);
+            if self.near_other(y, 0.75 * step, Some(own), ny.unwrap_or(DVec3::ZERO)) {
+                return (pts, nrm, End::Joined);
             }
-            if self.remembered_hidden(y, step, ny) {
+            if self.remembered_hidden(y, step, ny.unwrap_or(DVec3::ZERO)) {
                 pts.push(y);
+                nrm.push(ny);
                 stats.hidden_ends += 1;
-                return (pts, End::Hidden);
+                return (pts, nrm, End::Hidden);
             }
             prev_t = Some((y - x) / step);
             last_step = step;
             pts.push(y);
+            nrm.push(ny);
             x = y;
             key_x = Some(ky);
         }
         stats.capped += 1;
-        (pts, End::Cap)
+        (pts, nrm, End::Cap)
     }
 
-    /// Trace a whole chain from a seed already on the silhouette; `None` if it is already
-    /// covered by a traced chain within `reach`.
+    /// Record the normals a walk found at its points.
+    fn record(&mut self, pts: &[DVec3], nrm: &[Option<DVec3>]) {
+        for (&x, n) in pts.iter().zip(nrm) {
+            if let Some(n) = *n {
+                self.normals.insert(x, n);
+            }
+        }
+    }
+
+    /// Trace a whole chain from a seed already on the silhouette, whose outward normal is
+    /// `seed_normal` where known; `None` if it is already covered by a traced chain within
+    /// `reach`.
     fn trace_from_within(
         &mut self,
         seed: DVec3,
+        seed_normal: Option<DVec3>,
         reach: Reach,
         seeding: Seeding,
         stats: &mut SilhouetteStats,
     ) -> Option<usize> {
-        let n = self.s.normal(seed).unwrap_or(DVec3::ZERO);
+        let seed_normal = seed_normal.or_else(|| self.s.normal(seed));
+        let n = seed_normal.unwrap_or(DVec3::ZERO);
         let covered = match reach {
             Reach::Points(k) => self.near_other(seed, k * self.step_at(seed), None, n),
             Reach::Segments(k) => {
@@ -690,9 +712,13 @@ impl<'a> Tracer<'a> {
             return None;
         }
         let id = self.chains.len() as u32;
+        if let Some(n) = seed_normal {
+            self.normals.insert(seed, n);
+        }
         self.chains.push(Chain { points: vec![seed], closed: false, ends: [End::Stuck; 2], seeding });
         self.insert(id, 0);
-        let (fwd, end_f) = self.walk(seed, 1.0, id, seed, 1.0, &[], stats);
+        let (fwd, fwd_n, end_f) = self.walk(seed, 1.0, id, seed, 1.0, &[], stats);
+        self.record(&fwd, &fwd_n);
         let mut chain = Chain { points: vec![seed], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
         chain.points.extend(fwd);
         chain.ends[1] = end_f;
@@ -703,7 +729,8 @@ impl<'a> Tracer<'a> {
             // The forward half, but for the points next to the seed, which the backward walk
             // leaves from.
             let prior = &chain.points[NEAR_OWN.min(chain.points.len())..];
-            let (bwd, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, prior, stats);
+            let (bwd, bwd_n, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, prior, stats);
+            self.record(&bwd, &bwd_n);
             let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
             pts.extend(chain.points);
             chain.points = pts;
@@ -782,7 +809,8 @@ impl<'a> Tracer<'a> {
         // The rest of the chain, but for the points next to the end the walk leaves from.
         let n = c.points.len();
         let prior = if end == 1 { &c.points[..n.saturating_sub(NEAR_OWN)] } else { &c.points[NEAR_OWN.min(n)..] };
-        let (more, e) = self.walk(x, dir, id as u32, start, scale, prior, stats);
+        let (more, more_n, e) = self.walk(x, dir, id as u32, start, scale, prior, stats);
+        self.record(&more, &more_n);
         let c = &mut self.chains[id];
         let old = c.points.len();
         if e == End::Loop {
@@ -828,7 +856,11 @@ impl<'a> Tracer<'a> {
         // An end checked before (the pass after the fallback seeds) keeps its answer.
         let vis: Vec<bool> = points
             .par_iter()
-            .map(|&x| known.get(x).unwrap_or_else(|| crate::visibility::point_visible(s, cam, march, &vcfg, x)))
+            .map(|&x| {
+                known
+                    .get(x)
+                    .unwrap_or_else(|| crate::visibility::point_visible_known(s, cam, march, &vcfg, x, &self.normals))
+            })
             .collect();
         let hidden = self.hidden.take();
         for ((&(i, e), &x), &v) in ends.iter().zip(&points).zip(&vis) {
@@ -1165,6 +1197,7 @@ impl Coverage {
         ny: usize,
         px: f64,
         chains: &[Chain],
+        normals: &crate::visibility::KnownNormals,
         rows: &(dyn Fn(usize) -> bool + Sync),
         need: &Coverage,
         known: &mut crate::visibility::KnownVisibility,
@@ -1224,7 +1257,9 @@ impl Coverage {
         let rays: Vec<Option<bool>> = tested
             .par_iter()
             .zip(&wanted)
-            .map(|(&x, &w)| (w && near_rows(x)).then(|| crate::visibility::point_visible(s, cam, march, &vcfg, x)))
+            .map(|(&x, &w)| {
+                (w && near_rows(x)).then(|| crate::visibility::point_visible_known(s, cam, march, &vcfg, x, normals))
+            })
             .collect();
         for (&x, r) in tested.iter().zip(&rays) {
             if let Some(v) = *r {
@@ -1479,7 +1514,7 @@ pub fn fallback_scan_part(
     straddle: Option<&Straddle>,
     part: ScanPart,
 ) -> FallbackScan {
-    ScanRays::cast(s, cam, march, px, straddle, part).seeds(s, cam, traced)
+    ScanRays::cast(s, cam, march, px, straddle, part).seeds(s, cam, traced, &Default::default())
 }
 
 /// The rays of one fallback scan ([`fallback_scan_part`] in two halves): cast and compared with
@@ -1596,7 +1631,15 @@ impl ScanRays {
     }
 
     /// The scan's seeds against the chains `traced` (the guarantee of [`fallback_scan`]).
-    pub fn seeds(&self, s: &Surface, cam: &Camera, traced: &[Chain]) -> FallbackScan {
+    /// `normals` holds the outward normals at the traced points where known, for the
+    /// visibility rays from them.
+    pub fn seeds(
+        &self,
+        s: &Surface,
+        cam: &Camera,
+        traced: &[Chain],
+        normals: &crate::visibility::KnownNormals,
+    ) -> FallbackScan {
         let Some(grid) = &self.grid else { return FallbackScan::default() };
         let (march, part, hits) = (&self.march, self.part, &self.hits);
         let (nx, ny) = (grid.nx, grid.ny);
@@ -1622,7 +1665,7 @@ impl ScanRays {
             }
         }
         let mut visible = crate::visibility::KnownVisibility::default();
-        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, &rows_needed, &need, &mut visible);
+        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, normals, &rows_needed, &need, &mut visible);
         let seeds: Vec<Option<Option<DVec3>>> = self
             .pairs
             .par_iter()
@@ -2026,7 +2069,7 @@ pub fn trace_silhouettes_beside<R: Send>(
         },
     );
     // Fallback seeds: only those not already covered start new chains.
-    let scan = rays.seeds(s, cam, &tr.chains);
+    let scan = rays.seeds(s, cam, &tr.chains, &tr.normals);
     let mut visible = scan.visible;
     visible.merge(ends_known);
     let fb = scan.seeds;
@@ -2037,7 +2080,7 @@ pub fn trace_silhouettes_beside<R: Send>(
     let seeds: Vec<_> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x), through)).collect();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, false, false, &mut stats);
     if cfg.thin_px > 0.0 {
-        let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px);
+        let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px, &tr.normals);
         stats.thin_seeds = thin.len();
         let seeds: Vec<_> = thin.iter().map(|&x| (x, tr.step_at(x), through)).collect();
         stats.thin_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, true, false, &mut stats);
@@ -2045,6 +2088,8 @@ pub fn trace_silhouettes_beside<R: Send>(
     tr.retry_stuck(0, cfg.retries, &mut stats);
     tr.resume_visible_hidden_ends(0, march, &mut visible, &mut stats);
     tr.link(&mut stats);
+    // The visibility stage casts its rays from the same normals.
+    visible.normals = std::mem::take(&mut tr.normals);
     (tr.chains, stats, r, visible)
 }
 
@@ -2070,7 +2115,8 @@ fn trace_seeds(
     stats: &mut SilhouetteStats,
 ) -> usize {
     enum Seed {
-        Ready(DVec3),
+        /// On the silhouette, with the outward normal from the corrector's jet.
+        Ready(DVec3, Option<DVec3>),
         Hidden,
         Failed,
         Covered,
@@ -2089,21 +2135,21 @@ fn trace_seeds(
                 } else {
                     None
                 };
-                let Some((x, _)) = tr.correct_from(x, reach, first) else { return Seed::Failed };
-                let skip = skip_hidden && tr.hidden.is_some() && {
-                    let n = tr.s.normal(x).unwrap_or(DVec3::ZERO);
-                    tr.remembered_hidden(x, tr.step_at(x), n)
-                };
+                let Some((x, l)) = tr.correct_from(x, reach, first) else { return Seed::Failed };
+                let n = l.normal();
+                let skip = skip_hidden
+                    && tr.hidden.is_some()
+                    && tr.remembered_hidden(x, tr.step_at(x), n.unwrap_or(DVec3::ZERO));
                 if skip {
                     Seed::Hidden
                 } else {
-                    Seed::Ready(x)
+                    Seed::Ready(x, n)
                 }
             })
             .collect();
         for (c, &(_, _, cover)) in corrected.into_iter().zip(part) {
             match c {
-                Seed::Ready(x) => chains += tr.trace_from_within(x, cover, how, stats).is_some() as usize,
+                Seed::Ready(x, n) => chains += tr.trace_from_within(x, n, cover, how, stats).is_some() as usize,
                 Seed::Hidden => stats.hidden_seeds += 1,
                 Seed::Failed => stats.seed_failures += 1,
                 Seed::Covered => stats.early_covered += 1,
@@ -2140,7 +2186,15 @@ fn round_robin(per_chain: &[Vec<DVec3>]) -> impl Iterator<Item = DVec3> + '_ {
 /// for a part that is not a tube, near) the far contour, and the corrector takes it there.
 /// Chains that are already traced reject the seed ([`Tracer`]'s facing-aware coverage), so a
 /// thick part's far side, beyond `thin_px`, costs only the march.
-pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64) -> Vec<DVec3> {
+///
+/// `normals` holds the outward normals at the chain points where known.
+pub fn thin_part_seeds(
+    s: &Surface,
+    cam: &Camera,
+    chains: &[Chain],
+    thin_px: f64,
+    normals: &crate::visibility::KnownNormals,
+) -> Vec<DVec3> {
     const SAMPLES: usize = 16;
     // Every other point of each chain (and its last), in chain order; in parallel over points,
     // not chains, since one long chain held most of the points (the seashell's) and kept one core.
@@ -2159,7 +2213,7 @@ pub fn thin_part_seeds(s: &Surface, cam: &Camera, chains: &[Chain], thin_px: f64
     const PROBE: usize = 32;
     // The seed from `x`, or `Err` where the proof answered.
     let seed_at = |x: DVec3, try_proof: bool| -> Result<Option<DVec3>, ()> {
-        let Some(n) = s.normal(x) else { return Ok(None) };
+        let Some(n) = normals.normal(s, x) else { return Ok(None) };
         let range = thin_px * frame.world_per_px(x);
         let t = |k: usize| range * k as f64 / SAMPLES as f64;
         if try_proof && s.inside_segment(x - n * t(2), x - n * t(SAMPLES)) {
@@ -2380,7 +2434,7 @@ pub fn trace_junction_silhouettes(
         match c {
             Some(x) => {
                 stats.junction_chains +=
-                    tr.trace_from_within(x, Reach::Points(0.5), Seeding::Fallback, stats).is_some() as usize
+                    tr.trace_from_within(x, None, Reach::Points(0.5), Seeding::Fallback, stats).is_some() as usize
             }
             None => stats.seed_failures += 1,
         }

@@ -65,12 +65,70 @@ fn visible_along(
     !blocked(s, march, start, d, cfg.skip * diag, dist)
 }
 
+/// [`point_visible`] with the normal at `x` taken from `normals` where it holds one.
+pub fn point_visible_known(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    cfg: &VisibilityConfig,
+    x: DVec3,
+    normals: &KnownNormals,
+) -> bool {
+    visible_along(s, cam, march, cfg, x, normals.normal(s, x))
+}
+
+/// Outward unit normals at traced contour points, by the point's bits, from the jets the
+/// tracer's corrector computed there: at its last iterate, within
+/// [`crate::silhouette::NEWTON_ACCEPT`] of a step, so off by at most that distance times the
+/// curvature (millionths of a radian on a torus 70 px thick). The rays' start offsets (a
+/// millionth of the model's size) and the thin-part search's lines (a few pixels) do not see
+/// the difference.
+///
+/// Why: the stages after the tracing asked the field for the normal at the same points again —
+/// the visibility rays' start offset, the thin-part search's line, the scan's coverage rays,
+/// the surfels' contour ribbons, the tracer's own facing tests — a gradient each, some 11,000
+/// a frame on the train.
+#[derive(Clone, Debug, Default)]
+pub struct KnownNormals {
+    map: crate::particles::CellMap<(u64, u64, u64), DVec3>,
+}
+
+impl KnownNormals {
+    /// Record the normal `n` at `x` (the first recorded for a point is kept).
+    pub fn insert(&mut self, x: DVec3, n: DVec3) {
+        self.map.entry(bits(x)).or_insert(n);
+    }
+
+    /// The normal recorded for exactly `x`, if any.
+    pub fn get(&self, x: DVec3) -> Option<DVec3> {
+        self.map.get(&bits(x)).copied()
+    }
+
+    /// The normal at `x`: the one recorded, else the surface's.
+    pub fn normal(&self, s: &Surface, x: DVec3) -> Option<DVec3> {
+        self.get(x).or_else(|| s.normal(x))
+    }
+
+    /// Number of normals kept.
+    pub fn len(&self) -> usize {
+        self.map.len()
+    }
+
+    /// Whether none are kept.
+    pub fn is_empty(&self) -> bool {
+        self.map.is_empty()
+    }
+}
+
 /// Answers of [`point_visible`] already found this frame, by the point's bits (the fallback
 /// scan's coverage test casts rays from every other chain point near the transitions it
-/// tests; see [`chain_visibility_known`]).
+/// tests; see [`chain_visibility_known`]), and the normals of traced points its rays and the
+/// rest start from ([`KnownNormals`]).
 #[derive(Clone, Debug, Default)]
 pub struct KnownVisibility {
     map: crate::particles::CellMap<(u64, u64, u64), bool>,
+    /// The normals the answers' rays started from, and the rays still to cast will.
+    pub normals: KnownNormals,
 }
 
 /// A point's bits as a key: a tuple, so the hasher takes three words (an array is hashed as
@@ -90,9 +148,12 @@ impl KnownVisibility {
         self.map.get(&bits(x)).copied()
     }
 
-    /// Take over every answer of `other`.
+    /// Take over every answer of `other` (and its normals, where this has none).
     pub fn merge(&mut self, other: KnownVisibility) {
         self.map.extend(other.map);
+        for (k, n) in other.normals.map {
+            self.normals.map.entry(k).or_insert(n);
+        }
     }
 
     /// Number of answers kept.
@@ -120,9 +181,9 @@ pub fn chain_visibility(
 }
 
 /// [`chain_visibility`] that takes the answer for a point from `known` where it holds one
-/// instead of casting its ray: the same function of the same point (`known` must come from
-/// [`point_visible`] with the same settings, same camera and march step), so the result is the
-/// same bits.
+/// instead of casting its ray, and the normal its ray starts from from `known.normals`: the
+/// same function of the same point (`known` must come from [`point_visible_known`] with the
+/// same settings, same camera, march step and normals), so the result is the same bits.
 pub fn chain_visibility_known(
     s: &Surface,
     cam: &Camera,
@@ -137,7 +198,8 @@ pub fn chain_visibility_known(
         return (vec![], vec![]);
     }
     let every = cfg.every.max(1);
-    let vis_at = |i: usize| known.get(pts[i]).unwrap_or_else(|| point_visible(s, cam, march, cfg, pts[i]));
+    let vis_at =
+        |i: usize| known.get(pts[i]).unwrap_or_else(|| point_visible_known(s, cam, march, cfg, pts[i], &known.normals));
     let mut tested: Vec<usize> = (0..n).step_by(every).collect();
     if *tested.last().unwrap() != n - 1 {
         tested.push(n - 1);
