@@ -405,11 +405,19 @@ pub struct Local {
     pub hess: DMat3,
 }
 
+/// The outward unit normal of an outward gradient `g`, or `None` where it vanishes (or is not
+/// finite): the one rule every normal in the pipeline is taken by, so a normal from any
+/// gradient of the same point has the same bits.
+#[inline]
+pub fn unit_normal(g: DVec3) -> Option<DVec3> {
+    let l = g.length();
+    (l > 1e-300 && l.is_finite()).then(|| g / l)
+}
+
 impl Local {
     /// The outward unit normal, or `None` where the gradient vanishes.
     pub fn normal(&self) -> Option<DVec3> {
-        let l = self.grad.length();
-        (l > 1e-300 && l.is_finite()).then(|| self.grad / l)
+        unit_normal(self.grad)
     }
 }
 
@@ -617,8 +625,6 @@ impl<'a> Surface<'a> {
     /// `local(p).normal()`, through [`Field::grad`] (no Hessian).
     #[inline]
     pub fn normal(&self, p: DVec3) -> Option<DVec3> {
-        let g = self.grad_local(p).1;
-        let l = g.length();
-        (l > 1e-300 && l.is_finite()).then(|| g / l)
+        unit_normal(self.grad_local(p).1)
     }
 }

@@ -31,6 +31,6 @@ pub mod jet;
 pub mod model;
 
 pub use curvature::Curvature;
-pub use field::{Aabb, Field, Inside, Local, RayList, Surface, LANES};
+pub use field::{unit_normal, Aabb, Field, Inside, Local, RayList, Surface, LANES};
 pub use glam;
 pub use jet::{Jet, Jet1, Num};

@@ -195,6 +195,11 @@ impl Ink {
 /// goblet's, cost more to hand out than to judge).
 const PARALLEL_POINTS: usize = 4096;
 
+/// Whether point `i` of `s` is visible ink (visible and in the image plane).
+fn inked(s: &Stroke, i: usize) -> bool {
+    s.visible[i] && s.points[i].is_finite()
+}
+
 /// Arc length at each point of an image polyline (non-finite steps count 0).
 fn arc_lengths(pts: &[DVec2]) -> Vec<f64> {
     let mut arc = vec![0.0; pts.len()];
@@ -253,7 +258,6 @@ pub fn remove_overdraw_indexed(
     for (k, &si) in order.iter().enumerate() {
         rank[si] = k as u32;
     }
-    let ok = |s: &Stroke, i: usize| s.visible[i] && s.points[i].is_finite();
     let points: usize = order.iter().map(|&si| strokes[si].points.len()).sum();
     let min_len = if points >= PARALLEL_POINTS { 1 } else { usize::MAX };
     let arcs: Vec<Vec<f64>> =
@@ -274,7 +278,7 @@ pub fn remove_overdraw_indexed(
             };
             (0..segs).filter_map(move |k| {
                 let (a, b) = (k, (k + 1) % n);
-                (ok(s, a) && ok(s, b)).then(|| InkSeg {
+                (inked(s, a) && inked(s, b)).then(|| InkSeg {
                     a: s.points[a],
                     b: s.points[b],
                     rank,
@@ -322,7 +326,7 @@ fn plan_cuts(s: &Stroke, si: usize, rank: u32, arc: &[f64], ink: &Ink, cfg: &Ove
     let len = if s.closed { arc[n - 1] + (s.points[0] - s.points[n - 1]).length() } else { f64::INFINITY };
     let gap = cfg.min_run_px.max(2.0 * r);
     let segs = if s.closed { n } else { n - 1 };
-    let ok = |i: usize| s.visible[i] && s.points[i].is_finite();
+    let ok = |i: usize| inked(s, i);
     // Each segment is split into equal parts at most `r` long (one for most traced strokes'
     // segments, many for a long straight mesh edge). A part is on kept ink when its segment is
     // visible and its midpoint is near ink kept before it: other strokes, or this one further

@@ -243,10 +243,7 @@ pub fn chain_visibility_known(
                 // step under 1e-12 of the model's size away (one gradient a bisection step less:
                 // these projections were a third of the train's visibility instructions).
                 let (m, _, last) = s.newton_last(0.5 * (a + b), 1e-12 * s.bounds().diagonal(), 8, (b - a).length());
-                let n = last.and_then(|(_, g)| {
-                    let l = g.length();
-                    (l > 1e-300 && l.is_finite()).then(|| g / l)
-                });
+                let n = last.and_then(|(_, g)| nib_field::unit_normal(g));
                 if visible_along(s, cam, march, cfg, m, n) == va {
                     a = m;
                 } else {
