@@ -37,6 +37,15 @@ pub fn clip(b: &Aabb, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> Option<(f64
     (a < c).then_some((a, c))
 }
 
+/// Most rays one parallel task casts in a row (`with_max_len`).
+///
+/// Why: rayon cuts a parallel loop into four runs when neither core steals from the other,
+/// and a run, once begun, is not cut again. The fallback scan's rays are cast while the other
+/// core traces silhouettes: when it came to help, the run the first core was in went on alone,
+/// and on the seashell's orbit a scan ended on one core for 4 ms a frame (a run of a quarter of
+/// its rays, some hitting a blend of 1,500 primitives, others culled at once).
+pub const PAR_RAYS: usize = 64;
+
 /// Segments per ray for the Lipschitz bounds (each segment gets its own, tighter bound).
 const SEGMENTS: usize = 16;
 /// Segments for [`crossings`] and [`blocked`], which mostly walk rays to their end (all lines

@@ -1086,6 +1086,7 @@ impl ScanGrid {
         // Top tiles in parallel, each a pure function of its rectangle; leaves written by index.
         let found: Vec<Vec<(usize, Leaf)>> = (0..tx * ty)
             .into_par_iter()
+            .with_max_len(1)
             .map(|k| {
                 let mut out = vec![];
                 let j0 = (k / tx) * TOP;
@@ -1571,6 +1572,7 @@ impl ScanRays {
         let mut hits = RowHits::new(nx, ny, &rows);
         hits.hits = (0..rows.len() * nx)
             .into_par_iter()
+            .with_max_len(crate::raycast::PAR_RAYS)
             .map(|k| {
                 let (i, j) = (k % nx, rows[k / nx]);
                 grid.cast(s, &march, grid.pos(i, j)).map(|(t, x)| {
