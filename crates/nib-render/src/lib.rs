@@ -239,7 +239,8 @@ pub struct StageTimes {
     pub interior: f64,
     /// Hidden-line removal.
     pub visibility: f64,
-    /// Stroke widths and outlines.
+    /// Overdraw removal, stroke widths and outlines (with, beside them, the update of the
+    /// hidden stretches' memory for the next frame).
     pub stylize: f64,
 }
 
@@ -593,14 +594,36 @@ impl Renderer {
             }
         }
         st.agreement = agreement;
-        if cfg.silhouette.prune_hidden_px > 0.0 {
-            let seen: Vec<hidden_stretches::SeenChain> = strokes
+        st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
+
+        let t = Instant::now();
+        // What the memory of hidden stretches keeps of this frame (its silhouettes' points and
+        // their visibility, and the visible ink), copied: it is updated on one core while the
+        // other removes overdraw and stylizes, which consume the strokes and do not read it.
+        // Run after them, the update held the stalagmite's frames on one core for 1.7 ms.
+        let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
+            // Visible ink: a hidden point near it may come into view as the ink's outline moves.
+            let ink: Vec<DVec2> = strokes
+                .iter()
+                .flat_map(|st| st.points.iter().zip(&st.visible).filter(|(_, &v)| v).map(|(&q, _)| q))
+                .collect();
+            let sil: Vec<(Vec<DVec3>, Vec<DVec2>, Vec<bool>)> = strokes
+                .iter()
+                .take(chains.len())
+                .map(|st| (st.points3.clone(), st.points.clone(), st.visible.clone()))
+                .collect();
+            (sil, ink)
+        });
+        let hidden = &mut self.hidden;
+        let remember = || {
+            let Some((sil, ink)) = seen_now else { return };
+            let seen: Vec<hidden_stretches::SeenChain> = sil
                 .iter()
                 .zip(&chains)
-                .map(|(st, c)| hidden_stretches::SeenChain {
-                    points3: &st.points3,
-                    points: &st.points,
-                    visible: &st.visible,
+                .map(|((points3, points, visible), c)| hidden_stretches::SeenChain {
+                    points3,
+                    points,
+                    visible,
                     closed: c.closed,
                     hidden_ends: c.ends.map(|e| e == silhouette::End::Hidden),
                 })
@@ -613,29 +636,25 @@ impl Renderer {
                 .flat_map(|c| c.points3.iter().zip(c.visible).filter(|(_, &v)| v).map(|(&x, _)| x))
                 .collect();
             let cell = 2.0 * cfg.silhouette.step_px * scale;
-            // Visible ink: a hidden point near it may come into view as the ink's outline moves.
-            let ink: Vec<DVec2> = strokes
-                .iter()
-                .flat_map(|st| st.points.iter().zip(&st.visible).filter(|(_, &v)| v).map(|(&q, _)| q))
-                .collect();
             let margin = cfg.silhouette.prune_hidden_px;
-            self.hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| cam.project(x).px);
-        }
-        st.seconds.visibility = t.elapsed().as_secs_f64() + t_surfels;
-
-        let t = Instant::now();
-        let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw, Some((cam.width, cam.height)));
-        // Each stroke on its own, in parallel (on the small models a frame's few outlines had
-        // one core for a fifth of the frame).
-        strokes.par_iter_mut().for_each(|stroke| {
-            let style = match stroke.class() {
-                StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),
-                _ => &cfg.style,
-            };
-            let weight = width_weights(&s, cam, stroke, style, dnear, dfar);
-            stylize::set_widths(stroke, style, &weight);
-            stylize::outline(stroke, style);
-        });
+            hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| cam.project(x).px);
+        };
+        let stylized = || {
+            let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw, Some((cam.width, cam.height)));
+            // Each stroke on its own, in parallel (on the small models a frame's few outlines
+            // had one core for a fifth of the frame).
+            strokes.par_iter_mut().for_each(|stroke| {
+                let style = match stroke.class() {
+                    StrokeClass::Feature => cfg.feature_style.as_ref().unwrap_or(&cfg.style),
+                    _ => &cfg.style,
+                };
+                let weight = width_weights(&s, cam, stroke, style, dnear, dfar);
+                stylize::set_widths(stroke, style, &weight);
+                stylize::outline(stroke, style);
+            });
+            strokes
+        };
+        let (mut strokes, ()) = rayon::join(stylized, remember);
         let mark_style = StrokeStyle {
             width_px: cfg.interior.width_px,
             min_width_px: cfg.interior.width_px,
