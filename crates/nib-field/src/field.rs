@@ -392,6 +392,8 @@ pub struct Surface<'a> {
     field: &'a dyn Field,
     sign: f64,
     iso: f64,
+    /// Proven cells over the bounds, for rays ([`crate::occupancy`]); `None` unless given.
+    occupancy: Option<&'a crate::occupancy::Occupancy>,
 }
 
 /// `φ`, `∇φ` and `Hφ` at one point of a [`Surface`].
@@ -428,7 +430,16 @@ impl<'a> Surface<'a> {
             Inside::Above => -1.0,
             Inside::Below => 1.0,
         };
-        Surface { field, sign, iso: field.iso() }
+        Surface { field, sign, iso: field.iso(), occupancy: None }
+    }
+    /// This surface with the proven cells `occ` (built for it by
+    /// [`crate::Occupancy::build`]), which ray marching then walks by.
+    pub fn with_occupancy(self, occ: Option<&'a crate::occupancy::Occupancy>) -> Surface<'a> {
+        Surface { occupancy: occ, ..self }
+    }
+    /// The proven cells rays walk by, if given ([`Surface::with_occupancy`]).
+    pub fn occupancy(&self) -> Option<&'a crate::occupancy::Occupancy> {
+        self.occupancy
     }
     /// The underlying field.
     pub fn field(&self) -> &'a dyn Field {

@@ -29,8 +29,10 @@ pub mod curvature;
 pub mod field;
 pub mod jet;
 pub mod model;
+pub mod occupancy;
 
 pub use curvature::Curvature;
 pub use field::{unit_normal, Aabb, Field, Inside, Local, RayList, Surface, LANES};
 pub use glam;
 pub use jet::{Jet, Jet1, Num};
+pub use occupancy::{Cell, Occupancy};

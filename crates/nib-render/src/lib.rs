@@ -229,6 +229,8 @@ pub struct FrameStats {
 /// Seconds per pipeline stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct StageTimes {
+    /// Classifying the grid cells rays walk by (the first frame only).
+    pub occupancy: f64,
     /// Particle initialisation or relaxation.
     pub particles: f64,
     /// Silhouette seeding and tracing.
@@ -266,7 +268,18 @@ pub struct Renderer {
     /// Contour stretches the frames before found deep in hidden territory: the next frame's
     /// walks end on them ([`hidden_stretches`]).
     hidden: hidden_stretches::HiddenStretches,
+    /// The model's proven grid cells, classified on the first frame ([`nib_field::occupancy`]):
+    /// the frames' rays walk by them. `Some(None)` where the model gives no grid.
+    occupancy: Option<Option<nib_field::Occupancy>>,
 }
+
+/// Grid cells rays walk by ([`nib_field::occupancy`]) are this many march steps wide.
+///
+/// Instructions per goblet orbit frame (callgrind, frames 2–9, one thread): 68.8 M walking by
+/// Lipschitz strides, 64.8 M by cells of two steps, 65.7 M of three, 65.8 M of four; the
+/// classification took 166 M, 74 M and 45 M (once). The train's: 942.9 M, 916.1 M (two
+/// steps), 919.7 M (three).
+pub const OCCUPANCY_STEPS: f64 = 3.0;
 
 impl Renderer {
     /// A renderer for a scene.
@@ -281,6 +294,7 @@ impl Renderer {
             frames: 0,
             cadence: None,
             hidden: Default::default(),
+            occupancy: None,
         }
     }
 
@@ -304,6 +318,16 @@ impl Renderer {
             march.step = step;
         }
         let mut st = FrameStats::default();
+        let t = Instant::now();
+        if self.occupancy.is_none() {
+            // Blends marched by ranges keep their walk: on the seashell the grid's 1.26 M cells
+            // took 6.6 G instructions to classify and its rays 2.5 % more a frame than the
+            // range walk's.
+            self.occupancy =
+                Some(if s.has_ranges() { None } else { nib_field::Occupancy::build(&s, OCCUPANCY_STEPS * march.step) });
+        }
+        let s = s.with_occupancy(self.occupancy.as_ref().and_then(Option::as_ref));
+        st.seconds.occupancy = t.elapsed().as_secs_f64();
 
         let t = Instant::now();
         match &mut self.particles {

@@ -9,10 +9,12 @@
 //! bound their value over a segment ([`nib_field::Field::has_ranges`]: large blends) skip
 //! whole stretches that cannot hold a crossing instead, and sample only the rest; a large blend
 //! lists the supports along the part of the ray being walked once (`RayWindow`), for all of
-//! that part's bounds and samples. Sign changes are refined by bisection.
+//! that part's bounds and samples. Where the model's grid cells are proven outside or inside
+//! once for all frames ([`nib_field::occupancy`]), first hits and occlusion walk by them
+//! instead. Sign changes are refined by bisection.
 
 use glam::DVec3;
-use nib_field::{Aabb, RayList, Surface, LANES};
+use nib_field::{Aabb, Cell, Occupancy, RayList, Surface, LANES};
 
 /// Ray-marching tolerances.
 #[derive(Clone, Copy, Debug)]
@@ -441,7 +443,8 @@ fn thin_crossing(
 /// never further than `tol` from a sign change; a bisection step is forced whenever two secant
 /// steps in a row fail to halve it, and at most `cfg.bisect` steps are taken. It stops when the
 /// bracket is narrower than `tol` or the secant through the bracket ends puts the root within
-/// `tol/4` of the last iterate.
+/// `tol/4` of the last iterate. Where the surface has proven cells ([`Surface::occupancy`]) the
+/// walk goes by them, cell by cell.
 pub fn first_hit_tol(
     s: &Surface,
     cfg: &MarchConfig,
@@ -457,16 +460,76 @@ pub fn first_hit_tol(
         return Some(t0);
     }
     let mut hit = None;
-    walk(s, o, d, t0, t1, cfg.step, (true, FEW_SEGMENTS), |ta, fa, tb, fb| {
+    let on = |ta, fa, tb, fb: f64| {
         if fb < 0.0 {
             hit = Some((ta, fa, tb, fb));
             true
         } else {
             false
         }
-    });
+    };
+    match s.occupancy() {
+        Some(occ) => walk_cells(s, occ, o, d, (t0, f0), t1, cfg.step, false, on),
+        None => walk(s, o, d, t0, t1, cfg.step, (true, FEW_SEGMENTS), on),
+    };
     let (a, fa, b, fb) = hit?;
     Some(illinois(|t| s.phi(o + d * t), (a, fa), (b, fb), tol, cfg.bisect))
+}
+
+/// [`walk`] through the proven cells of `occ` ([`nib_field::occupancy`]): outside runs are
+/// skipped whole, mixed and inside ones sampled at the fixed step as [`walk_fixed`] samples
+/// (batches growing from two). `on` sees the sampled pairs only; a run after a skip starts from
+/// a fresh sample at its start, and a negative one there is reported as the pair of that point
+/// with itself (the crossing lies at the run's edge, within rounding). `(t0, f0)`: the start
+/// and `φ` there. With `stop_inside`, an inside run ends the walk at once (returns true): for
+/// occlusion, any point inside is enough.
+#[allow(clippy::too_many_arguments)]
+fn walk_cells(
+    s: &Surface,
+    occ: &Occupancy,
+    o: DVec3,
+    d: DVec3,
+    (t0, f0): (f64, f64),
+    t1: f64,
+    step: f64,
+    stop_inside: bool,
+    mut on: impl FnMut(f64, f64, f64, f64) -> bool,
+) -> bool {
+    // The last sample, while the walk is contiguous with it.
+    let mut last = Some((t0, f0));
+    occ.runs(o, d, t0, t1, |ta, tb, c| {
+        if c == Cell::Outside {
+            last = None;
+            return false;
+        }
+        if stop_inside && c == Cell::Inside {
+            return true;
+        }
+        let (ts, fs) = match last {
+            Some((t, f)) if t >= ta => (t, f),
+            _ => {
+                let f = s.phi(o + d * ta);
+                if f < 0.0 && on(ta, f, ta, f) {
+                    return true;
+                }
+                (ta, f)
+            }
+        };
+        if !(tb > ts) {
+            last = Some((ts, fs));
+            return false;
+        }
+        let mut end = fs;
+        let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
+            end = fb;
+            on(ta, fa, tb, fb)
+        };
+        if walk_fixed(s, None, o, d, ts, fs, tb, step, true, &mut track).is_err() {
+            return true;
+        }
+        last = Some((tb, end));
+        false
+    })
 }
 
 /// A sign change of `φ` on the line `o + t·d` between `t0` and `t1` (either order, `φ` there
@@ -558,10 +621,16 @@ pub fn crossings(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64,
 /// ([F05] §9.2: "as soon as the collision test finds a point inside, the occlusion test can
 /// stop" — no exact hit is needed).
 ///
-/// A ray across at most [`SHORT_RAY_STEPS`] fixed steps of the model's box is sampled at the
-/// fixed step without bounds, unless the field marches by ranges.
+/// Where the surface has proven cells ([`Surface::occupancy`]) the walk goes by them and stops
+/// at the first inside cell. Otherwise a ray across at most
+/// [`SHORT_RAY_STEPS`] fixed steps of the model's box is sampled at the fixed step without
+/// bounds, unless the field marches by ranges.
 pub fn blocked(s: &Surface, cfg: &MarchConfig, o: DVec3, d: DVec3, t_min: f64, t_max: f64) -> bool {
     let Some((t0, t1)) = clip(&s.bounds(), o, d, t_min, t_max) else { return false };
+    if let Some(occ) = s.occupancy() {
+        let f0 = s.phi(o + d * t0);
+        return f0 < 0.0 || walk_cells(s, occ, o, d, (t0, f0), t1, cfg.step, true, |_, _, _, fb| fb < 0.0);
+    }
     if !s.has_ranges() && t1 - t0 <= SHORT_RAY_STEPS * cfg.step {
         let f0 = s.phi(o + d * t0);
         return f0 < 0.0 || walk_fixed(s, None, o, d, t0, f0, t1, cfg.step, true, &mut |_, _, _, fb| fb < 0.0).is_err();
