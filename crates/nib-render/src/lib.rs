@@ -453,7 +453,7 @@ impl Renderer {
         self.last = Some((chains.clone(), *cam));
         self.frames += 1;
         if let (true, Some(cadence)) = (part.of > 1, &mut self.cadence) {
-            cadence.after(&cfg.silhouette, sil.fallback_chains);
+            cadence.after(&cfg.silhouette, sil.fallback_chains, sil.fallback_px);
         }
 
         // Surfels are drawn once the feature lines are known, since they are trimmed there.

@@ -203,6 +203,8 @@ pub struct SilhouetteStats {
     pub fallback_seeds: usize,
     /// Chains traced from fallback seeds (silhouettes the particles missed).
     pub fallback_chains: usize,
+    /// Their length in the image, in whole pixels (their stretches in front of the eye).
+    pub fallback_px: usize,
     /// Seeds from the chains of the frame before ([`trace_silhouettes_frame`]).
     pub carried_seeds: usize,
     /// Chains traced from them (silhouettes the particles missed, found by an earlier frame).
@@ -1474,6 +1476,9 @@ impl ScanCadence {
     /// `fallback_frames_max` frames.
     pub const SETTLE: usize = 4;
 
+    /// Finds shorter than this many fallback grid cells in all count as small ([`ScanCadence::after`]).
+    pub const SMALL_FIND: f64 = 8.0;
+
     /// The first round of a sequence: `cfg.fallback_frames` frames.
     pub fn new(cfg: &SilhouetteConfig) -> ScanCadence {
         ScanCadence { round: cfg.fallback_frames.max(1), quiet: 0, since_find: None }
@@ -1484,11 +1489,32 @@ impl ScanCadence {
         ScanPart { index: frame % self.round, of: self.round }
     }
 
-    /// After a frame whose scan seeded `chains` new chains.
-    pub fn after(&mut self, cfg: &SilhouetteConfig, chains: usize) {
+    /// After a frame whose scan seeded `chains` new chains, `px` pixels long in all.
+    ///
+    /// A find shorter than [`ScanCadence::SMALL_FIND`] fallback cells in all is a small one: it
+    /// shortens a longer round to twice the base and does not hold the round at the base.
+    /// Why: the seashell's and the stalagmite's scans found a contour or two every few frames,
+    /// nearly all under 25 px (many a single point), and each held their rounds at the base
+    /// of four frames, where the scan was a quarter of the seashell's instructions. Over
+    /// 96-frame orbits (every 8th frame evaluated) the seashell's recall stayed at 99.66 %
+    /// (least frame 99.13 %), the stalagmite's went from 99.42 % (98.73) to 99.39 % (98.93),
+    /// and the train's, whose finds include wheels and rims tens of pixels long, stayed at
+    /// 99.49 % (99.10). A base of eight for every find kept the first two but dropped the
+    /// train to 99.06 % (98.04); small finds that set the round to eight (longer, as well as
+    /// shorter) dropped it to 99.31 % (98.04): a one-pixel find there came a frame before a
+    /// wheel's contour.
+    pub fn after(&mut self, cfg: &SilhouetteConfig, chains: usize, px: usize) {
         let base = cfg.fallback_frames.max(1);
         if chains > 0 {
-            *self = ScanCadence { round: base, quiet: 0, since_find: Some(0) };
+            if (px as f64) < Self::SMALL_FIND * cfg.fallback_px {
+                // A small find shortens a longer round to twice the base, and is not a find
+                // for the base's settling.
+                self.round = self.round.min((2 * base).min(cfg.fallback_frames_max.max(base)));
+                self.quiet = 0;
+                self.since_find = self.since_find.map(|s| s + 1);
+            } else {
+                *self = ScanCadence { round: base, quiet: 0, since_find: Some(0) };
+            }
             return;
         }
         self.quiet += 1;
@@ -2080,7 +2106,16 @@ pub fn trace_silhouettes_beside<R: Send>(
     stats.fallback_covered = scan.covered;
     stats.fallback_culled = scan.culled_rays;
     let seeds: Vec<_> = fb.iter().map(|&x| (x, 2.0 * cfg.fallback_px * cam.world_per_px(x), through)).collect();
+    let before = tr.chains.len();
     stats.fallback_chains = trace_seeds(&mut tr, &seeds, Seeding::Fallback, false, false, &mut stats);
+    let frame = cam.frame();
+    stats.fallback_px = tr.chains[before..]
+        .iter()
+        .flat_map(|c| c.points.windows(2))
+        .map(|w| (frame.project(w[0]), frame.project(w[1])))
+        .filter(|(a, b)| a.depth > 0.0 && b.depth > 0.0)
+        .map(|(a, b)| a.px.distance(b.px))
+        .sum::<f64>() as usize;
     if cfg.thin_px > 0.0 {
         let thin = thin_part_seeds(s, cam, &tr.chains, cfg.thin_px, &tr.normals);
         stats.thin_seeds = thin.len();

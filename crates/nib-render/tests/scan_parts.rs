@@ -153,14 +153,22 @@ fn an_orbit_keeps_a_contour_only_the_scan_found() {
     assert!(missed_by_particles >= 5, "particles alone miss the small contour in most frames ({missed_by_particles})");
 }
 
-/// The cadence's rounds for a sequence of frames that each seed `found[f]` chains.
+/// The cadence's rounds for a sequence of frames that each seed `found[f]` chains, 100 px long
+/// in all (a large find).
 fn rounds(cfg: &nib_render::silhouette::SilhouetteConfig, found: &[usize]) -> Vec<usize> {
+    let px: Vec<usize> = found.iter().map(|&n| 100 * n).collect();
+    rounds_px(cfg, found, &px)
+}
+
+/// [`rounds`] with the finds' lengths in pixels.
+fn rounds_px(cfg: &nib_render::silhouette::SilhouetteConfig, found: &[usize], px: &[usize]) -> Vec<usize> {
     let mut c = ScanCadence::new(cfg);
     found
         .iter()
-        .map(|&n| {
+        .zip(px)
+        .map(|(&n, &l)| {
             let r = c.round;
-            c.after(cfg, n);
+            c.after(cfg, n, l);
             r
         })
         .collect()
@@ -193,6 +201,23 @@ fn quiet_rounds_double_up_to_the_cap_and_a_find_resets_them() {
     assert!(r[16..=15 + 64].iter().all(|&r| r == 4), "{r:?}");
     assert_eq!(r[16 + 64], 8, "{r:?}");
     assert_eq!(r[16 + 64 + 8], 16, "{r:?}");
+    // A small find (under SMALL_FIND cells of contour in all) shortens the round to twice the
+    // base, which grows again after a quiet round of its own length.
+    let px: Vec<usize> = found.iter().map(|&n| 10 * n).collect();
+    assert!(10.0 * 2.0 < ScanCadence::SMALL_FIND * cfg.fallback_px);
+    let r = rounds_px(&cfg, &found, &px);
+    assert_eq!(r[15], 16);
+    assert!(r[16..24].iter().all(|&r| r == 8), "{r:?}");
+    assert!(r[24..].iter().all(|&r| r == 16), "{r:?}");
+    // Under a large find's base round, small finds leave the round at the base.
+    let mut found = vec![0; 100];
+    let mut px = vec![0; 100];
+    (found[10], px[10]) = (1, 100);
+    for f in (14..70).step_by(5) {
+        (found[f], px[f]) = (1, 3);
+    }
+    let r = rounds_px(&cfg, &found, &px);
+    assert!(r[11..=10 + 64].iter().all(|&r| r == 4), "{r:?}");
     // A cap at the base keeps the round fixed.
     let fixed = nib_render::silhouette::SilhouetteConfig { fallback_frames_max: 4, ..cfg };
     assert!(rounds(&fixed, &[0; 40]).iter().all(|&r| r == 4));
@@ -205,6 +230,7 @@ proptest::proptest! {
     #[test]
     fn no_stripe_goes_unscanned_for_two_rounds(
         found in proptest::collection::vec(proptest::prop_oneof![6 => proptest::strategy::Just(0usize), 1 => 1usize..4], 1..300),
+        lengths in proptest::collection::vec(0usize..80, 300),
         base in 1usize..6,
         extra in 0usize..4,
     ) {
@@ -226,7 +252,7 @@ proptest::proptest! {
                     *l = Some(f);
                 }
             }
-            c.after(&cfg, n);
+            c.after(&cfg, n, lengths[f]);
         }
         // Stripes not scanned yet have waited no longer than the bound either.
         for l in &last {
