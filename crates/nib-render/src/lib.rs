@@ -229,7 +229,7 @@ pub struct FrameStats {
 /// Seconds per pipeline stage.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct StageTimes {
-    /// Classifying the grid cells rays walk by (the first frame only).
+    /// Classifying the grid cells rays walk by (the second frame only).
     pub occupancy: f64,
     /// Particle initialisation or relaxation.
     pub particles: f64,
@@ -268,8 +268,8 @@ pub struct Renderer {
     /// Contour stretches the frames before found deep in hidden territory: the next frame's
     /// walks end on them ([`hidden_stretches`]).
     hidden: hidden_stretches::HiddenStretches,
-    /// The model's proven grid cells, classified on the first frame ([`nib_field::occupancy`]):
-    /// the frames' rays walk by them. `Some(None)` where the model gives no grid.
+    /// The model's proven grid cells, classified on the second frame ([`nib_field::occupancy`]):
+    /// the later frames' rays walk by them. `Some(None)` where the model gives no grid.
     occupancy: Option<Option<nib_field::Occupancy>>,
 }
 
@@ -303,6 +303,12 @@ impl Renderer {
         &self.scene
     }
 
+    /// The proven grid cells the frames' rays walk by, once a second frame has classified them
+    /// (`None` before, and for models that get none: [`OCCUPANCY_STEPS`]).
+    pub fn occupancy(&self) -> Option<&nib_field::Occupancy> {
+        self.occupancy.as_ref().and_then(Option::as_ref)
+    }
+
     /// The particles, once the first frame has created them.
     pub fn particles(&self) -> Option<&Particles> {
         self.particles.as_ref()
@@ -319,10 +325,12 @@ impl Renderer {
         }
         let mut st = FrameStats::default();
         let t = Instant::now();
-        if self.occupancy.is_none() {
-            // Blends marched by ranges keep their walk: on the seashell the grid's 1.26 M cells
-            // took 6.6 G instructions to classify and its rays 2.5 % more a frame than the
-            // range walk's.
+        // From the second frame of a sequence on: the goblet's classification took as many
+        // instructions as a fifth of its first frame and saves 4.5 % of each later one, so a
+        // single view walks without it. Blends marched by ranges keep their walk: on the
+        // seashell the grid's 1.26 M cells took 6.6 G instructions to classify and its rays
+        // 2.5 % more a frame than the range walk's.
+        if self.occupancy.is_none() && self.frames > 0 {
             self.occupancy =
                 Some(if s.has_ranges() { None } else { nib_field::Occupancy::build(&s, OCCUPANCY_STEPS * march.step) });
         }

@@ -93,3 +93,61 @@ fn rays_by_cells_find_what_rays_by_strides_find() {
     assert!(hits > n / 4 && hits < n, "{hits} of {n}");
     assert!(hidden > n / 10 && hidden < n, "{hidden} of {n}");
 }
+
+/// A renderer classifies its grid on the second frame of a sequence, not for a single view,
+/// and not for a blend that marches by ranges; the orbit's frames are drawn either way.
+#[test]
+fn a_sequence_gets_its_grid_on_the_second_frame_and_a_large_blend_none() {
+    use nib_render::{RenderConfig, Renderer, Scene};
+    use std::sync::Arc;
+    let scene = |root: Node| {
+        let model = Model::new(root, Family::Blob, None);
+        let nodes = model.root().count();
+        let mut config = RenderConfig::default();
+        config.particles.count = 400;
+        let camera = nib_render::Camera {
+            eye: DVec3::new(0.0, 0.5, 5.0),
+            target: DVec3::ZERO,
+            up: DVec3::Y,
+            projection: nib_render::Projection::Perspective { fov_y_deg: 40.0 },
+            width: 200,
+            height: 160,
+        };
+        Scene { model: Arc::new(model), camera, lights: vec![], config, seed: 1, nodes }
+    };
+    let blob = |c: DVec3, r: f64| {
+        Node::Blob(BlobPrim { skeleton: Skeleton::Point(c), radius: r, strength: 1.0, falloff: Falloff::Wyvill })
+    };
+    // Two blobs cut by a third: CSG, no ranges.
+    let csg = Node::op(
+        Op::Difference,
+        vec![
+            Node::op(
+                Op::Blend,
+                vec![blob(DVec3::new(-0.4, 0.0, 0.0), 1.0), blob(DVec3::new(0.5, 0.0, 0.0), 1.0)],
+                Family::Blob,
+            ),
+            blob(DVec3::new(0.0, 0.9, 0.0), 0.6),
+        ],
+        Family::Blob,
+    );
+    // 300 small blobs in one blend: marched by ranges.
+    let many = Node::op(
+        Op::Blend,
+        (0..300)
+            .map(|i| blob(DVec3::new((i % 20) as f64 * 0.1 - 1.0, (i / 20) as f64 * 0.1 - 0.7, 0.0), 0.15))
+            .collect(),
+        Family::Blob,
+    );
+    for (root, grid) in [(csg, true), (many, false)] {
+        let sc = scene(root);
+        let cam = sc.camera;
+        let mut r = Renderer::new(sc);
+        let (d, _) = r.frame(&cam);
+        assert!(r.occupancy().is_none(), "a single view walks without the grid");
+        assert!(!d.strokes.is_empty());
+        let (d, _) = r.frame(&cam.orbit(3f64.to_radians()));
+        assert_eq!(r.occupancy().is_some(), grid);
+        assert!(!d.strokes.is_empty());
+    }
+}
