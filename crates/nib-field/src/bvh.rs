@@ -564,14 +564,7 @@ mod tests {
     use proptest::prelude::*;
 
     /// Xorshift64 numbers in `[0, 1)` from a non-zero state.
-    fn uniform(mut rng: u64) -> impl FnMut() -> f64 {
-        move || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 11) as f64 / (1u64 << 53) as f64
-        }
-    }
+    use crate::test_uniform as uniform;
 
     /// Boxes of mixed sizes (some flat, some tiny) from a seed, and query points: random ones
     /// plus every box's corners and centre, so that points on cell and box boundaries are hit.

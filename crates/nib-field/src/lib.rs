@@ -36,3 +36,14 @@ pub use field::{unit_normal, Aabb, Field, Inside, Local, RayList, Surface, LANES
 pub use glam;
 pub use jet::{Jet, Jet1, Num};
 pub use occupancy::{Cell, Occupancy};
+
+/// A seeded xorshift stream of uniform numbers in `[0, 1)` for the unit tests (`rng` odd).
+#[cfg(test)]
+pub(crate) fn test_uniform(mut rng: u64) -> impl FnMut() -> f64 {
+    move || {
+        rng ^= rng << 13;
+        rng ^= rng >> 7;
+        rng ^= rng << 17;
+        (rng >> 11) as f64 / (1u64 << 53) as f64
+    }
+}

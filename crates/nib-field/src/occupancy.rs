@@ -293,13 +293,7 @@ mod tests {
     }
 
     fn uniform(seed: u64) -> impl FnMut() -> f64 {
-        let mut x = seed | 1;
-        move || {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
-            (x >> 11) as f64 / (1u64 << 53) as f64
-        }
+        crate::test_uniform(seed | 1)
     }
 
     /// Every point of a proven cell has the sign proven: sampled at random inside cells of each

@@ -188,14 +188,7 @@ fn walk_ranges(
         h = (0.5 * h).max(sample);
         let ft = f.unwrap_or_else(|| s.phi(at(t)));
         let ray = win.cover(s, o, d, t, e);
-        let mut last = ft;
-        let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
-            last = fb;
-            on(ta, fa, tb, fb)
-        };
-        if walk_fixed(s, ray, o, d, t, ft, e, step, grow, &mut track).is_err() {
-            return true;
-        }
+        let Ok(last) = walk_fixed_last(s, ray, o, d, (t, ft), e, step, grow, &mut on) else { return true };
         t = e;
         f = Some(last);
         inside = last < 0.0;
@@ -312,6 +305,29 @@ fn walk_fixed(
         i += m;
     }
     Ok(())
+}
+
+/// [`walk_fixed`] from `(t0, f0)` to `t1` that returns `φ` at `t1` (its last sample), `Err`
+/// when `on` stopped the walk.
+#[allow(clippy::too_many_arguments)]
+fn walk_fixed_last(
+    s: &Surface,
+    ray: Option<&RayList>,
+    o: DVec3,
+    d: DVec3,
+    (t0, f0): (f64, f64),
+    t1: f64,
+    step: f64,
+    grow: bool,
+    on: &mut impl FnMut(f64, f64, f64, f64) -> bool,
+) -> Result<f64, ()> {
+    let mut last = f0;
+    let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
+        last = fb;
+        on(ta, fa, tb, fb)
+    };
+    walk_fixed(s, ray, o, d, t0, f0, t1, step, grow, &mut track)?;
+    Ok(last)
 }
 
 /// Bisect a sign change of `φ` on `[a, b]` along the ray.
@@ -519,14 +535,7 @@ fn walk_cells(
             last = Some((ts, fs));
             return false;
         }
-        let mut end = fs;
-        let mut track = |ta: f64, fa: f64, tb: f64, fb: f64| {
-            end = fb;
-            on(ta, fa, tb, fb)
-        };
-        if walk_fixed(s, None, o, d, ts, fs, tb, step, true, &mut track).is_err() {
-            return true;
-        }
+        let Ok(end) = walk_fixed_last(s, None, o, d, (ts, fs), tb, step, true, &mut on) else { return true };
         last = Some((tb, end));
         false
     })
