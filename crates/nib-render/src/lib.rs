@@ -632,7 +632,11 @@ impl Renderer {
         // What the memory of hidden stretches keeps of this frame (its silhouettes' points and
         // their visibility, and the visible ink), copied: it is updated on one core while the
         // other removes overdraw and stylizes, which consume the strokes and do not read it.
-        // Run after them, the update held the stalagmite's frames on one core for 1.7 ms.
+        // Run after them, the update held the stalagmite's frames on one core for 1.7 ms;
+        // beside them it saves less (visibility and stylization together 7.6 → 7.4 ms, medians
+        // of three 60-frame orbits), since stylization's own parallel loop then has one core:
+        // the update itself (sorting and hashing every remembered point) is what to make
+        // cheaper.
         let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
             // Visible ink: a hidden point near it may come into view as the ink's outline moves.
             let ink: Vec<DVec2> = strokes
