@@ -200,7 +200,8 @@ pub struct ZBuffer {
     zmin: Vec<f64>,
     /// By disc, its frame against the camera's ([`Raster::axes`]).
     axes: Vec<DiscAxes>,
-    /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, increasing.
+    /// Tiles in rows of `tiles_x`: the indices into `discs` overlapping each, nearest first
+    /// (by `zmin`, then index).
     tiles: Bins,
     tiles_x: usize,
     /// Contour ribbons ([`ZBuffer::add_contour_ribbons`]) with their pixel rectangles.
@@ -669,7 +670,12 @@ impl ZBuffer {
         let raster = Raster::new(cam);
         let axes = kept.iter().map(|(d, _)| raster.axes(d)).collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-        let tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
+        let mut tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
+        // Nearest bound first, so that a point's search stops at the first disc that cannot be
+        // in front of it ([`ZBuffer::disc_depths_before`]): around a visible point most discs
+        // lie behind, and the search through all of a tile's, nine times per point, was a fifth
+        // of the train's surfel frame.
+        tiles.sort_each(|a, b| zmin[a as usize].total_cmp(&zmin[b as usize]).then(a.cmp(&b)));
         ZBuffer {
             width: w,
             height: h,
@@ -773,12 +779,14 @@ impl ZBuffer {
     /// [`ZBuffer::disc_depths`] of the discs whose depth `t` may have `t + tol < depth` (by
     /// their `zmin` bound; rounding is monotone, so `zmin + tol < depth` misses
     /// none): the visibility test asks only for those, and most discs around a visible point lie
-    /// behind it.
+    /// behind it. The tile's list is sorted by `zmin`, so the search ends at the first disc
+    /// past the bound.
     #[inline]
     fn disc_depths_before(&self, x: u32, y: u32, tol: f64, depth: f64) -> impl Iterator<Item = f64> + '_ {
-        self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x).iter().filter_map(move |&i| {
+        let list = self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x);
+        list.iter().take_while(move |&&i| self.zmin[i as usize] + tol < depth).filter_map(move |&i| {
             let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
-            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 || !(self.zmin[i as usize] + tol < depth) {
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
                 return None;
             }
             self.raster.row(&self.axes[i as usize], d, y).depth(x)
