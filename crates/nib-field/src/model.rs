@@ -567,46 +567,91 @@ pub trait Lanes: Num {
 /// with the bits of [`Node::eval`]'s query: `None` without a grid or without point or segment
 /// primitives of Wyvill falloff.
 ///
-/// Every child listed in `p`'s cell is visited. A Wyvill point's or segment's term is computed whether or
-/// not `p` is in its box and support, then selected: its falloff inside the support, `+0` in
-/// its box outside the support (what `BlobPrim::falloff` returns there), and `−0`, the identity
-/// of IEEE addition, outside its box (so it is as if never visited). On the stalagmite a point
-/// is in some fifty boxes of the hundred its cell lists and in about half of those supports:
-/// two tests per child that were each a coin toss for branch prediction cost more than the
-/// term. Other children are evaluated where their box holds `p`, as before.
+/// On the stalagmite a point is in some fifty boxes of the hundred its cell lists and in about
+/// half of those supports, and which ones is a coin toss for branch prediction. So the cell's
+/// children are first sifted by values alone — in box, and for a Wyvill point or segment in
+/// support, with no branch — into a short list of at most [`SIFT`], and only those terms are
+/// computed, in the cell's order. Computing every listed Wyvill term and selecting it (the
+/// loop before) took 11 % (values), 30 % (gradients) and 14 % (second-order jets) longer at
+/// surface points of the stalagmite (`blend_query` and `grad` benches).
+///
+/// The same bits as adding every child's term: the terms skipped are `−0` (outside the box, as
+/// if never visited: the identity of addition) and, in the box outside the support, `+0` in the
+/// value part (what `BlobPrim::falloff` returns there); gradients and Hessians start from `+0`
+/// and add only `+0` there. A `+0` term can change a sum only by turning a `−0` into `+0`, and
+/// once it has, no later term makes it `−0` again (in round-to-nearest only `−0 + −0` is `−0`,
+/// and exact cancellation gives `+0`); so one `+0` added at the end, where any was skipped,
+/// gives what the interleaved ones gave. Other children are evaluated where their box holds `p`.
 #[inline(always)]
 fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &P3<T>, pv: DVec3) -> Option<T> {
     if !bvh.has_wyvill() {
         return None;
     }
     let cell = bvh.grid_cell(pv)?;
-    let (neg, pos) = (T::cst(-0.0), T::cst(0.0));
-    let mut acc = neg;
-    let mut any = false;
-    for &k in cell {
-        let k = k as usize;
-        let b = bvh.box_at(k);
-        let inside = (pv.cmpge(b.min) & pv.cmple(b.max)).all();
-        any |= inside;
-        match bvh.wyvill_at(k) {
-            Some(w) => {
-                let d2 = if w.segment { T::coords_segment_d2(p, w.a, w.e) } else { T::coords_d2(p, w.a) };
-                // Both terms computed first, so the compiler selects rather than branches.
-                let f = wyvill(d2, w.r2, w.inv, w.k);
-                let term = if d2.val() < w.r2 { f } else { pos };
-                acc = acc + if inside { term } else { neg };
-            }
-            None if inside => {
-                acc = acc
-                    + match bvh.blob_at(k) {
-                        Some(prim) => prim.eval_at(p, true),
-                        None => kids[bvh.order_at(k)].eval(family, iso, *p),
-                    };
-            }
-            None => {}
+    let mut acc = T::cst(-0.0);
+    let (mut any, mut skipped_pos) = (false, false);
+    let mut live = [0u32; SIFT];
+    for batch in cell.chunks(SIFT) {
+        let mut n = 0;
+        for &k in batch {
+            let b = bvh.box_at(k as usize);
+            let inside = (pv.cmpge(b.min) & pv.cmple(b.max)).all();
+            any |= inside;
+            let keep = match bvh.wyvill_at(k as usize) {
+                Some(w) => {
+                    let d2 = if w.segment { segment_d2_value(pv, w.a, w.e) } else { point_d2_value(pv, w.a) };
+                    let supp = d2 < w.r2;
+                    skipped_pos |= inside & !supp;
+                    inside & supp
+                }
+                None => inside,
+            };
+            live[n] = k;
+            n += keep as usize;
+        }
+        for &k in &live[..n] {
+            let k = k as usize;
+            acc = acc
+                + match (bvh.wyvill_at(k), bvh.blob_at(k)) {
+                    (Some(w), _) => {
+                        let d2 = if w.segment { T::coords_segment_d2(p, w.a, w.e) } else { T::coords_d2(p, w.a) };
+                        wyvill(d2, w.r2, w.inv, w.k)
+                    }
+                    (None, Some(prim)) => prim.eval_at(p, true),
+                    (None, None) => kids[bvh.order_at(k)].eval(family, iso, *p),
+                };
         }
     }
-    Some(if any { acc } else { pos })
+    Some(match (any, skipped_pos) {
+        (false, _) => T::cst(0.0),
+        (true, true) => acc + T::cst(0.0),
+        (true, false) => acc,
+    })
+}
+
+/// How many of a grid cell's children [`blend_grid`] sifts before computing the terms kept.
+const SIFT: usize = 64;
+
+/// The value part of [`Lanes::coords_d2`]: `|x − c|²`, the same operations as the jets'.
+#[inline(always)]
+fn point_d2_value(x: DVec3, c: DVec3) -> f64 {
+    let q = [x.x - c.x, x.y - c.y, x.z - c.z];
+    q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
+}
+
+/// The value part of [`segment_d2_coords`], the same operations.
+#[inline(always)]
+fn segment_d2_value(x: DVec3, a: DVec3, b: DVec3) -> f64 {
+    let ab = b - a;
+    let l2 = ab.length_squared();
+    let q = [x.x - a.x, x.y - a.y, x.z - a.z];
+    let r = if l2 <= 0.0 {
+        q
+    } else {
+        let t = ((q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * (1.0 / l2)).clamp(0.0, 1.0);
+        [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z]
+    };
+    r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
 }
 
 /// Lists in `list` the children of `bvh` whose boxes meet the ray's stretch `[lo, hi]`, by the

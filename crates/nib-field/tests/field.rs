@@ -756,7 +756,7 @@ fn csg_models_do_not_list_rays() {
 }
 
 /// A blend large enough for a grid, of every kind of child: Wyvill points and segments (the
-/// branchless grid sum), soft points, rings, a negative strength and a nested blend.
+/// grid's sifted sum), soft points, rings, a negative strength and a nested blend.
 fn mixed_blend(seed: u64) -> Model {
     random_blend(seed, 48, |i, c, pt| match i % 6 {
         0 | 1 => prim(Skeleton::Point(c), 0.45, 1.0, Falloff::Wyvill),
@@ -794,7 +794,7 @@ fn prim(skeleton: Skeleton, radius: f64, strength: f64, falloff: Falloff) -> Nod
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
-    /// A blend's single-point value, gradient and jet (its grid's branchless sum over Wyvill
+    /// A blend's single-point value, gradient and jet (its grid's sifted sum over Wyvill
     /// points and segments) are bit for bit those of a one-point batch, which sums the children
     /// whose boxes hold the point, in the same order, testing each (signs of zeros included).
     #[test]
