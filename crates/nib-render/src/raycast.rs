@@ -767,21 +767,31 @@ pub fn beam_clear(s: &Surface, beam: &Beam, from: f64, min_room: f64) -> BeamCle
         // The stretch's box: the bounding box of the balls at its two ends holds the truncated
         // cone (the convex hull of its end discs), and with it every segment from an axis point
         // to a beam point of the stretch.
-        let l = s.lipschitz(&ball_box(u).union(&ball_box(end)));
+        //
+        // The walk's first step needs room `f/l − r(u) > min_room`, so a bound over
+        // `f/(r(u) + min_room)` stops it there whatever its value: the sum is capped just above
+        // that (a relative 1e-9, far above rounding, so that a capped bound always stops it).
+        // Uncapped, deep stretches of the stalagmite's beams summed the slopes of thousands of
+        // supports only to stop: 4 % of a frame.
+        let f0 = s.phi(at(u));
+        if !(f0 > 0.0) {
+            return BeamClear::Until(u);
+        }
+        let need = beam.radius(u) + min_room;
+        let cap = if need > 0.0 { f0 / need * (1.0 + 1e-9) } else { f64::INFINITY };
+        let l = s.lipschitz_capped(&ball_box(u).union(&ball_box(end)), cap);
         if l == 0.0 {
             // Constant over the stretch: its sign is that of the axis point.
-            if s.phi(at(u)) > 0.0 {
-                u = end;
-                continue;
-            }
-            return BeamClear::Until(u);
+            u = end;
+            continue;
         }
         if !l.is_finite() {
             return BeamClear::Until(u);
         }
+        let mut first = Some(f0);
         while u < end {
             steps += 1;
-            let f = s.phi(at(u));
+            let f = first.take().unwrap_or_else(|| s.phi(at(u)));
             let room = if f > 0.0 { f / l - beam.radius(u) } else { -1.0 };
             if !(room > min_room) || steps > MAX_BEAM_STEPS {
                 return BeamClear::Until(u);
