@@ -49,6 +49,7 @@
 use crate::cells::floor;
 use crate::particles::{any_cell_within, CellMap};
 use glam::{DVec2, DVec3};
+use rayon::prelude::*;
 
 /// Frames a remembered point is trusted for at least; each chain adds `index % SPREAD`.
 pub const LIFE: u64 = 4;
@@ -73,20 +74,20 @@ pub struct SeenChain<'a> {
 /// visible ink: nearer, an occluder's outline may move off the contour there by the next frame.
 pub const CLEAR_PX: f64 = 8.0;
 
-/// A remembered point: where, the last frame it is trusted in, its image distance (pixels, up
-/// to [`CLEAR_PX`]) to the last frame's visible ink, and its stretch and place along it.
+/// A remembered point: where, the last frame it is trusted in, whether it is clear of the last
+/// frame's visible ink ([`CLEAR_PX`]), and its stretch and place along it.
 #[derive(Clone, Copy, Debug)]
 struct Entry {
     p: DVec3,
     until: u64,
-    ink_px: f32,
+    clear: bool,
     stretch: u32,
     ord: u32,
 }
 
 impl Entry {
     fn clear(&self) -> bool {
-        self.ink_px as f64 >= CLEAR_PX
+        self.clear
     }
 }
 
@@ -118,22 +119,23 @@ impl Ink {
         (floor(q.x / CLEAR_PX) as i64, floor(q.y / CLEAR_PX) as i64, 0)
     }
 
-    /// Distance from `q` to the nearest ink point, capped at [`CLEAR_PX`] (0 off the image
-    /// plane).
-    fn distance(&self, q: DVec2) -> f32 {
+    /// Whether `q` is clear of the ink: no ink point nearer than [`CLEAR_PX`] (never off the
+    /// image plane). The first nearer point ends the search.
+    fn clear(&self, q: DVec2) -> bool {
         if !q.is_finite() {
-            return 0.0;
+            return false;
         }
         let (kx, ky, _) = Self::key(q);
-        let mut best = CLEAR_PX;
+        let near = CLEAR_PX * CLEAR_PX;
         for dx in -1..=1 {
             for dy in -1..=1 {
-                for p in self.grid.get(&(kx + dx, ky + dy, 0)).into_iter().flatten() {
-                    best = best.min(p.distance(q));
+                if self.grid.get(&(kx + dx, ky + dy, 0)).is_some_and(|v| v.iter().any(|p| p.distance_squared(q) < near))
+                {
+                    return false;
                 }
             }
         }
-        best as f32
+        true
     }
 }
 
@@ -179,8 +181,8 @@ impl HiddenStretches {
     /// the new grid's) that `traced` (the frame's visible chain points) passes through, then add
     /// the points of `chains` that lie at least `margin_px` of contour from any visible point,
     /// each run of them a new stretch. Chain `i`'s points are trusted until frame
-    /// `frame + LIFE + i % SPREAD`. Every point kept gets its image distance (by `project`) to
-    /// the frame's visible `ink`.
+    /// `frame + LIFE + i % SPREAD`. Every point kept is tested (at its image position by
+    /// `project`) for being clear of the frame's visible `ink`.
     #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
@@ -190,7 +192,7 @@ impl HiddenStretches {
         chains: &[SeenChain],
         margin_px: f64,
         ink: &[DVec2],
-        project: &dyn Fn(DVec3) -> DVec2,
+        project: &(dyn Fn(DVec3) -> DVec2 + Sync),
     ) {
         if !(cell > 0.0) || !(margin_px > 0.0) {
             *self = HiddenStretches::default();
@@ -207,22 +209,34 @@ impl HiddenStretches {
         // Old points in a deterministic order: by cell key, then as stored.
         let mut cells: Vec<((i64, i64, i64), Vec<Entry>)> = old.into_iter().collect();
         cells.sort_by_key(|c| c.0);
-        for (_, v) in cells {
-            for e in v {
-                let k = Self::key(cell, e.p);
-                if e.until > frame && !seen.contains(&k) {
-                    self.push(k, Entry { ink_px: ink.distance(project(e.p)), ..e });
-                }
-            }
+        let kept: Vec<((i64, i64, i64), Entry)> = cells
+            .into_iter()
+            .flat_map(|(_, v)| v)
+            .map(|e| (Self::key(cell, e.p), e))
+            .filter(|(k, e)| e.until > frame && !seen.contains(k))
+            .collect();
+        // The ink tests in parallel (collected in order): they were most of this update, which
+        // held one core beside stylization on the stalagmite.
+        let clear: Vec<bool> = kept.par_iter().map(|(_, e)| ink.clear(project(e.p))).collect();
+        for ((k, e), clear) in kept.into_iter().zip(clear) {
+            self.push(k, Entry { clear, ..e });
         }
-        for (i, c) in chains.iter().enumerate() {
+        // Per chain, its deep hidden points and whether each is clear of the ink.
+        let deep: Vec<Vec<Option<bool>>> = chains
+            .par_iter()
+            .map(|c| {
+                let deep = deep_hidden(c, margin_px);
+                deep.iter().enumerate().map(|(j, &d)| d.then(|| ink.clear(c.points[j]))).collect()
+            })
+            .collect();
+        for (i, (c, deep)) in chains.iter().zip(deep).enumerate() {
             let until = frame + LIFE + i as u64 % SPREAD;
             let mut ord = None;
-            for (j, deep) in deep_hidden(c, margin_px).into_iter().enumerate() {
-                if !deep {
+            for (j, clear) in deep.into_iter().enumerate() {
+                let Some(clear) = clear else {
                     ord = None;
                     continue;
-                }
+                };
                 let o = match ord {
                     Some(o) => o + 1,
                     None => {
@@ -232,7 +246,7 @@ impl HiddenStretches {
                 };
                 ord = Some(o);
                 let p = c.points3[j];
-                let e = Entry { p, until, ink_px: ink.distance(c.points[j]), stretch: self.next_stretch, ord: o };
+                let e = Entry { p, until, clear, stretch: self.next_stretch, ord: o };
                 self.push(Self::key(cell, p), e);
             }
         }

@@ -633,10 +633,10 @@ impl Renderer {
         // their visibility, and the visible ink), copied: it is updated on one core while the
         // other removes overdraw and stylizes, which consume the strokes and do not read it.
         // Run after them, the update held the stalagmite's frames on one core for 1.7 ms;
-        // beside them it saves less (visibility and stylization together 7.6 → 7.4 ms, medians
-        // of three 60-frame orbits), since stylization's own parallel loop then has one core:
-        // the update itself (sorting and hashing every remembered point) is what to make
-        // cheaper.
+        // beside them it saved less (visibility and stylization together 7.6 → 7.4 ms, medians
+        // of three 60-frame orbits), since stylization's own parallel loop then had one core.
+        // Its ink tests, now in parallel and stopping at the first ink point near, took the
+        // stylization stage from 3.25 to 2.59 ms (medians of four 40-frame orbits).
         let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
             // Visible ink: a hidden point near it may come into view as the ink's outline moves.
             let ink: Vec<DVec2> = strokes
@@ -673,7 +673,8 @@ impl Renderer {
                 .collect();
             let cell = 2.0 * cfg.silhouette.step_px * scale;
             let margin = cfg.silhouette.prune_hidden_px;
-            hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| cam.project(x).px);
+            let view = cam.frame();
+            hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| view.project(x).px);
         };
         let stylized = || {
             let mut strokes = overdraw::remove_overdraw(strokes, &cfg.overdraw, Some((cam.width, cam.height)));
