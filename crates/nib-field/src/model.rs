@@ -304,15 +304,21 @@ impl Node {
 
     /// Evaluate at one point.
     pub fn eval<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> T {
+        self.eval_c(family, iso, p, T::is_coords(&p))
+    }
+
+    /// [`Node::eval`] with `coords` = [`Lanes::is_coords`]`(p)` known: operators hand their
+    /// point on unchanged, so only warps and transforms test it again (on jets the test is 27
+    /// comparisons, and the train's CSG tree made it at every node of a walk's jets).
+    fn eval_c<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>, coords: bool) -> T {
         match self {
-            Node::Blob(prim) => prim.eval_at(&p, T::is_coords(&p)),
+            Node::Blob(prim) => prim.eval_at(&p, coords),
             Node::Sdf(prim) => prim.eval(&p),
             Node::Op { op, kids, boxes, bvh } => {
                 let mut acc = Acc::new(*op, family, iso);
                 match bvh {
                     Some(bvh) => {
                         let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
-                        let coords = T::is_coords(&p);
                         if *op == Op::Blend && family == Family::Blob && coords {
                             if let Some(v) = blend_grid(bvh, kids, family, iso, &p, pv) {
                                 return v;
@@ -323,7 +329,7 @@ impl Node {
                         bvh.query_point_at(pv, |k, i| {
                             acc.push(match bvh.blob_at(k) {
                                 Some(b) => b.eval_at(&p, coords),
-                                None => kids[i].eval(family, iso, p),
+                                None => kids[i].eval_c(family, iso, p, coords),
                             })
                         });
                     }
@@ -333,7 +339,7 @@ impl Node {
                             if family == Family::Blob && !b.contains(pval(&p)) {
                                 acc.push(T::cst(0.0));
                             } else {
-                                acc.push(k.eval(family, iso, p));
+                                acc.push(k.eval_c(family, iso, p, coords));
                             }
                         }
                     }
@@ -618,7 +624,7 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
                         wyvill(d2, w.r2, w.inv, w.k)
                     }
                     (None, Some(prim)) => prim.eval_at(p, true),
-                    (None, None) => kids[bvh.order_at(k)].eval(family, iso, *p),
+                    (None, None) => kids[bvh.order_at(k)].eval_c(family, iso, *p, true),
                 };
         }
     }
@@ -1262,26 +1268,30 @@ impl Node {
     /// the winner and then descended into it, evaluating its children again — on the train
     /// 2.3 value evaluations a key, 8 % of a frame's instructions.
     pub(crate) fn eval_keyed<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> (T, PathHash) {
+        self.eval_keyed_c(family, iso, p, T::is_coords(&p))
+    }
+
+    /// [`Node::eval_keyed`] with `coords` known ([`Node::eval_c`]).
+    fn eval_keyed_c<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>, coords: bool) -> (T, PathHash) {
         match self {
             Node::Sdf(prim) => (prim.eval(&p), PathHash::leaf(prim.facet(pval(&p)))),
-            Node::Blob(_) => (self.eval(family, iso, p), PathHash::EMPTY),
+            Node::Blob(_) => (self.eval_c(family, iso, p, coords), PathHash::EMPTY),
             Node::Op { op, kids, boxes, bvh } => {
                 let blob = family == Family::Blob;
                 let pick_max = match op {
                     Op::Union => blob,
                     Op::Intersection | Op::Difference => !blob,
-                    _ => return (self.eval(family, iso, p), PathHash::EMPTY),
+                    _ => return (self.eval_c(family, iso, p, coords), PathHash::EMPTY),
                 };
                 let mut acc = KeyedAcc { acc: Acc::new(*op, family, iso), pick_max, best: None };
                 match bvh {
                     // BVHs are built for BlobTree unions and blends only: no difference here,
                     // so visiting order does not change which child is "first".
                     Some(bvh) => {
-                        let coords = T::is_coords(&p);
                         bvh.query_point_at(pval(&p), |k, i| match bvh.blob_at(k) {
                             Some(b) => acc.push(i, b.eval_at(&p, coords), PathHash::EMPTY),
                             None => {
-                                let (v, key) = kids[i].eval_keyed(family, iso, p);
+                                let (v, key) = kids[i].eval_keyed_c(family, iso, p, coords);
                                 acc.push(i, v, key)
                             }
                         });
@@ -1291,7 +1301,7 @@ impl Node {
                             if blob && !b.contains(pval(&p)) {
                                 acc.push(i, T::cst(0.0), PathHash::EMPTY);
                             } else {
-                                let (v, key) = k.eval_keyed(family, iso, p);
+                                let (v, key) = k.eval_keyed_c(family, iso, p, coords);
                                 acc.push(i, v, key);
                             }
                         }
