@@ -70,6 +70,10 @@ pub struct SeenChain<'a> {
     pub hidden_ends: [bool; 2],
 }
 
+/// How far (relatively) the wanted cell size may move from the memory's before its grid is
+/// rebuilt at the new size ([`HiddenStretches::update`]).
+pub const CELL_SLACK: f64 = 0.1;
+
 /// A walk ends only on remembered points at least this many pixels from the last frame's
 /// visible ink: nearer, an occluder's outline may move off the contour there by the next frame.
 pub const CLEAR_PX: f64 = 8.0;
@@ -177,8 +181,9 @@ impl HiddenStretches {
         &self.seeds
     }
 
-    /// After frame `frame`: drop the points expired by then and those in the cells (`cell` wide,
-    /// the new grid's) that `traced` (the frame's visible chain points) passes through, then add
+    /// After frame `frame`: drop the points expired by then and those in the cells (about `cell`
+    /// wide: the grid keeps its cell size while within [`CELL_SLACK`] of `cell`) that `traced`
+    /// (the frame's visible chain points) passes through, then add
     /// the points of `chains` that lie at least `margin_px` of contour from any visible point,
     /// each run of them a new stretch. Chain `i`'s points are trusted until frame
     /// `frame + LIFE + i % SPREAD`. Every point kept is tested (at its image position by
@@ -198,28 +203,50 @@ impl HiddenStretches {
             *self = HiddenStretches::default();
             return;
         }
+        // The cell size follows the pixel's, which an orbit moves by a few parts in a million a
+        // frame: kept while near, the cells stay the same and are emptied in place.
+        let cell = if (cell / self.cell - 1.0).abs() <= CELL_SLACK { self.cell } else { cell };
         let ink = Ink::new(ink);
         let seen: std::collections::HashSet<
             (i64, i64, i64),
             std::hash::BuildHasherDefault<crate::particles::CellHasher>,
         > = traced.iter().map(|&x| Self::key(cell, x)).collect();
-        let old = std::mem::take(&mut self.grid);
+        let mut old = std::mem::take(&mut self.grid);
         let next_stretch = self.next_stretch;
+        let same_cells = self.cell.to_bits() == cell.to_bits();
         *self = HiddenStretches { cell, next_stretch, ..HiddenStretches::default() };
-        // Old points in a deterministic order: by cell key, then as stored.
-        let mut cells: Vec<((i64, i64, i64), Vec<Entry>)> = old.into_iter().collect();
-        cells.sort_by_key(|c| c.0);
-        let kept: Vec<((i64, i64, i64), Entry)> = cells
-            .into_iter()
-            .flat_map(|(_, v)| v)
-            .map(|e| (Self::key(cell, e.p), e))
-            .filter(|(k, e)| e.until > frame && !seen.contains(k))
-            .collect();
-        // The ink tests in parallel (collected in order): they were most of this update, which
-        // held one core beside stylization on the stalagmite.
-        let clear: Vec<bool> = kept.par_iter().map(|(_, e)| ink.clear(project(e.p))).collect();
-        for ((k, e), clear) in kept.into_iter().zip(clear) {
-            self.push(k, Entry { clear, ..e });
+        if same_cells {
+            // The cells as they are, emptied of what expired or was seen: each point keeps its
+            // cell (the same key) and its place in it, so the memory is the one a rebuild in
+            // key order gives, without freeing and growing a vector per cell (which had become
+            // most of this update on the stalagmite).
+            old.retain(|k, v| {
+                if seen.contains(k) {
+                    return false;
+                }
+                v.retain(|e| e.until > frame);
+                !v.is_empty()
+            });
+            let mut kept: Vec<&mut Entry> = old.values_mut().flatten().collect();
+            kept.par_iter_mut().for_each(|e| e.clear = ink.clear(project(e.p)));
+            self.len = kept.len();
+            self.grid = old;
+        } else {
+            // Old points in a deterministic order: by cell key, then as stored.
+            let mut cells: Vec<((i64, i64, i64), Vec<Entry>)> = old.into_iter().collect();
+            cells.sort_by_key(|c| c.0);
+            let kept: Vec<((i64, i64, i64), Entry)> = cells
+                .into_iter()
+                .flat_map(|(_, v)| v)
+                .map(|e| (Self::key(cell, e.p), e))
+                .filter(|(k, e)| e.until > frame && !seen.contains(k))
+                .collect();
+            // The ink tests in parallel (collected in order): they were most of this update,
+            // which held one core beside stylization on the stalagmite.
+            let clear: Vec<bool> = kept.par_iter().map(|(_, e)| ink.clear(project(e.p))).collect();
+            for ((k, e), clear) in kept.into_iter().zip(clear) {
+                self.push(k, Entry { clear, ..e });
+            }
         }
         // Per chain, its deep hidden points and whether each is clear of the ink.
         let deep: Vec<Vec<Option<bool>>> = chains
@@ -376,6 +403,29 @@ mod tests {
         assert!(m.near(1, DVec3::new(13.0, 0.0, 0.0), 0.5, all).is_none());
         assert!(m.near(1, DVec3::new(14.0, 0.0, 0.0), 0.5, all).is_some());
         assert_eq!(m.seeds(), &[DVec3::new(7.0, 0.0, 0.0), DVec3::new(13.0, 0.0, 0.0)]);
+    }
+
+    #[test]
+    fn the_cell_size_holds_within_its_slack() {
+        let vis = vec![false; 20];
+        let (p3, p2) = line(&vis);
+        let c = hidden_line(&p3, &p2, &vis);
+        let mut m = HiddenStretches::default();
+        let proj = |p: DVec3| 2.0 * p.truncate();
+        m.update(10, 1.0, &[], &[c], 1.0, &[], &proj);
+        assert_eq!((m.len(), m.cell), (20, 1.0));
+        // 5 % larger: the unit cells stay. A visible point at x = 3.5 refutes the cell of point
+        // 3 (in cells 1.05 wide it would have been point 4's).
+        m.update(11, 1.05, &[DVec3::new(3.5, 0.2, 0.0)], &[], 1.0, &[], &proj);
+        assert_eq!((m.len(), m.cell), (19, 1.0));
+        let all = |_| true;
+        assert!(m.near(12, DVec3::new(3.0, 0.0, 0.0), 0.1, all).is_none());
+        assert!(m.near(12, DVec3::new(4.0, 0.0, 0.0), 0.1, all).is_some());
+        // Twice as large: the points move to cells of the new size, none lost.
+        m.update(12, 2.0, &[], &[], 1.0, &[], &proj);
+        assert_eq!((m.len(), m.cell), (19, 2.0));
+        assert!(m.near(13, DVec3::new(4.0, 0.0, 0.0), 0.1, all).is_some());
+        assert!(m.near(13, DVec3::new(3.0, 0.0, 0.0), 0.1, all).is_none());
     }
 
     #[test]
