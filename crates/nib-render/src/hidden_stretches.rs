@@ -357,6 +357,21 @@ mod tests {
         SeenChain { points3: p3, points: p2, visible: vis, closed: false, hidden_ends: [true, true] }
     }
 
+    /// The image of the tests' lines: 2 px per unit of x.
+    fn proj(p: DVec3) -> DVec2 {
+        2.0 * p.truncate()
+    }
+
+    /// A memory of 20 hidden points on the x axis (2 px apart in the image), unit cells, after
+    /// frame `frame` with visible `ink`.
+    fn remembered_line(frame: u64, ink: &[DVec2]) -> HiddenStretches {
+        let vis = vec![false; 20];
+        let (p3, p2) = line(&vis);
+        let mut m = HiddenStretches::default();
+        m.update(frame, 1.0, &[], &[hidden_line(&p3, &p2, &vis)], 1.0, ink, &proj);
+        m
+    }
+
     #[test]
     fn deep_points_are_the_margin_away_from_visible_ones_and_plain_ends() {
         // 2 px apart; visible at 0..=2; the rest hidden; the far end a hidden end.
@@ -392,11 +407,7 @@ mod tests {
     fn walks_end_only_clear_of_the_ink_and_its_edges_seed() {
         // 20 hidden points 2 px apart in the image; ink at (20, 3) px: points 7..=13 lie within
         // 8 px of it (|2i − 20|² + 9 < 64).
-        let vis = vec![false; 20];
-        let (p3, p2) = line(&vis);
-        let c = hidden_line(&p3, &p2, &vis);
-        let mut m = HiddenStretches::default();
-        m.update(0, 1.0, &[], &[c], 1.0, &[DVec2::new(20.0, 3.0)], &|p: DVec3| 2.0 * p.truncate());
+        let m = remembered_line(0, &[DVec2::new(20.0, 3.0)]);
         let all = |_| true;
         assert!(m.near(1, DVec3::new(3.0, 0.0, 0.0), 0.5, all).is_some());
         assert!(m.near(1, DVec3::new(10.0, 0.0, 0.0), 0.5, all).is_none());
@@ -407,12 +418,7 @@ mod tests {
 
     #[test]
     fn the_cell_size_holds_within_its_slack() {
-        let vis = vec![false; 20];
-        let (p3, p2) = line(&vis);
-        let c = hidden_line(&p3, &p2, &vis);
-        let mut m = HiddenStretches::default();
-        let proj = |p: DVec3| 2.0 * p.truncate();
-        m.update(10, 1.0, &[], &[c], 1.0, &[], &proj);
+        let mut m = remembered_line(10, &[]);
         assert_eq!((m.len(), m.cell), (20, 1.0));
         // 5 % larger: the unit cells stay. A visible point at x = 3.5 refutes the cell of point
         // 3 (in cells 1.05 wide it would have been point 4's).
@@ -430,11 +436,7 @@ mod tests {
 
     #[test]
     fn points_expire_and_traced_cells_are_refuted() {
-        let vis = vec![false; 20];
-        let (p3, p2) = line(&vis);
-        let c = hidden_line(&p3, &p2, &vis);
-        let mut m = HiddenStretches::default();
-        m.update(10, 1.0, &[], &[c], 1.0, &[], &|p: DVec3| 2.0 * p.truncate());
+        let mut m = remembered_line(10, &[]);
         assert_eq!(m.len(), 20);
         let all = |_| true;
         assert_eq!(m.near(11, DVec3::new(3.2, 0.1, 0.0), 0.5, all), Some(DVec3::new(3.0, 0.0, 0.0)));
@@ -444,13 +446,11 @@ mod tests {
         assert!(m.near(10 + LIFE, DVec3::new(3.0, 0.0, 0.0), 0.5, all).is_some());
         assert!(m.near(11 + LIFE, DVec3::new(3.0, 0.0, 0.0), 0.5, all).is_none());
         // A frame that traced through the cells of points 3 and 4 drops them.
-        m.update(11, 1.0, &[DVec3::new(3.5, 0.2, 0.0), DVec3::new(4.1, 0.3, 0.0)], &[], 1.0, &[], &|p: DVec3| {
-            2.0 * p.truncate()
-        });
+        m.update(11, 1.0, &[DVec3::new(3.5, 0.2, 0.0), DVec3::new(4.1, 0.3, 0.0)], &[], 1.0, &[], &proj);
         assert_eq!(m.len(), 18);
         assert_eq!(m.near(12, DVec3::new(3.2, 0.1, 0.0), 0.5, all), None);
         assert!(m.near(12, DVec3::new(6.0, 0.0, 0.0), 0.5, all).is_some());
-        m.update(10 + LIFE, 1.0, &[], &[], 1.0, &[], &|p: DVec3| 2.0 * p.truncate());
+        m.update(10 + LIFE, 1.0, &[], &[], 1.0, &[], &proj);
         assert!(m.is_empty());
     }
 }
