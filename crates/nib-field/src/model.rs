@@ -577,9 +577,11 @@ pub trait Lanes: Num {
 /// half of those supports, and which ones is a coin toss for branch prediction. So the cell's
 /// children are first sifted by values alone — in box, and for a Wyvill point or segment in
 /// support, with no branch — into a short list of at most [`SIFT`], and only those terms are
-/// computed, in the cell's order. Computing every listed Wyvill term and selecting it (the
-/// loop before) took 11 % (values), 30 % (gradients) and 14 % (second-order jets) longer at
-/// surface points of the stalagmite (`blend_query` and `grad` benches).
+/// computed, in the cell's order. Against computing every listed Wyvill term and selecting it
+/// (the loop before), at surface points of the stalagmite values took 11 %, gradients 30 % and
+/// second-order jets 14 % less time (`blend_query` and `grad` benches), though more
+/// instructions; whole single-threaded orbits of the stalagmite about 1 % less, of the
+/// seashell the same.
 ///
 /// The same bits as adding every child's term: the terms skipped are `−0` (outside the box, as
 /// if never visited: the identity of addition) and, in the box outside the support, `+0` in the

@@ -635,8 +635,9 @@ impl Renderer {
         // Run after them, the update held the stalagmite's frames on one core for 1.7 ms;
         // beside them it saved less (visibility and stylization together 7.6 → 7.4 ms, medians
         // of three 60-frame orbits), since stylization's own parallel loop then had one core.
-        // Its ink tests, now in parallel and stopping at the first ink point near, took the
-        // stylization stage from 3.25 to 2.59 ms (medians of four 40-frame orbits).
+        // Its ink tests, now in parallel and stopping at the first ink point near, and its
+        // cells emptied in place, took the stalagmite's stylization stage from 3.25 to 2.25 ms
+        // (medians of alternating 40-frame orbits).
         let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
             // Visible ink: a hidden point near it may come into view as the ink's outline moves.
             let ink: Vec<DVec2> = strokes

@@ -772,7 +772,7 @@ pub fn beam_clear(s: &Surface, beam: &Beam, from: f64, min_room: f64) -> BeamCle
         // `f/(r(u) + min_room)` stops it there whatever its value: the sum is capped just above
         // that (a relative 1e-9, far above rounding, so that a capped bound always stops it).
         // Uncapped, deep stretches of the stalagmite's beams summed the slopes of thousands of
-        // supports only to stop: 4 % of a frame.
+        // supports only to stop: 4 % of a frame's CPU samples, 2 % of its instructions.
         let f0 = s.phi(at(u));
         if !(f0 > 0.0) {
             return BeamClear::Until(u);
