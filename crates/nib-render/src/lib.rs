@@ -638,7 +638,14 @@ impl Renderer {
         // Its ink tests, now in parallel and stopping at the first ink point near, and its
         // cells emptied in place, took the stalagmite's stylization stage from 3.25 to 2.25 ms
         // (medians of alternating 40-frame orbits).
-        let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
+        //
+        // Only with ray-cast hidden lines: fed the surfel buffer's answers the memory cost
+        // more than it saved. On the stalagmite's 3° orbit (callgrind, one thread, frames
+        // 82–90) surfel frames took 392 M instructions without it and 460 M with it: surfel
+        // visibility is cheap, so the walks it spares are worth little, and the chains it lost
+        // were found again by the fallback scan late and long, each such find holding the scan
+        // at a quarter of the image a frame for 64 frames.
+        let seen_now = (cfg.silhouette.prune_hidden_px > 0.0 && cfg.hidden != HiddenLines::Surfel).then(|| {
             // Visible ink: a hidden point near it may come into view as the ink's outline moves.
             let ink: Vec<DVec2> = strokes
                 .iter()

@@ -121,7 +121,7 @@ pub struct SilhouetteConfig {
     /// point ([`crate::hidden_stretches`]; 24 is a good value); 0, the default, traces every
     /// hidden contour in full. It pays where hidden contours are long and far from visible ink
     /// (the stalagmite's orbit frames: 0.75 of the time), not on the seashell or the train.
-    /// Single views always trace in full.
+    /// Single views always trace in full, and so do frames with surfel hidden lines.
     pub prune_hidden_px: f64,
 }
 

@@ -5,7 +5,7 @@
 
 use glam::DVec3;
 use nib_field::model::*;
-use nib_render::{Camera, Drawing, Projection, RenderConfig, Renderer, Scene, StrokeClass};
+use nib_render::{Camera, Drawing, HiddenLines, Projection, RenderConfig, Renderer, Scene, StrokeClass};
 use std::sync::Arc;
 
 fn visible_px(d: &Drawing) -> f64 {
@@ -19,6 +19,15 @@ fn traced_points(d: &Drawing) -> usize {
 /// Per frame of an orbit (`deg` a frame): visible silhouette px without and with pruning at
 /// `margin_px`, traced points without and with, and the pruned frame's stats.
 fn orbit(margin_px: f64, deg: f64) -> Vec<(f64, f64, usize, usize, nib_render::silhouette::SilhouetteStats)> {
+    orbit_with(margin_px, deg, HiddenLines::RayCast)
+}
+
+/// [`orbit`] with hidden lines removed by `hidden`.
+fn orbit_with(
+    margin_px: f64,
+    deg: f64,
+    hidden: HiddenLines,
+) -> Vec<(f64, f64, usize, usize, nib_render::silhouette::SilhouetteStats)> {
     let kids = vec![
         Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }),
         Node::Sdf(SdfPrim::Sphere { center: DVec3::new(1.1, 0.0, -3.0), radius: 1.2 }),
@@ -34,6 +43,7 @@ fn orbit(margin_px: f64, deg: f64) -> Vec<(f64, f64, usize, usize, nib_render::s
     };
     let mut config = RenderConfig::default();
     config.features.enabled = false;
+    config.hidden = hidden;
     // Visibility changes placed within 1/64 px, not the default 1/8: the two renders' walks
     // take different points, so their changes land differently within the bracket, and the
     // 0.1 px test below must see the pruning's effect, not that.
@@ -86,4 +96,14 @@ fn ends_found_visible_are_walked_on() {
         resumed += sb.hidden_resumed;
     }
     assert!(resumed > 0, "no end was found visible: the test does not exercise the check");
+}
+
+#[test]
+fn surfel_hidden_lines_keep_no_memory() {
+    // The same orbit with the surfel buffer's hidden lines: no walk ends on a remembered
+    // stretch and every frame traces as much as without pruning.
+    for (f, (_, _, na, nb, sb)) in orbit_with(24.0, 2.0, HiddenLines::Surfel).into_iter().enumerate() {
+        assert_eq!((sb.hidden_ends, sb.hidden_boundary_seeds), (0, 0), "frame {f}");
+        assert_eq!(na, nb, "frame {f}: {nb} points traced with pruning, {na} without");
+    }
 }
