@@ -681,7 +681,6 @@ impl Renderer {
                 .collect();
             let cell = 2.0 * cfg.silhouette.step_px * scale;
             let margin = cfg.silhouette.prune_hidden_px;
-            let view = cam.frame();
             hidden.update(frame_no, cell, &seen_visible, &seen, margin, &ink, &|x| view.project(x).px);
         };
         let stylized = || {
