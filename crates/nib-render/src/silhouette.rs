@@ -1503,9 +1503,18 @@ impl ScanCadence {
     /// train to 99.06 % (98.04); small finds that set the round to eight (longer, as well as
     /// shorter) dropped it to 99.31 % (98.04): a one-pixel find there came a frame before a
     /// wheel's contour.
+    ///
+    /// A find under a pixel in all is no find. On the seashell's orbit about a third of its
+    /// finds were chains of one point (a seed whose walk joined a traced contour at once: the
+    /// coverage test had counted that contour hidden where the seed was) and each had brought a
+    /// round of sixteen back to eight. Ignored, the 120-frame 3° orbit scanned at sixteen on 51
+    /// frames instead of 22 (total CPU −2 %, medians of four alternating renders), and of the
+    /// twelve frames evaluated (every 8th of 96) eleven were the same bits and all scored the
+    /// same recall (99.66 %, least 99.13 %); the stalagmite's and the train's orbits kept
+    /// theirs (99.39 % / 98.93 %; 99.47 % / 99.10 %).
     pub fn after(&mut self, cfg: &SilhouetteConfig, chains: usize, px: usize) {
         let base = cfg.fallback_frames.max(1);
-        if chains > 0 {
+        if chains > 0 && px > 0 {
             if (px as f64) < Self::SMALL_FIND * cfg.fallback_px {
                 // A small find shortens a longer round to twice the base, and is not a find
                 // for the base's settling.

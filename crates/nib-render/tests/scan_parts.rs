@@ -209,6 +209,9 @@ fn quiet_rounds_double_up_to_the_cap_and_a_find_resets_them() {
     assert_eq!(r[15], 16);
     assert!(r[16..24].iter().all(|&r| r == 8), "{r:?}");
     assert!(r[24..].iter().all(|&r| r == 16), "{r:?}");
+    // A find under a pixel in all (chains of one point: seeds whose walks joined a traced
+    // contour at once) is no find: the quiet rounds grow as if the scan had seeded nothing.
+    assert_eq!(rounds_px(&cfg, &found, &vec![0; found.len()]), rounds(&cfg, &vec![0; found.len()]));
     // Under a large find's base round, small finds leave the round at the base.
     let mut found = vec![0; 100];
     let mut px = vec![0; 100];
