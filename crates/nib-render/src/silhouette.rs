@@ -1505,8 +1505,9 @@ impl ScanCadence {
     /// wheel's contour.
     ///
     /// A find under a pixel in all is no find. On the seashell's orbit about a third of its
-    /// finds were chains of one point (a seed whose walk joined a traced contour at once: the
-    /// coverage test had counted that contour hidden where the seed was) and each had brought a
+    /// finds were chains of one point (a seed whose walks both joined a traced contour at once:
+    /// the contour was traced, but the scan's coverage test had not counted it there) and each
+    /// had brought a
     /// round of sixteen back to eight. Ignored, the 120-frame 3° orbit scanned at sixteen on 51
     /// frames instead of 22 (total CPU −2 %, medians of four alternating renders), and of the
     /// twelve frames evaluated (every 8th of 96) eleven were the same bits and all scored the
