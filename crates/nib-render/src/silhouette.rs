@@ -1507,12 +1507,11 @@ impl ScanCadence {
     /// A find under a pixel in all is no find. On the seashell's orbit about a third of its
     /// finds were chains of one point (a seed whose walks both joined a traced contour at once:
     /// the contour was traced, but the scan's coverage test had not counted it there) and each
-    /// had brought a
-    /// round of sixteen back to eight. Ignored, the 120-frame 3° orbit scanned at sixteen on 51
-    /// frames instead of 22 (total CPU −2 %, medians of four alternating renders), and of the
-    /// twelve frames evaluated (every 8th of 96) eleven were the same bits and all scored the
-    /// same recall (99.66 %, least 99.13 %); the stalagmite's and the train's orbits kept
-    /// theirs (99.39 % / 98.93 %; 99.47 % / 99.10 %).
+    /// had brought a round of sixteen back to eight. Ignored, the 120-frame 3° orbit scanned at
+    /// sixteen on 51 frames instead of 22 (total CPU −2 %, medians of four alternating
+    /// renders), and of the twelve frames evaluated (every 8th of 96) eleven were the same bits
+    /// and all scored the same recall (99.66 %, least 99.13 %); the stalagmite's and the
+    /// train's orbits kept theirs (99.39 % / 98.93 %; 99.47 % / 99.10 %).
     pub fn after(&mut self, cfg: &SilhouetteConfig, chains: usize, px: usize) {
         let base = cfg.fallback_frames.max(1);
         if chains > 0 && px > 0 {
