@@ -318,7 +318,7 @@ impl Tracker<'_> {
 
     /// Whether `visit` holds for a grid cell that can hold a traced point within `r` of `x`
     /// ([`crate::particles::CellGrid::any_within`]).
-    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<(DVec3, DVec3)>) -> bool) -> bool {
+    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&[(DVec3, DVec3)]) -> bool) -> bool {
         self.grid.any_within(x, r, visit)
     }
     /// [`Tracker::near`] for the segment `pq` of a start pair: whether a traced point facing

@@ -593,12 +593,47 @@ pub fn any_cell_within<V>(
 /// train's orbit 2,000 such tests a frame read 5.5 million points, four fifths of all the
 /// neighbour tests' reads and a tenth of the frame. The coarse cells answer them from a few
 /// cells; only a radius of more than [`NEAR_CELLS`] coarse cells looks through all of them.
+///
+/// The entries of a cell are a chain of blocks of slots in one shared vector (in the order
+/// they were added), not a vector per cell: the tracers' grids fill some ten thousand cells a
+/// frame on the train, mostly with one or two points each (the feature tracer's holds every
+/// known line again each frame), and their allocations and frees were about 3 % of its orbit
+/// frames' CPU samples. With blocks: the train's feature stage 10.7 → 7.1 ms a frame (60-frame
+/// orbits, three alternating runs), 40-frame orbit renders −6 % wall (train, seashell) and
+/// −5 % (stalagmite), medians of four to six alternating runs, for 0.25 % more instructions.
 #[derive(Clone, Debug)]
 pub struct CellGrid<V> {
     cell: f64,
-    fine: CellMap<(i64, i64, i64), Vec<V>>,
-    coarse: CellMap<(i64, i64, i64), Vec<V>>,
+    fine: CellMap<(i64, i64, i64), Cell>,
+    coarse: CellMap<(i64, i64, i64), Cell>,
+    blocks: Vec<Block>,
+    /// The blocks' slots; a block's slots past its length hold copies of its first entry.
+    slots: Vec<V>,
 }
+
+/// A [`CellGrid`] cell's entries: its first and last block.
+#[derive(Clone, Copy, Debug)]
+struct Cell {
+    first: u32,
+    last: u32,
+}
+
+/// A run of slots of a [`CellGrid`], the first `len` of its `cap` in use, and the next block of
+/// its cell ([`NO_BLOCK`] for none).
+#[derive(Clone, Copy, Debug)]
+struct Block {
+    start: u32,
+    len: u32,
+    cap: u32,
+    next: u32,
+}
+
+const NO_BLOCK: u32 = u32::MAX;
+
+/// Slots per block of a fine cell (a contour crosses a fine cell in a point or two) and of a
+/// coarse one (eight fine cells wide).
+const FINE_BLOCK: u32 = 2;
+const COARSE_BLOCK: u32 = 8;
 
 /// Coarse cells of a [`CellGrid`] are this many fine cells wide.
 pub const COARSE: f64 = 8.0;
@@ -606,7 +641,7 @@ pub const COARSE: f64 = 8.0;
 impl<V: Copy> CellGrid<V> {
     /// An empty grid of cells `cell` wide.
     pub fn new(cell: f64) -> Self {
-        CellGrid { cell, fine: CellMap::default(), coarse: CellMap::default() }
+        CellGrid { cell, fine: CellMap::default(), coarse: CellMap::default(), blocks: vec![], slots: vec![] }
     }
 
     fn key(cell: f64, x: DVec3) -> (i64, i64, i64) {
@@ -615,30 +650,93 @@ impl<V: Copy> CellGrid<V> {
 
     /// Add `v`, at `x`.
     pub fn insert(&mut self, x: DVec3, v: V) {
-        self.fine.entry(Self::key(self.cell, x)).or_default().push(v);
-        self.coarse.entry(Self::key(COARSE * self.cell, x)).or_default().push(v);
+        let (fine, coarse) = (Self::key(self.cell, x), Self::key(COARSE * self.cell, x));
+        Self::push(&mut self.fine, &mut self.blocks, &mut self.slots, fine, v, FINE_BLOCK);
+        Self::push(&mut self.coarse, &mut self.blocks, &mut self.slots, coarse, v, COARSE_BLOCK);
+    }
+
+    fn push(
+        map: &mut CellMap<(i64, i64, i64), Cell>,
+        blocks: &mut Vec<Block>,
+        slots: &mut Vec<V>,
+        key: (i64, i64, i64),
+        v: V,
+        cap: u32,
+    ) {
+        let mut fresh = |blocks: &mut Vec<Block>| {
+            let start = slots.len() as u32;
+            slots.extend(std::iter::repeat_n(v, cap as usize));
+            blocks.push(Block { start, len: 1, cap, next: NO_BLOCK });
+            (blocks.len() - 1) as u32
+        };
+        match map.entry(key) {
+            std::collections::hash_map::Entry::Occupied(mut e) => {
+                let c = e.get_mut();
+                let last = &mut blocks[c.last as usize];
+                if last.len < last.cap {
+                    slots[(last.start + last.len) as usize] = v;
+                    last.len += 1;
+                } else {
+                    let b = fresh(blocks);
+                    blocks[c.last as usize].next = b;
+                    c.last = b;
+                }
+            }
+            std::collections::hash_map::Entry::Vacant(e) => {
+                let b = fresh(blocks);
+                e.insert(Cell { first: b, last: b });
+            }
+        }
+    }
+
+    /// A cell's entries, block by block, in the order they were added.
+    fn runs(&self, c: &Cell) -> impl Iterator<Item = &[V]> {
+        let mut b = c.first;
+        std::iter::from_fn(move || {
+            let bl = self.blocks.get(b as usize)?;
+            b = bl.next;
+            Some(&self.slots[bl.start as usize..(bl.start + bl.len) as usize])
+        })
     }
 
     /// Keep only the entries that `keep` accepts among those in the cells of `x`.
     pub fn retain_at(&mut self, x: DVec3, mut keep: impl FnMut(&V) -> bool) {
-        if let Some(v) = self.fine.get_mut(&Self::key(self.cell, x)) {
-            v.retain(&mut keep);
-        }
-        if let Some(v) = self.coarse.get_mut(&Self::key(COARSE * self.cell, x)) {
-            v.retain(keep);
+        let cells = [self.fine.get(&Self::key(self.cell, x)), self.coarse.get(&Self::key(COARSE * self.cell, x))];
+        for c in cells.into_iter().flatten().copied().collect::<Vec<_>>() {
+            // The kept entries, in order, written back from the cell's first slot on.
+            let kept: Vec<V> = self.runs(&c).flatten().copied().filter(&mut keep).collect();
+            let mut kept = kept.into_iter();
+            let mut b = c.first;
+            while let Some(bl) = self.blocks.get_mut(b as usize) {
+                bl.len = 0;
+                while bl.len < bl.cap {
+                    let Some(v) = kept.next() else { break };
+                    self.slots[(bl.start + bl.len) as usize] = v;
+                    bl.len += 1;
+                }
+                b = bl.next;
+            }
         }
     }
 
     /// Whether `visit` returns true for the entries of one cell that can hold an entry within
     /// `r` of `x` ([`any_cell_within`] on the finest level where `r` spans at most
-    /// [`NEAR_CELLS`] cells). Every entry within `r` is in one of the cells visited, so for a
-    /// `visit` that tests each entry the answer is the same on either level.
-    pub fn any_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<V>) -> bool) -> bool {
+    /// [`NEAR_CELLS`] cells), given a run of them at a time, in the order they were added.
+    /// Every entry within `r` is in one of the cells visited, so for a `visit` that tests each
+    /// entry the answer is the same on either level.
+    pub fn any_within(&self, x: DVec3, r: f64, mut visit: impl FnMut(&[V]) -> bool) -> bool {
+        let mut cell = |c: &Cell| self.runs(c).any(&mut visit);
         if (r / self.cell).ceil() <= NEAR_CELLS as f64 {
-            any_cell_within(&self.fine, x, self.cell, r, visit)
+            any_cell_within(&self.fine, x, self.cell, r, &mut cell)
         } else {
-            any_cell_within(&self.coarse, x, COARSE * self.cell, r, visit)
+            any_cell_within(&self.coarse, x, COARSE * self.cell, r, &mut cell)
         }
+    }
+
+    /// The entries of fine cell `key`, in the order they were added (for tests).
+    #[cfg(test)]
+    fn fine_cell(&self, key: (i64, i64, i64)) -> Option<Vec<V>> {
+        self.fine.get(&key).map(|c| self.runs(c).flatten().copied().collect())
     }
 }
 
@@ -757,6 +855,29 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
+    /// A cell of a [`CellGrid`] keeps its entries in the order they were added across its
+    /// blocks, and after removals, on both levels.
+    #[test]
+    fn cell_grid_cells_keep_their_order() {
+        let mut grid = CellGrid::new(1.0);
+        let x = DVec3::splat(0.5);
+        for i in 0..37u32 {
+            grid.insert(x, i);
+        }
+        assert_eq!(grid.fine_cell(key3(x, 1.0)), Some((0..37).collect()));
+        grid.retain_at(x, |&i| i % 3 != 0);
+        let kept: Vec<u32> = (0..37).filter(|i| i % 3 != 0).collect();
+        assert_eq!(grid.fine_cell(key3(x, 1.0)), Some(kept.clone()));
+        let mut coarse = vec![];
+        grid.any_within(x, 40.0, |run| {
+            coarse.extend_from_slice(run);
+            false
+        });
+        assert_eq!(coarse, kept);
+        grid.insert(x, 99);
+        assert_eq!(grid.fine_cell(key3(x, 1.0)).unwrap().last(), Some(&99));
+    }
+
     proptest! {
         /// A [`CellGrid`] finds exactly the entries a look through every point finds: within a
         /// radius under a cell (the box of fine cells), of several cells (the coarse level) and
@@ -800,7 +921,7 @@ mod tests {
                     'full: for dx in -1..=1 {
                         for dy in -1..=1 {
                             for dz in -1..=1 {
-                                if let Some(v) = grid.fine.get(&(k.0 + dx, k.1 + dy, k.2 + dz)) {
+                                if let Some(v) = grid.fine_cell((k.0 + dx, k.1 + dy, k.2 + dz)) {
                                     if let Some(&(i, _)) = v.iter().find(|(_, p)| (*p - q).length() < r) {
                                         first_full = Some(i);
                                         break 'full;
@@ -810,8 +931,8 @@ mod tests {
                         }
                     }
                     let mut first = None;
-                    any_cell_within(&grid.fine, q, cell, r, |v| {
-                        first = v.iter().find(|(_, p)| (*p - q).length() < r).map(|&(i, _)| i);
+                    any_cell_within(&grid.fine, q, cell, r, |c| {
+                        first = grid.runs(c).flatten().find(|(_, p)| (*p - q).length() < r).map(|&(i, _)| i);
                         first.is_some()
                     });
                     prop_assert_eq!(first, first_full);

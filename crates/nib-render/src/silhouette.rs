@@ -447,7 +447,7 @@ impl<'a> Tracer<'a> {
 
     /// Whether `visit` holds for a grid cell that can hold a traced point within `r` of `x`
     /// ([`CellGrid::any_within`]).
-    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&Vec<GridPoint>) -> bool) -> bool {
+    fn any_cell_within(&self, x: DVec3, r: f64, visit: impl FnMut(&[GridPoint]) -> bool) -> bool {
         self.grid.any_within(x, r, visit)
     }
 
