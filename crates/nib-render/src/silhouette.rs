@@ -2276,7 +2276,11 @@ pub fn thin_part_seeds(
         // Skip a sign change within the first sample (a point just off the surface): the
         // line never entered the solid.
         let Some(k) = phi.iter().position(|&v| v >= 0.0).filter(|&k| k > 0) else { return Ok(None) };
-        let y = x - n * crate::raycast::bisect(s, x, -n, t(k), t(k + 1), 20);
+        // The exit to a thousandth of a sample's length (the corrector takes the seed on from
+        // there), from the two samples' values: Illinois steps, a handful of values where
+        // twenty halvings took 21 (a third of this search's time on the train's orbit).
+        let tol = 1e-3 * (t(k + 1) - t(k));
+        let y = x - n * crate::raycast::refine_sign_change(s, x, -n, (t(k), phi[k - 1]), (t(k + 1), phi[k]), tol);
         Ok(s.normal(y).is_some_and(|m| m.dot(n) < 0.0).then_some(y))
     };
     let probe = at.len().min(PROBE);
