@@ -701,8 +701,9 @@ impl<V: Copy> CellGrid<V> {
 
     /// Keep only the entries that `keep` accepts among those in the cells of `x`.
     pub fn retain_at(&mut self, x: DVec3, mut keep: impl FnMut(&V) -> bool) {
-        let cells = [self.fine.get(&Self::key(self.cell, x)), self.coarse.get(&Self::key(COARSE * self.cell, x))];
-        for c in cells.into_iter().flatten().copied().collect::<Vec<_>>() {
+        let fine = self.fine.get(&Self::key(self.cell, x)).copied();
+        let coarse = self.coarse.get(&Self::key(COARSE * self.cell, x)).copied();
+        for c in [fine, coarse].into_iter().flatten() {
             // The kept entries, in order, written back from the cell's first slot on.
             let kept: Vec<V> = self.runs(&c).flatten().copied().filter(&mut keep).collect();
             let mut kept = kept.into_iter();
