@@ -41,6 +41,10 @@
 //!   traced in full once and remembered afresh.
 //! - **Refutation.** Points in the grid cells where this frame's chains were visible are
 //!   dropped.
+//! - **Kept whole.** A carried chain whose every seed is skipped here (none traced) goes on to
+//!   the next frame as one seed ([`crate::silhouette::SilhouetteStats::hidden_kept`]), so
+//!   that it is traced again once its memory no longer holds; dropped, it waited for a
+//!   particle or the fallback scan (the stalagmite's least orbit frame, 98.93 → 99.04 %).
 //!
 //! What limits it: a contour slides over the surface as the view turns (about 3 px a frame on
 //! the test's back sphere at 2°), so a stretch remembered two frames ago no longer matches

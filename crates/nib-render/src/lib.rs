@@ -405,7 +405,7 @@ impl Renderer {
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
         let memo = &mut self.memo;
         let hidden = follows.then_some((&self.hidden, frame_no));
-        let (chains, sil, (features, fst, t_features), known) = silhouette::trace_silhouettes_beside(
+        let (chains, sil, (features, fst, t_features), known, kept) = silhouette::trace_silhouettes_beside(
             &s,
             &straddle,
             cam,
@@ -458,7 +458,15 @@ impl Renderer {
             chains
         };
         st.seconds.features = t_features + t.elapsed().as_secs_f64();
-        self.last = Some((chains.clone(), *cam));
+        // Carried chains skipped whole as hidden go on as one seed each: no walk traced them.
+        let mut carry = chains.clone();
+        carry.extend(kept.into_iter().map(|x| silhouette::Chain {
+            points: vec![x],
+            closed: false,
+            ends: [silhouette::End::Hidden; 2],
+            seeding: silhouette::Seeding::Carried,
+        }));
+        self.last = Some((carry, *cam));
         self.frames += 1;
         if let (true, Some(cadence)) = (part.of > 1, &mut self.cadence) {
             cadence.after(&cfg.silhouette, sil.fallback_chains, sil.fallback_px);

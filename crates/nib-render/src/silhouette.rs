@@ -239,6 +239,9 @@ pub struct SilhouetteStats {
     pub hidden_boundary_seeds: usize,
     /// Particle, carried and thin-part seeds skipped on a stretch remembered hidden.
     pub hidden_seeds: usize,
+    /// Carried chains whose every seed was skipped as hidden, carried on to the next frame as
+    /// one seed each ([`kept_hidden`]).
+    pub hidden_kept: usize,
     /// Particle and carried seeds counted as covered after the corrector's first step
     /// ([`Tracer::first_step_covered`]).
     pub early_covered: usize,
@@ -2008,7 +2011,7 @@ pub fn trace_silhouettes_frame(
     part: ScanPart,
     crease_pairs: bool,
 ) -> (Vec<Chain>, SilhouetteStats, Vec<(DVec3, DVec3)>) {
-    let (chains, stats, pairs, _) = trace_silhouettes_beside(
+    let (chains, stats, pairs, _, _) = trace_silhouettes_beside(
         s,
         straddle,
         cam,
@@ -2026,8 +2029,9 @@ pub fn trace_silhouettes_frame(
 
 /// [`trace_silhouettes_frame`] that runs `beside` on the fallback scan's crease start pairs
 /// (empty unless `crease_pairs`) while the particles' and the carried seeds are traced, and
-/// returns its result, and the visibility of the chain points the scan's coverage test cast
-/// rays from ([`FallbackScan::visible`]).
+/// returns its result, the visibility of the chain points the scan's coverage test cast
+/// rays from ([`FallbackScan::visible`]), and the seeds of carried chains skipped whole as
+/// hidden, for the next frame to carry ([`kept_hidden`]).
 ///
 /// Why: the chains are traced one after the other (each seed is tested against the chains
 /// before it), so during tracing one core is mostly idle. The scan's rays and the crease pairs
@@ -2048,10 +2052,10 @@ pub fn trace_silhouettes_beside<R: Send>(
     crease_pairs: bool,
     hidden: Option<(&HiddenStretches, u64)>,
     beside: impl FnOnce(&[(DVec3, DVec3)]) -> R + Send,
-) -> (Vec<Chain>, SilhouetteStats, R, crate::visibility::KnownVisibility) {
+) -> (Vec<Chain>, SilhouetteStats, R, crate::visibility::KnownVisibility, Vec<DVec3>) {
     let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
     let hidden = hidden.filter(|(h, _)| cfg.prune_hidden_px > 0.0 && !h.is_empty());
-    let ((mut tr, mut stats, ends_known), (rays, r)) = rayon::join(
+    let ((mut tr, mut stats, (ends_known, kept)), (rays, r)) = rayon::join(
         || {
             let mut stats = SilhouetteStats::default();
             let mut tr = Tracer::new(s, straddle, cam, cfg);
@@ -2084,10 +2088,16 @@ pub fn trace_silhouettes_beside<R: Send>(
                     (0..n).filter(|&i| i % stride == 0 || i + 1 == n).map(|i| c.points[i]).collect()
                 })
                 .collect();
+            let dealt: Vec<(usize, DVec3)> = round_robin(&per_chain).collect();
             let seeds: Vec<_> =
-                round_robin(&per_chain).map(|x| (x, 3.0 * tr.step_at(x), Reach::Segments(CARRY_COVER))).collect();
+                dealt.iter().map(|&(_, x)| (x, 3.0 * tr.step_at(x), Reach::Segments(CARRY_COVER))).collect();
             stats.carried_seeds = seeds.len();
-            stats.carried_chains = trace_seeds(&mut tr, &seeds, Seeding::Carried, true, true, &mut stats);
+            let mut fates = vec![];
+            let note = hidden.is_some().then_some(&mut fates);
+            stats.carried_chains =
+                trace_seeds_noting(&mut tr, &seeds, Seeding::Carried, (true, note), true, &mut stats);
+            let kept = kept_hidden(carried.len(), &dealt, &fates);
+            stats.hidden_kept = kept.len();
             // Where a remembered stretch comes near the ink, past the points the walks end on.
             if let Some((h, _)) = hidden {
                 let seeds: Vec<_> = h.seeds().iter().map(|&x| (x, 3.0 * tr.step_at(x), near)).collect();
@@ -2097,7 +2107,7 @@ pub fn trace_silhouettes_beside<R: Send>(
             // Before the fallback scan's coverage test, which then sees the chains walked on.
             let mut known = crate::visibility::KnownVisibility::default();
             tr.resume_visible_hidden_ends(0, march, &mut known, &mut stats);
-            (tr, stats, known)
+            (tr, stats, (known, kept))
         },
         || {
             let rays = ScanRays::cast(s, cam, march, cfg.fallback_px, crease_pairs.then_some(straddle), part);
@@ -2136,7 +2146,34 @@ pub fn trace_silhouettes_beside<R: Send>(
     tr.link(&mut stats);
     // The visibility stage casts its rays from the same normals.
     visible.normals = std::mem::take(&mut tr.normals);
-    (tr.chains, stats, r, visible)
+    (tr.chains, stats, r, visible, kept)
+}
+
+/// The carried chains none of whose seeds was traced or found on a chain, and some of whose
+/// seeds the corrector took onto a stretch remembered hidden, each as the point the first of
+/// those was taken to:
+/// [`trace_silhouettes_beside`] returns them, for the next frame to carry as one-point chains.
+///
+/// Why: no walk traces such a chain, so the next frame would carry nothing of it, and once its
+/// stretch came into view only a particle or the fallback scan could find it again — on the
+/// stalagmite's orbit a contour below the top's rim, skipped whole on one frame, was missing
+/// (25 px of it, 1 % of the frame's recall) five frames later. Carried on as one seed, it is
+/// taken to the contour again each frame and traced as soon as its memory no longer holds.
+/// `dealt`: each seed's chain and point ([`round_robin`]); `fates`: what became of each seed
+/// (empty when nothing is remembered).
+fn kept_hidden(chains: usize, dealt: &[(usize, DVec3)], fates: &[Fate]) -> Vec<DVec3> {
+    let mut first: Vec<Option<DVec3>> = vec![None; chains];
+    let mut on_chain = vec![false; chains];
+    for (&(c, _), f) in dealt.iter().zip(fates) {
+        match f {
+            Fate::Hidden(x) => {
+                first[c].get_or_insert(*x);
+            }
+            Fate::OnChain => on_chain[c] = true,
+            Fate::Failed => {}
+        }
+    }
+    first.iter().zip(&on_chain).filter(|(_, &t)| !t).filter_map(|(f, _)| *f).collect()
 }
 
 /// Seeds corrected onto the silhouette in parallel (each within its reach), then traced in
@@ -2160,10 +2197,33 @@ fn trace_seeds(
     early: bool,
     stats: &mut SilhouetteStats,
 ) -> usize {
+    trace_seeds_noting(tr, seeds, how, (skip_hidden, None), early, stats)
+}
+
+/// What became of a seed, as [`trace_seeds_noting`] notes it.
+#[derive(Clone, Copy, Debug)]
+enum Fate {
+    /// Skipped as hidden, where the corrector took it.
+    Hidden(DVec3),
+    /// The corrector failed.
+    Failed,
+    /// On a chain: traced from it, or found covered by one.
+    OnChain,
+}
+
+/// [`trace_seeds`] that also notes each seed's [`Fate`] into `fates`, when given.
+fn trace_seeds_noting(
+    tr: &mut Tracer,
+    seeds: &[(DVec3, f64, Reach)],
+    how: Seeding,
+    (skip_hidden, mut fates): (bool, Option<&mut Vec<Fate>>),
+    early: bool,
+    stats: &mut SilhouetteStats,
+) -> usize {
     enum Seed {
         /// On the silhouette, with the outward normal from the corrector's jet.
         Ready(DVec3, Option<DVec3>),
-        Hidden,
+        Hidden(DVec3),
         Failed,
         Covered,
     }
@@ -2187,16 +2247,23 @@ fn trace_seeds(
                     && tr.hidden.is_some()
                     && tr.remembered_hidden(x, tr.step_at(x), n.unwrap_or(DVec3::ZERO));
                 if skip {
-                    Seed::Hidden
+                    Seed::Hidden(x)
                 } else {
                     Seed::Ready(x, n)
                 }
             })
             .collect();
         for (c, &(_, _, cover)) in corrected.into_iter().zip(part) {
+            if let Some(f) = fates.as_deref_mut() {
+                f.push(match c {
+                    Seed::Hidden(x) => Fate::Hidden(x),
+                    Seed::Failed => Fate::Failed,
+                    Seed::Ready(..) | Seed::Covered => Fate::OnChain,
+                });
+            }
             match c {
                 Seed::Ready(x, n) => chains += tr.trace_from_within(x, n, cover, how, stats).is_some() as usize,
-                Seed::Hidden => stats.hidden_seeds += 1,
+                Seed::Hidden(_) => stats.hidden_seeds += 1,
                 Seed::Failed => stats.seed_failures += 1,
                 Seed::Covered => stats.early_covered += 1,
             }
@@ -2206,7 +2273,7 @@ fn trace_seeds(
 }
 
 /// The seeds of each chain, dealt round: every chain's first, then every chain's second, and
-/// so on (chains in order).
+/// so on (chains in order), each with its chain's index.
 ///
 /// Why: seeds are corrected [`EARLY_CHUNK`] at a time before any of them is traced, and a
 /// chain carried from the frame before gives a seed every few points. Taken chain by chain, a
@@ -2215,9 +2282,9 @@ fn trace_seeds(
 /// a frame, four to five jets each). Dealt round, a batch holds the first seeds of 32 chains,
 /// and the later rounds find their chains traced at the first corrector step
 /// ([`Tracer::first_step_covered`]).
-fn round_robin(per_chain: &[Vec<DVec3>]) -> impl Iterator<Item = DVec3> + '_ {
+fn round_robin(per_chain: &[Vec<DVec3>]) -> impl Iterator<Item = (usize, DVec3)> + '_ {
     let rounds = per_chain.iter().map(Vec::len).max().unwrap_or(0);
-    (0..rounds).flat_map(move |k| per_chain.iter().filter_map(move |c| c.get(k).copied()))
+    (0..rounds).flat_map(move |k| per_chain.iter().enumerate().filter_map(move |(i, c)| Some((i, *c.get(k)?))))
 }
 
 /// Seeds for the contour on the far side of thin parts: from every other point `x` of each
@@ -2498,3 +2565,29 @@ pub fn trace_junction_silhouettes(
 
 /// Points of its own chain next to where a walk leaves from that it may pass close to.
 const NEAR_OWN: usize = 4;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_chains_skipped_whole_as_hidden_are_kept() {
+        let p = |k: f64| DVec3::new(k, 0.0, 0.0);
+        // Chain 0: all its seeds hidden -> kept at its first hidden seed's point (dealt first).
+        // Chain 1: one seed traced -> not kept. Chain 2: hidden and failed -> kept.
+        // Chain 3: failed only -> nothing to keep.
+        let dealt = [(0, p(0.0)), (1, p(1.0)), (2, p(2.0)), (3, p(3.0)), (0, p(4.0)), (1, p(5.0)), (2, p(6.0))];
+        let fates = [
+            Fate::Hidden(p(10.0)),
+            Fate::Hidden(p(11.0)),
+            Fate::Failed,
+            Fate::Failed,
+            Fate::Hidden(p(14.0)),
+            Fate::OnChain,
+            Fate::Hidden(p(16.0)),
+        ];
+        assert_eq!(kept_hidden(4, &dealt, &fates), vec![p(10.0), p(16.0)]);
+        // Nothing remembered, nothing noted: nothing kept.
+        assert!(kept_hidden(4, &dealt, &[]).is_empty());
+    }
+}

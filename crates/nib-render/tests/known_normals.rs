@@ -28,7 +28,7 @@ fn normals_recorded_at_traced_points_are_the_surface_normals() {
     let march = MarchConfig::for_bounds(&s.bounds());
     let straddle = Straddle::new(&s, StraddleMode::Tree, 30.0);
     let cfg = SilhouetteConfig::default();
-    let (chains, _, _, known) = trace_silhouettes_beside(
+    let (chains, _, _, known, _) = trace_silhouettes_beside(
         &s,
         &straddle,
         &cam,
