@@ -2,8 +2,8 @@
 //! frames need not trace again (nib's addition to [F05] §5 and §9.2).
 //!
 //! Off by default ([`crate::silhouette::SilhouetteConfig::prune_hidden_px`] 0): it pays on
-//! some models and costs on others. The renderer keeps it only with ray-cast hidden lines (see
-//! `Renderer::frame`: with the surfel buffer's answers it cost more than it saved).
+//! some models and costs on others. The renderer keeps it with either hidden-line test, fed
+//! the rays' or the surfel buffer's answers (see `Renderer::frame`).
 //!
 //! Why: on the large models more than half of every frame's traced contour is hidden (0.6 of
 //! the seashell's chain points, 0.7 of the stalagmite's), and [`crate::silhouette`] traces it

@@ -647,13 +647,15 @@ impl Renderer {
         // cells emptied in place, took the stalagmite's stylization stage from 3.25 to 2.25 ms
         // (medians of alternating 40-frame orbits).
         //
-        // Only with ray-cast hidden lines: fed the surfel buffer's answers the memory cost
-        // more than it saved. On the stalagmite's 3° orbit (callgrind, one thread, frames
-        // 82–90) surfel frames took 392 M instructions without it and 460 M with it: surfel
-        // visibility is cheap, so the walks it spares are worth little, and the chains it lost
-        // were found again by the fallback scan late and long, each such find holding the scan
-        // at a quarter of the image a frame for 64 frames.
-        let seen_now = (cfg.silhouette.prune_hidden_px > 0.0 && cfg.hidden != HiddenLines::Surfel).then(|| {
+        // With either hidden-line test. Fed the surfel buffer's answers, the memory first cost
+        // more than it saved (392 M instructions a stalagmite orbit frame without it, 460 M
+        // with it): chains skipped whole were dropped and found again by the fallback scan,
+        // late and long, each find holding the scan at a quarter of the image a frame for 64
+        // frames. Since such chains are carried on (`silhouette::kept_hidden`), the 120-frame
+        // surfel orbit scans a sixteenth a frame on 95 frames instead of a quarter on 99, and
+        // its steady frames take 294 M against 335 M without the memory (callgrind, one
+        // thread, frames 90–110).
+        let seen_now = (cfg.silhouette.prune_hidden_px > 0.0).then(|| {
             // Visible ink: a hidden point near it may come into view as the ink's outline moves.
             let ink: Vec<DVec2> = strokes
                 .iter()

@@ -62,12 +62,16 @@ fn orbit_with(
         .collect()
 }
 
-#[test]
-fn pruned_orbit_frames_draw_the_same_visible_contours() {
+/// Pruned orbit frames with hidden lines removed by `hidden` draw the same visible contours as
+/// frames traced in full, and the later frames did prune.
+fn prunes_and_draws_the_same(hidden: HiddenLines) {
     let (mut ends, mut fewer) = (0, 0);
-    for (f, (va, vb, na, nb, sb)) in orbit(24.0, 2.0).into_iter().enumerate() {
-        assert!(va > 500.0, "frame {f}: {va:.1} px of visible contour");
-        assert!((vb - va).abs() <= 0.005 * va, "frame {f}: {vb:.1} px visible with pruning, {va:.1} px without");
+    for (f, (va, vb, na, nb, sb)) in orbit_with(24.0, 2.0, hidden).into_iter().enumerate() {
+        assert!(va > 500.0, "{hidden:?} frame {f}: {va:.1} px of visible contour");
+        assert!(
+            (vb - va).abs() <= 0.005 * va,
+            "{hidden:?} frame {f}: {vb:.1} px visible with pruning, {va:.1} px without"
+        );
         if f == 0 {
             // A single view (or an orbit's first frame) always traces in full.
             assert_eq!(sb.hidden_ends, 0);
@@ -80,7 +84,21 @@ fn pruned_orbit_frames_draw_the_same_visible_contours() {
     // contour slides over the back sphere by about 3 px a frame, so a stretch remembered two
     // frames ago no longer matches within 1.5 steps and is traced again; here 4 frames of 7
     // traced 45–80 points fewer of 553.)
-    assert!(ends > 0 && fewer >= 3, "{ends} walks ended on remembered stretches; {fewer} frames traced fewer points");
+    assert!(
+        ends > 0 && fewer >= 3,
+        "{hidden:?}: {ends} walks ended on remembered stretches; {fewer} frames traced fewer points"
+    );
+}
+
+#[test]
+fn pruned_orbit_frames_draw_the_same_visible_contours() {
+    prunes_and_draws_the_same(HiddenLines::RayCast);
+}
+
+#[test]
+fn pruned_surfel_orbit_frames_draw_the_same_visible_contours() {
+    // The memory is fed the surfel buffer's answers as it is the rays'.
+    prunes_and_draws_the_same(HiddenLines::Surfel);
 }
 
 #[test]
@@ -96,14 +114,4 @@ fn ends_found_visible_are_walked_on() {
         resumed += sb.hidden_resumed;
     }
     assert!(resumed > 0, "no end was found visible: the test does not exercise the check");
-}
-
-#[test]
-fn surfel_hidden_lines_keep_no_memory() {
-    // The same orbit with the surfel buffer's hidden lines: no walk ends on a remembered
-    // stretch and every frame traces as much as without pruning.
-    for (f, (_, _, na, nb, sb)) in orbit_with(24.0, 2.0, HiddenLines::Surfel).into_iter().enumerate() {
-        assert_eq!((sb.hidden_ends, sb.hidden_boundary_seeds), (0, 0), "frame {f}");
-        assert_eq!(na, nb, "frame {f}: {nb} points traced with pruning, {na} without");
-    }
 }
