@@ -36,4 +36,7 @@ scene(#{
     camera: camera(#{ eye: [4.0, 4.5, 9.0], target: [0, 0.2, 0], fov: 32, width: 800, height: 800 }),
     lights: [light([3, 5, 4])],
     seed: 14,
+    // Orbit frames end their walks on hidden contour stretches far from visible ink
+    // (docs/scene-format.md): 0.6 of its traced contour is hidden.
+    prune_hidden_px: 24,
 })

@@ -16,6 +16,11 @@
 //! bookkeeping costs more than it saves; on the seashell the walks saved are paid for by the
 //! boundary seeds and end checks). Orbit recall: stalagmite (24 frames) 99.47 → 99.39 %, min
 //! 98.11 % both; seashell and train (12 frames) 99.46 → 99.49 % and 98.70 → 98.70 %.
+//! Measured again on 2026-12-24, once chains skipped whole were carried on (below, "Kept
+//! whole"), by instructions over orbit frames 40–56 (callgrind, one thread): seashell 0.935
+//! with ray-cast hidden lines and 0.963 with surfels, its orbit recall 99.64 % (least 99.11)
+//! against 99.66 (99.13), surfel quality the same, so its scene turns it on too; train 1.25,
+//! so its scene leaves it off.
 //!
 //! What keeps it safe:
 //! - **A margin along the contour.** Only hidden points at least `margin_px` of contour (in the

@@ -2151,8 +2151,8 @@ pub fn trace_silhouettes_beside<R: Send>(
 
 /// The carried chains none of whose seeds was traced or found on a chain, and some of whose
 /// seeds the corrector took onto a stretch remembered hidden, each as the point the first of
-/// those was taken to:
-/// [`trace_silhouettes_beside`] returns them, for the next frame to carry as one-point chains.
+/// those was taken to. [`trace_silhouettes_beside`] returns them for the next frame to carry,
+/// as one-point chains.
 ///
 /// Why: no walk traces such a chain, so the next frame would carry nothing of it, and once its
 /// stretch came into view only a particle or the fallback scan could find it again — on the
