@@ -226,6 +226,44 @@ impl CameraFrame {
         Projected { px: DVec2::new(self.half.x + sx, self.half.y - sy), depth: c.z }
     }
 
+    /// The image bounding box `(lo, hi)` and the least depth of the circle
+    /// `c + a·cos θ + b·sin θ`, given in camera coordinates relative to the eye (as for
+    /// [`CameraFrame::project_view`]); `None` unless all of it lies in front of the eye.
+    ///
+    /// Exact, in closed form: under perspective `λ` is a value of
+    /// `(p + q·cos θ + r·sin θ) / (u + v·cos θ + w·sin θ)` (an image coordinate over depth)
+    /// exactly when `|p − λu| ≤ |(q − λv, r − λw)|`, so the range's ends are the roots of
+    /// `(u² − v² − w²)·λ² − 2(pu − qv − rw)·λ + p² − q² − r² = 0`, whose leading coefficient is
+    /// positive when the circle lies in front of the eye. Why: bounding a surfel by sixteen
+    /// projected corners of a prism around it was most of the cost of binning the surfels, and
+    /// the prism's box is wider than the disc's.
+    pub fn circle_bounds(&self, c: DVec3, a: DVec3, b: DVec3) -> Option<(DVec2, DVec2, f64)> {
+        let (u, v, w) = (c.z, a.z, b.z);
+        let zmin = u - (v * v + w * w).sqrt();
+        if !(zmin > 0.0) {
+            return None;
+        }
+        let range = |p: f64, q: f64, r: f64| {
+            if self.perspective {
+                let qa = u * u - v * v - w * w;
+                let qb = p * u - q * v - r * w;
+                let qc = p * p - q * q - r * r;
+                let d = (qb * qb - qa * qc).max(0.0).sqrt();
+                ((qb - d) / qa, (qb + d) / qa)
+            } else {
+                let e = (q * q + r * r).sqrt();
+                (p - e, p + e)
+            }
+        };
+        let s = self.scale;
+        let ((x0, x1), (y0, y1)) = (range(c.x, a.x, b.x), range(c.y, a.y, b.y));
+        Some((
+            DVec2::new(self.half.x + x0 / s, self.half.y - y1 / s),
+            DVec2::new(self.half.x + x1 / s, self.half.y - y0 / s),
+            zmin,
+        ))
+    }
+
     /// The eye.
     #[inline]
     pub fn eye(&self) -> DVec3 {
@@ -294,6 +332,54 @@ mod tests {
                 let (a, b) = (f.project(x), f.project_view(f.to_view(x - f.eye())));
                 assert!((a.px - b.px).length() < 1e-9 && (a.depth - b.depth).abs() < 1e-12, "{a:?} vs {b:?}");
             }
+        }
+    }
+
+    /// The box and least depth of a circle are those of its densely sampled rim: no sample
+    /// outside, and the samples reach each side to within the sampling's chord error; a
+    /// circle reaching behind the eye has none.
+    #[test]
+    fn circle_bounds_are_the_rims_extremes() {
+        let mut rng = fastrand::Rng::with_seed(11);
+        for cam in cameras() {
+            let f = cam.frame();
+            let mut seen = [0; 2];
+            for k in 0..200 {
+                let mut centre = DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5) * 3.0;
+                let n = DVec3::new(rng.f64() - 0.5, rng.f64() - 0.5, rng.f64() - 0.5).normalize();
+                let (t1, t2) = nib_field::curvature::tangent_basis(n);
+                let mut r = 0.02 + 2.0 * rng.f64();
+                if k % 10 == 0 {
+                    // Around the eye, mostly across its plane.
+                    (centre, r) = (f.eye() + (centre * 0.1), 1.0);
+                }
+                let (c, a, b) = (f.to_view(centre - f.eye()), f.to_view(t1 * r), f.to_view(t2 * r));
+                let rim: Vec<Projected> = (0..20_000)
+                    .map(|k| {
+                        let th = std::f64::consts::TAU * k as f64 / 20_000.0;
+                        f.project_view(c + a * th.cos() + b * th.sin())
+                    })
+                    .collect();
+                let behind = rim.iter().any(|q| !(q.depth > 1e-6));
+                let Some((lo, hi, zmin)) = f.circle_bounds(c, a, b) else {
+                    assert!(behind, "a circle in front of the eye has bounds");
+                    seen[1] += 1;
+                    continue;
+                };
+                seen[0] += 1;
+                assert!(!behind, "a circle reaching behind the eye has bounds");
+                let (mut slo, mut shi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+                let mut sz = f64::INFINITY;
+                for q in &rim {
+                    (slo, shi, sz) = (slo.min(q.px), shi.max(q.px), sz.min(q.depth));
+                }
+                // The chord error of 20,000 samples, relative to the box's size.
+                let tol = 1e-7 * (shi - slo).max_element().max(1.0);
+                assert!((slo - lo).min_element() > -tol && (hi - shi).min_element() > -tol, "{lo} {hi} vs {slo} {shi}");
+                assert!((slo - lo).max_element() < tol && (hi - shi).max_element() < tol, "{lo} {hi} vs {slo} {shi}");
+                assert!(zmin <= sz + 1e-12 && sz - zmin < 1e-7 * r, "{zmin} vs {sz}");
+            }
+            assert!(seen[0] > 150 && seen[1] > 5, "bounded and not: {seen:?}");
         }
     }
 

@@ -37,7 +37,7 @@
 //! thin sheet seen edge-on can hide lines just behind it, and a region with too few particles
 //! leaves holes through which hidden lines show. `nib eval` measures both effects.
 
-use crate::camera::{Camera, CameraFrame};
+use crate::camera::{Camera, CameraFrame, Projected};
 use crate::cells::floor;
 use crate::particles::Grid;
 use glam::{DVec2, DVec3};
@@ -226,13 +226,14 @@ struct Bins {
 
 impl Bins {
     /// Item `i` in every tile of `rects[i]`'s tile range (`[x0, x1) × [y0, y1)` in pixels),
-    /// in increasing order within each tile; `tiles_x × tiles_y` tiles of [`TILE`]² pixels.
-    fn new(tiles_x: usize, tiles_y: usize, rects: impl Iterator<Item = [u32; 4]> + Clone) -> Bins {
+    /// each tile's items in the order of `order` (a permutation of `0..rects.len()`);
+    /// `tiles_x × tiles_y` tiles of [`TILE`]² pixels.
+    fn new(tiles_x: usize, tiles_y: usize, rects: &[[u32; 4]], order: &[u32]) -> Bins {
         let tile_range = |[x0, x1, y0, y1]: [u32; 4]| {
             ((y0 / TILE) as usize..=((y1 - 1) / TILE) as usize, (x0 / TILE) as usize..=((x1 - 1) / TILE) as usize)
         };
         let mut count = vec![0u32; tiles_x * tiles_y + 1];
-        for r in rects.clone() {
+        for &r in rects {
             let (rows, cols) = tile_range(r);
             for j in rows {
                 for k in cols.clone() {
@@ -245,17 +246,28 @@ impl Bins {
         }
         let mut fill = count.clone();
         let mut items = vec![0u32; *count.last().unwrap() as usize];
-        for (i, r) in rects.enumerate() {
-            let (rows, cols) = tile_range(r);
+        for &i in order {
+            let (rows, cols) = tile_range(rects[i as usize]);
             for j in rows {
                 for k in cols.clone() {
                     let f = &mut fill[k + j * tiles_x];
-                    items[*f as usize] = i as u32;
+                    items[*f as usize] = i;
                     *f += 1;
                 }
             }
         }
         Bins { start: count, items }
+    }
+
+    /// [`Bins::new`] with each tile's items nearest first: by `zmin`, then by index.
+    ///
+    /// Why one sort of all items before binning: sorting each tile's list after it (in
+    /// parallel over the tiles) took 0.11 ms of the goblet's 0.3 ms surfel binning, for 6,000
+    /// entries in lists of a few each; the order within every tile is the same.
+    fn nearest_first(tiles_x: usize, tiles_y: usize, rects: &[[u32; 4]], zmin: &[f64]) -> Bins {
+        let mut order: Vec<u32> = (0..rects.len() as u32).collect();
+        order.sort_unstable_by(|&a, &b| zmin[a as usize].total_cmp(&zmin[b as usize]).then(a.cmp(&b)));
+        Bins::new(tiles_x, tiles_y, rects, &order)
     }
 
     /// Tile `t`'s items.
@@ -265,18 +277,6 @@ impl Bins {
             (Some(&a), Some(&b)) => &self.items[a as usize..b as usize],
             _ => &[],
         }
-    }
-
-    /// Each tile's items, sorted by `key`.
-    fn sort_each(&mut self, key: impl Fn(u32, u32) -> std::cmp::Ordering + Sync) {
-        let mut rest: &mut [u32] = &mut self.items;
-        let mut lists = Vec::with_capacity(self.start.len().saturating_sub(1));
-        for w in self.start.windows(2) {
-            let (list, tail) = rest.split_at_mut((w[1] - w[0]) as usize);
-            lists.push(list);
-            rest = tail;
-        }
-        lists.par_iter_mut().for_each(|list| list.sort_by(|&a, &b| key(a, b)));
     }
 }
 
@@ -582,52 +582,38 @@ fn trim(g: &Grid, pts: &[DVec3], x: DVec3, d1: DVec3, d2: DVec3, r: f64, tol: f6
     rr.sqrt()
 }
 
-/// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image).
-/// Also the least depth of the prism's corners: no pixel meets the patch nearer (depth is affine
-/// in position, so its least over the prism is at a corner).
+/// Pixel rectangle `[x0, x1) × [y0, y1)` a disc can cover (clipped to the image), and a lower
+/// bound of its depth at every pixel.
+///
+/// A curved patch lies in the cylinder over its disc between its height bounds: the convex
+/// hull of the disc raised to either bound, so its image lies in the hull of theirs, and the
+/// box of those two ellipses bounds it ([`CameraFrame::circle_bounds`]); so does the least
+/// depth of either for its depth (depth is affine in position). The depth bound is lowered by
+/// a billionth, far beyond the rounding of a pixel's computed depth, so that a disc is never
+/// passed over for a pixel it meets ([`ZBuffer::disc_depths_before`]).
 fn footprint(cam: &CameraFrame, (w, h): (u32, u32), sf: &Surfel) -> Option<([u32; 4], f64)> {
     let (t1, t2) = nib_field::curvature::tangent_basis(sf.normal);
     let mut lo = DVec2::splat(f64::INFINITY);
     let mut hi = DVec2::splat(f64::NEG_INFINITY);
     let mut zmin = f64::INFINITY;
-    // A curved patch lies in the prism over that octagon between its height bounds.
     let (w_lo, w_hi) = sf.heights();
     let levels: &[f64] = if w_lo == w_hi { &[w_lo] } else { &[w_lo, w_hi] };
-    // The prism's axes in camera coordinates once; each corner is then a few multiply-adds.
-    // The octagon through these points contains the disc when scaled by 1/cos(π/8).
-    let k = sf.radius * 1.0824;
+    let r = sf.radius;
     let (c0, a, b, n) =
-        (cam.to_view(sf.center - cam.eye()), cam.to_view(t1 * k), cam.to_view(t2 * k), cam.to_view(sf.normal));
+        (cam.to_view(sf.center - cam.eye()), cam.to_view(t1 * r), cam.to_view(t2 * r), cam.to_view(sf.normal));
     for &w in levels {
-        let cw = c0 + n * w;
-        for &(c, s) in octagon() {
-            let q = cam.project_view(cw + a * c + b * s);
-            if !(q.depth > 0.0) {
-                return None;
-            }
-            lo = lo.min(q.px);
-            hi = hi.max(q.px);
-            zmin = zmin.min(q.depth);
-        }
+        let (l, h, z) = cam.circle_bounds(c0 + n * w, a, b)?;
+        lo = lo.min(l);
+        hi = hi.max(h);
+        zmin = zmin.min(z);
     }
     let (w, h) = (w as f64, h as f64);
     let x0 = floor(lo.x).max(0.0);
     let y0 = floor(lo.y).max(0.0);
     let x1 = (hi.x.ceil() + 1.0).min(w);
     let y1 = (hi.y.ceil() + 1.0).min(h);
+    let zmin = zmin - 1e-9 * zmin.abs();
     (x0 < x1 && y0 < y1).then_some(([x0 as u32, x1 as u32, y0 as u32, y1 as u32], zmin))
-}
-
-/// The cosines and sines of `k·π/4`, `k = 0..8`, computed once (sixteen calls of the math
-/// library a disc were a fifth of the footprints' time).
-fn octagon() -> &'static [(f64, f64); 8] {
-    static OCT: std::sync::OnceLock<[(f64, f64); 8]> = std::sync::OnceLock::new();
-    OCT.get_or_init(|| {
-        std::array::from_fn(|k| {
-            let a = k as f64 * std::f64::consts::FRAC_PI_4;
-            (a.cos(), a.sin())
-        })
-    })
 }
 
 /// Which pixels of a point's 3×3 neighbourhood the visibility test asks
@@ -670,12 +656,12 @@ impl ZBuffer {
         let raster = Raster::new(cam);
         let axes = kept.iter().map(|(d, _)| raster.axes(d)).collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-        let mut tiles = Bins::new(tx, ty, kept.iter().map(|(_, r)| *r));
         // Nearest bound first, so that a point's search stops at the first disc that cannot be
         // in front of it ([`ZBuffer::disc_depths_before`]): around a visible point most discs
         // lie behind, and the search through all of a tile's, nine times per point, was a fifth
         // of the train's surfel frame.
-        tiles.sort_each(|a, b| zmin[a as usize].total_cmp(&zmin[b as usize]).then(a.cmp(&b)));
+        let rects: Vec<[u32; 4]> = kept.iter().map(|(_, r)| *r).collect();
+        let tiles = Bins::nearest_first(tx, ty, &rects, &zmin);
         ZBuffer {
             width: w,
             height: h,
@@ -712,55 +698,62 @@ impl ZBuffer {
         // recomputed per point); triangles per chain in parallel, collected in chain order.
         let frame = cam.frame();
         let (w, h) = (self.width as f64, self.height as f64);
-        // A triangle with its pixel rectangle, clipped to the image (none if off it or behind
-        // the eye).
-        let bin = |t: Tri| {
-            let mut lo = DVec2::splat(f64::INFINITY);
-            let mut hi = DVec2::splat(f64::NEG_INFINITY);
-            for c in [t.a, t.a + t.e1, t.a + t.e2] {
-                let q = frame.project(c);
-                if !(q.depth > 0.0) {
-                    return None;
-                }
-                lo = lo.min(q.px);
-                hi = hi.max(q.px);
+        // Each contour point and its ribbon's inner corner, projected once (each was projected
+        // five times, by the two triangles of either segment it ends), in parallel over all
+        // points, in chain order.
+        let corners: Vec<Option<[(DVec3, Projected); 2]>> = chains
+            .iter()
+            .flat_map(|ch| ch.points.iter().enumerate().map(|(i, &a)| (a, ch.normals.get(i).copied().flatten())))
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map(|&(a, n)| {
+                let ia = a - n? * width(a);
+                Some([(a, frame.project(a)), (ia, frame.project(ia))])
+            })
+            .collect();
+        // A triangle of three projected corners with its pixel rectangle, clipped to the image
+        // (none if off it or behind the eye).
+        let bin = |c: [&(DVec3, Projected); 3]| {
+            if c.iter().any(|(_, q)| !(q.depth > 0.0)) {
+                return None;
             }
+            let lo = c[0].1.px.min(c[1].1.px).min(c[2].1.px);
+            let hi = c[0].1.px.max(c[1].1.px).max(c[2].1.px);
             let (x0, y0) = (floor(lo.x).max(0.0), floor(lo.y).max(0.0));
             let (x1, y1) = ((hi.x.ceil() + 1.0).min(w), (hi.y.ceil() + 1.0).min(h));
+            let a = c[0].0;
+            let zmin = c[0].1.depth.min(c[1].1.depth).min(c[2].1.depth);
+            let t = Tri { a, e1: c[1].0 - a, e2: c[2].0 - a, zmin };
             (x0 < x1 && y0 < y1).then_some((t, [x0 as u32, x1 as u32, y0 as u32, y1 as u32]))
         };
         // Segments of all chains in one parallel pass (a model of one or two contours, the
-        // peanut's, left the other core idle), in chain order.
+        // peanut's, left the other core idle), in chain order: the outer edge `a b`, the inner
+        // `ia ib`.
+        let mut first = 0;
         let segments: Vec<(usize, usize)> = chains
             .iter()
-            .enumerate()
-            .flat_map(|(c, ch)| {
+            .flat_map(|ch| {
                 let n = ch.points.len();
                 let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
-                (0..segs).map(move |i| (c, i))
+                let at = first;
+                first += n;
+                (0..segs).map(move |i| (at + i, at + (i + 1) % n))
             })
             .collect();
         let per_segment: Vec<[Option<Binned>; 2]> = segments
             .par_iter()
-            .map(|&(c, i)| {
-                let RibbonChain { points: pts, normals, .. } = &chains[c];
-                let j = (i + 1) % pts.len();
-                let (Some(na), Some(nb)) = (normals[i], normals[j]) else { return [None, None] };
-                let (a, b) = (pts[i], pts[j]);
-                let (ia, ib) = (a - na * width(a), b - nb * width(b));
-                let z = |p: DVec3| frame.project(p).depth;
-                [
-                    bin(Tri { a, e1: b - a, e2: ib - a, zmin: z(a).min(z(b)).min(z(ib)) }),
-                    bin(Tri { a, e1: ib - a, e2: ia - a, zmin: z(a).min(z(ib)).min(z(ia)) }),
-                ]
+            .map(|&(i, j)| {
+                let (Some([a, ia]), Some([b, ib])) = (&corners[i], &corners[j]) else { return [None, None] };
+                [bin([a, b, ib]), bin([a, ib, ia])]
             })
             .collect();
         let kept: Vec<Binned> = per_segment.into_iter().flatten().flatten().collect();
         let ty = (self.height.div_ceil(TILE)) as usize;
-        let mut tiles = Bins::new(self.tiles_x, ty, kept.iter().map(|(_, r)| *r));
         // Nearest first, so that a pixel's search stops at the first triangle that cannot be
         // nearer than what it has (`ribbon_depth_at`).
-        tiles.sort_each(|a, b| kept[a as usize].0.zmin.total_cmp(&kept[b as usize].0.zmin).then(a.cmp(&b)));
+        let rects: Vec<[u32; 4]> = kept.iter().map(|(_, r)| *r).collect();
+        let zmin: Vec<f64> = kept.iter().map(|(t, _)| t.zmin).collect();
+        let tiles = Bins::nearest_first(self.tiles_x, ty, &rects, &zmin);
         self.tris = kept;
         self.tri_tiles = tiles;
     }
@@ -973,7 +966,7 @@ impl ZBuffer {
     }
 
     /// `x` projected, with the pixel it falls in; `None` outside the image.
-    fn pixel_of(&self, frame: &CameraFrame, x: DVec3) -> Option<(crate::camera::Projected, u32, u32)> {
+    fn pixel_of(&self, frame: &CameraFrame, x: DVec3) -> Option<(Projected, u32, u32)> {
         let q = frame.project(x);
         let (px, py) = (floor(q.px.x), floor(q.px.y));
         let inside = px >= 0.0 && py >= 0.0 && px < self.width as f64 && py < self.height as f64;
@@ -1717,18 +1710,20 @@ mod tests {
             }
         }
 
-        /// Each tile lists exactly the rectangles that reach into it, in increasing order, and
-        /// sorting a tile's list reorders only that list.
+        /// Each tile lists exactly the rectangles that reach into it, in the order given, and
+        /// nearest first (ties by index) when binned by depth.
         #[test]
         fn bins_list_the_rectangles_meeting_each_tile(
-            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30), 0..60)
+            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30, 0u8..4), 0..60)
         ) {
             let (w, h) = (100u32, 70u32);
             let rects: Vec<[u32; 4]> =
-                raw.iter().map(|&(x0, dx, y0, dy)| [x0, (x0 + dx).min(w), y0, (y0 + dy).min(h)]).collect();
-            let rects: Vec<[u32; 4]> = rects.into_iter().filter(|r| r[0] < r[1] && r[2] < r[3]).collect();
+                raw.iter().map(|&(x0, dx, y0, dy, _)| [x0, (x0 + dx).min(w), y0, (y0 + dy).min(h)]).collect();
+            let keep: Vec<bool> = rects.iter().map(|r| r[0] < r[1] && r[2] < r[3]).collect();
+            let zmin: Vec<f64> = raw.iter().zip(&keep).filter(|(_, &k)| k).map(|(r, _)| r.4 as f64).collect();
+            let rects: Vec<[u32; 4]> = rects.into_iter().zip(&keep).filter(|(_, &k)| k).map(|(r, _)| r).collect();
             let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-            let mut bins = Bins::new(tx, ty, rects.iter().copied());
+            let bins = Bins::new(tx, ty, &rects, &(0..rects.len() as u32).collect::<Vec<_>>());
             for t in 0..tx * ty {
                 let (cx, cy) = ((t % tx) as u32 * TILE, (t / tx) as u32 * TILE);
                 let want: Vec<u32> = (0..rects.len() as u32)
@@ -1740,10 +1735,14 @@ mod tests {
                 prop_assert_eq!(bins.get(t), &want[..], "tile {}", t);
             }
             prop_assert!(bins.get(tx * ty).is_empty());
-            bins.sort_each(|a, b| b.cmp(&a));
+            let reversed = Bins::new(tx, ty, &rects, &(0..rects.len() as u32).rev().collect::<Vec<_>>());
+            let near = Bins::nearest_first(tx, ty, &rects, &zmin);
             for t in 0..tx * ty {
-                let got = bins.get(t);
-                prop_assert!(got.windows(2).all(|p| p[0] > p[1]), "tile {} sorted descending", t);
+                let mut want = bins.get(t).to_vec();
+                want.reverse();
+                prop_assert_eq!(reversed.get(t), &want[..], "tile {} in the order given", t);
+                want.sort_by(|&a, &b| zmin[a as usize].total_cmp(&zmin[b as usize]).then(a.cmp(&b)));
+                prop_assert_eq!(near.get(t), &want[..], "tile {} nearest first", t);
             }
         }
     }
