@@ -35,7 +35,8 @@
 //!   it returns to its start heading towards it, ends when it meets another chain on a sheet
 //!   facing the same way (the far contour of a thin part is another chain), and stops at an
 //!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced both
-//!   ways; a loop closes within 1.5 steps *at its own depth* (in steps at the model's centre a
+//!   ways, the two walks side by side (the backward one is tested against the forward half
+//!   once that is known, so the chain is the same as walking one after the other); a loop closes within 1.5 steps *at its own depth* (in steps at the model's centre a
 //!   near arc ending on a crease closed across its gap). Then chain ends closer than `link_px`
 //!   are linked, and chains that ended because the corrector failed are retried from that end
 //!   with a quarter of the step.
@@ -49,6 +50,8 @@ use crate::raycast::{beam_clear, first_hit_tol, Beam, BeamClear, MarchConfig};
 use glam::{DVec2, DVec3};
 use nib_field::Surface;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::OnceLock;
 
 /// The corrector accepts its point once a Newton step is shorter than this fraction of the
 /// largest move allowed (about a tracing step). Newton converges quadratically here: along the
@@ -165,6 +168,35 @@ pub enum End {
     Hidden,
 }
 
+/// The rest of a walk's chain, which the walk must not run onto: its points by grid cell
+/// ([`Tracer::prior`]), and the chain's far end, where a loop closes ([`Tracer::prior_end`]).
+struct Prior {
+    start: DVec3,
+    cells: CellMap<(i64, i64, i64), Vec<DVec3>>,
+}
+
+/// What [`Tracer::walk`] found: its points and their normals, how it ended, and the steps it
+/// took before its [`Prior`] was known.
+struct Walked {
+    pts: Vec<DVec3>,
+    nrm: Vec<Option<DVec3>>,
+    end: End,
+    unchecked: Vec<Unchecked>,
+}
+
+/// A walk's step `x → y` not tested against its [`Prior`] ([`Tracer::settle`]): the walk had
+/// `len` points before `y` (whose normal is `ny`), had `travelled` with the step, and had
+/// counted `crease_skips` up to it.
+struct Unchecked {
+    x: DVec3,
+    y: DVec3,
+    ny: Option<DVec3>,
+    step: f64,
+    travelled: f64,
+    len: usize,
+    crease_skips: usize,
+}
+
 /// Which seeding found a chain.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Seeding {
@@ -248,6 +280,15 @@ pub struct SilhouetteStats {
     /// Walk steps' corrector runs not made because the predicted point lay across a crease
     /// (another piece's region key): the step was halved at once.
     pub crease_skips: usize,
+}
+
+impl SilhouetteStats {
+    /// Add the counts a walk keeps ([`Tracer::walk`]).
+    fn add_walk(&mut self, w: &SilhouetteStats) {
+        self.crease_skips += w.crease_skips;
+        self.hidden_ends += w.hidden_ends;
+        self.capped += w.capped;
+    }
 }
 
 /// A traced point in the [`Tracer`]'s grid: its chain, its index there, and its position (a
@@ -499,31 +540,33 @@ impl<'a> Tracer<'a> {
     /// Walk from `x` in direction sign `dir` (±1 relative to `∇φ × V`). Returns the points
     /// (excluding `x`), the outward normal at each from its corrector's jet (`None` where it has
     /// none: a crease point), and how the walk ended. `own` is the chain being built (for loops);
-    /// `prior` are its points this walk must not run onto (it ends there: `Loop` next to
-    /// `own_start`, else `Joined`).
+    /// `prior` holds the rest of it, which this walk must not run onto ([`Prior`]).
+    ///
+    /// `prior` may still be empty when the walk starts, and be set while it runs: the backward
+    /// walk from a seed runs beside the forward one ([`Tracer::trace_from_within`]). The steps
+    /// taken before it was set come back unchecked against it, for [`Tracer::settle`]; the
+    /// walk gives up (its result unused) once `cancel` is set.
     #[allow(clippy::too_many_arguments)]
     fn walk(
         &self,
         x0: DVec3,
         dir: f64,
         own: u32,
-        own_start: DVec3,
         scale: f64,
-        prior: &[DVec3],
+        prior: &OnceLock<Prior>,
+        cancel: Option<&AtomicBool>,
         stats: &mut SilhouetteStats,
-    ) -> (Vec<DVec3>, Vec<Option<DVec3>>, End) {
+    ) -> Walked {
         let (mut pts, mut nrm) = (vec![], vec![]);
+        let mut unchecked: Vec<Unchecked> = vec![];
+        let mut known = prior.get();
         let mut x = x0;
         let mut prev_t: Option<DVec3> = None;
         let bounds = self.s.bounds().expand(0.01 * self.diag);
         let mut travelled = 0.0;
         let (mut check, mut next_check) = ((x0, 0usize), 1usize);
-        // This walk's points (by index) and `prior`'s (`PRIOR`), by grid cell.
-        const PRIOR: u32 = u32::MAX;
+        // This walk's points (by index), by grid cell.
         let mut visited: CellMap<(i64, i64, i64), Vec<(u32, DVec3)>> = CellMap::default();
-        for &p in prior {
-            visited.entry(self.key(p)).or_default().push((PRIOR, p));
-        }
         // The jet at `x` when the corrector that found it already evaluated it.
         let mut at_x: Option<nib_field::Local> = None;
         // `x`'s piece key for the straddle tests (`y`'s from the step before): one region
@@ -531,16 +574,23 @@ impl<'a> Tracer<'a> {
         // samples went to these tests).
         let mut key_x: Option<PieceKey> = None;
         let mut last_step = 0.0;
+        let walked = |pts, nrm, end, unchecked| Walked { pts, nrm, end, unchecked };
         for _ in 0..self.cfg.max_points {
+            if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
+                return walked(pts, nrm, End::Cap, unchecked);
+            }
+            if known.is_none() {
+                known = prior.get();
+            }
             let l = at_x.take().unwrap_or_else(|| self.s.local(x));
             let n = match l.normal() {
                 Some(n) => n,
-                None => return (pts, nrm, End::Stuck),
+                None => return walked(pts, nrm, End::Stuck, unchecked),
             };
             let mut t = self.tangent(&l, x, n);
             let tl = t.length();
             if tl < 1e-12 {
-                return (pts, nrm, End::Stuck);
+                return walked(pts, nrm, End::Stuck, unchecked);
             }
             t /= tl;
             t *= match prev_t {
@@ -587,15 +637,15 @@ impl<'a> Tracer<'a> {
                 // run of up to 12 Hessians each time: on the train such ends cost four fifths
                 // of the corrector's work.
                 if h == 0 && self.straddle.keys_straddle(kx, self.straddle.key(x + t * (s / 32.0))) {
-                    return (pts, nrm, End::Junction);
+                    return walked(pts, nrm, End::Junction, unchecked);
                 }
                 s *= 0.5;
             }
-            let Some(y) = next else { return (pts, nrm, End::Stuck) };
+            let Some(y) = next else { return walked(pts, nrm, End::Stuck, unchecked) };
             // The normal at `y`, from the corrector's jet there.
             let ny = at_x.as_ref().and_then(|l| l.normal());
             if !bounds.contains(y) {
-                return (pts, nrm, End::Bounds);
+                return walked(pts, nrm, End::Bounds, unchecked);
             }
             let ky = self.straddle.key(y);
             if self.straddle.keys_straddle(kx, ky) {
@@ -606,7 +656,7 @@ impl<'a> Tracer<'a> {
                     pts.push(c);
                     nrm.push(None);
                 }
-                return (pts, nrm, End::Junction);
+                return walked(pts, nrm, End::Junction, unchecked);
             }
             let step = (y - x).length();
             // A walk that comes back onto an earlier point of its own is cycling (seen on the
@@ -619,59 +669,52 @@ impl<'a> Tracer<'a> {
             // stalagmite 14 times (0.45 s of one orbit frame) before a point came within a
             // quarter step of one.
             if pts.len() > check.1 + 2 && segment_distance(check.0, x, y) < 0.25 * step {
-                return (pts, nrm, End::Stuck);
+                return walked(pts, nrm, End::Stuck, unchecked);
             }
             if pts.len() == next_check {
                 check = (y, pts.len());
                 next_check *= 2;
             }
             travelled += step;
-            // Loop: back near the start, after leaving it, heading towards it. The reach is in
-            // steps at this point's depth: in steps at the model's centre (`nominal`) it was five
-            // times too wide on the train's locomotive, whose hub arcs, ending on a crease at
-            // both ends with an 8 px gap, were closed across it (tests/closing_chords.rs).
-            let to_start = own_start - y;
-            if travelled > 4.0 * step
-                && to_start.length() < 1.5 * step.max(self.step_at(y) * scale)
-                && to_start.dot(y - x) > 0.0
-            {
-                // Keep the last point: the closing chord is then at most the reach above,
-                // not a step more (a loop ends on its contour, not a chord short of it).
-                pts.push(y);
-                nrm.push(ny);
-                return (pts, nrm, End::Loop);
+            // Back near the start or onto the rest of its chain ([`Tracer::prior_end`]), or,
+            // while that is not known yet, noted for [`Tracer::settle`].
+            match known {
+                Some(p) => match self.prior_end(p, x, y, step, travelled, scale) {
+                    Some(End::Loop) => {
+                        pts.push(y);
+                        nrm.push(ny);
+                        return walked(pts, nrm, End::Loop, unchecked);
+                    }
+                    Some(e) => return walked(pts, nrm, e, unchecked),
+                    None => {}
+                },
+                None => unchecked.push(Unchecked {
+                    x,
+                    y,
+                    ny,
+                    step,
+                    travelled,
+                    len: pts.len(),
+                    crease_skips: stats.crease_skips,
+                }),
             }
             // A walk that a near-touch of two contours took off its own loop circles another:
             // Brent's checkpoints need two or three of its periods to see that (the stalagmite's
-            // walk above). Its own points, by grid cell, show the first return within a quarter step. And a
-            // walk that comes onto the rest of its own chain (`prior`: the backward walk onto
-            // the forward one, past where that one stopped) would trace it again: on the
-            // seashell such walks retraced thousands of points.
+            // walk above). Its own points, by grid cell, show the first return within a quarter
+            // step.
             let cell = visited.entry(self.key(y)).or_default();
-            for &(i, p) in cell.iter() {
-                if (i == PRIOR || i as usize + 8 < pts.len()) && segment_distance(p, x, y) < 0.25 * step {
-                    if i != PRIOR {
-                        return (pts, nrm, End::Stuck);
-                    }
-                    // Onto the rest of its chain next to where that ends (this walk's
-                    // `own_start`): the loop is closed, a little past the start test's reach.
-                    if (p - own_start).length() < 4.0 * step {
-                        pts.push(y);
-                        nrm.push(ny);
-                        return (pts, nrm, End::Loop);
-                    }
-                    return (pts, nrm, End::Joined);
-                }
+            if cell.iter().any(|&(i, p)| i as usize + 8 < pts.len() && segment_distance(p, x, y) < 0.25 * step) {
+                return walked(pts, nrm, End::Stuck, unchecked);
             }
             cell.push((pts.len() as u32, y));
             if self.near_other(y, 0.75 * step, Some(own), ny.unwrap_or(DVec3::ZERO)) {
-                return (pts, nrm, End::Joined);
+                return walked(pts, nrm, End::Joined, unchecked);
             }
             if self.remembered_hidden(y, step, ny.unwrap_or(DVec3::ZERO)) {
                 pts.push(y);
                 nrm.push(ny);
                 stats.hidden_ends += 1;
-                return (pts, nrm, End::Hidden);
+                return walked(pts, nrm, End::Hidden, unchecked);
             }
             prev_t = Some((y - x) / step);
             last_step = step;
@@ -681,7 +724,62 @@ impl<'a> Tracer<'a> {
             key_x = Some(ky);
         }
         stats.capped += 1;
-        (pts, nrm, End::Cap)
+        walked(pts, nrm, End::Cap, unchecked)
+    }
+
+    /// The rest of a chain as a walk's [`Prior`]: `pts` and the chain's far end `start`.
+    fn prior(&self, start: DVec3, pts: &[DVec3]) -> Prior {
+        let mut cells: CellMap<(i64, i64, i64), Vec<DVec3>> = CellMap::default();
+        for &p in pts {
+            cells.entry(self.key(p)).or_default().push(p);
+        }
+        Prior { start, cells }
+    }
+
+    /// How the step `x → y` of a walk ends it against the rest of its chain `prior`, if it
+    /// does: `Loop` (with `y` kept) back near the chain's far end, after leaving, heading
+    /// towards it; `Loop` (with `y`) or `Joined` onto a point of the rest, as that point is
+    /// near the far end or not. `travelled` is the walk's length with this step.
+    ///
+    /// The loop test's reach is in steps at this point's depth: in steps at the model's centre
+    /// (`nominal`) it was five times too wide on the train's locomotive, whose hub arcs, ending
+    /// on a crease at both ends with an 8 px gap, were closed across it
+    /// (tests/closing_chords.rs). Keeping the last point makes the closing chord at most that
+    /// reach, not a step more (a loop ends on its contour, not a chord short of it). The rest
+    /// of the chain: a backward walk onto the forward one, past where that one stopped, would
+    /// trace it again (on the seashell such walks retraced thousands of points).
+    fn prior_end(&self, prior: &Prior, x: DVec3, y: DVec3, step: f64, travelled: f64, scale: f64) -> Option<End> {
+        let to_start = prior.start - y;
+        if travelled > 4.0 * step
+            && to_start.length() < 1.5 * step.max(self.step_at(y) * scale)
+            && to_start.dot(y - x) > 0.0
+        {
+            return Some(End::Loop);
+        }
+        let p = prior.cells.get(&self.key(y))?.iter().find(|&&p| segment_distance(p, x, y) < 0.25 * step)?;
+        // Onto the rest of its chain next to where that ends: the loop is closed, a little
+        // past the start test's reach.
+        Some(if (*p - prior.start).length() < 4.0 * step { End::Loop } else { End::Joined })
+    }
+
+    /// A walk's result once its [`Prior`] is known: the first of its unchecked steps that
+    /// [`Tracer::prior_end`] ends it at, as the walk would have had it known the prior from
+    /// the start (the steps' tests are the same numbers), else the walk as it came. Also
+    /// whether it was cut there, and the crease skips counted up to that step.
+    fn settle(&self, prior: &Prior, w: Walked, scale: f64) -> (Walked, Option<usize>) {
+        for u in &w.unchecked {
+            let Some(end) = self.prior_end(prior, u.x, u.y, u.step, u.travelled, scale) else { continue };
+            let Walked { mut pts, mut nrm, .. } = w;
+            pts.truncate(u.len);
+            nrm.truncate(u.len);
+            if end == End::Loop {
+                pts.push(u.y);
+                nrm.push(u.ny);
+            }
+            let skips = u.crease_skips;
+            return (Walked { pts, nrm, end, unchecked: vec![] }, Some(skips));
+        }
+        (w, None)
     }
 
     /// Record the normals a walk found at its points.
@@ -722,25 +820,54 @@ impl<'a> Tracer<'a> {
         }
         self.chains.push(Chain { points: vec![seed], closed: false, ends: [End::Stuck; 2], seeding });
         self.insert(id, 0);
-        let (fwd, fwd_n, end_f) = self.walk(seed, 1.0, id, seed, 1.0, &[], stats);
-        self.record(&fwd, &fwd_n);
-        let mut chain = Chain { points: vec![seed], closed: end_f == End::Loop, ends: [End::Loop; 2], seeding };
-        chain.points.extend(fwd);
-        chain.ends[1] = end_f;
+        // Both ways from the seed at once, the backward walk on the other core where it is
+        // free. The backward walk must not run onto the forward half (but for the points next
+        // to the seed, which it leaves from), and closes a loop at its far end: those tests
+        // wait for the forward walk's end, and the steps taken before are tested then
+        // ([`Tracer::settle`]), so the chain is the one walking forward and then backward
+        // gives. A forward walk round a loop makes the backward one unneeded: it is stopped.
+        // Why: on the seashell and the stalagmite the walks kept one core busy for half the
+        // silhouette stage while the fallback scan beside them was long done.
+        let (fwd_prior, bwd_prior, cancel) = (OnceLock::new(), OnceLock::new(), AtomicBool::new(false));
+        let _ = fwd_prior.set(Prior { start: seed, cells: CellMap::default() });
+        let tracer = &*self;
+        let ((fwd, fwd_stats), (bwd, bwd_stats)) = rayon::join(
+            || {
+                let mut st = SilhouetteStats::default();
+                let w = tracer.walk(seed, 1.0, id, 1.0, &fwd_prior, None, &mut st);
+                if w.end == End::Loop {
+                    cancel.store(true, Ordering::Relaxed);
+                } else {
+                    let mut half = vec![seed];
+                    half.extend_from_slice(&w.pts);
+                    let _ = bwd_prior.set(tracer.prior(*half.last().unwrap(), &half[NEAR_OWN.min(half.len())..]));
+                }
+                (w, st)
+            },
+            || {
+                let mut st = SilhouetteStats::default();
+                let w = tracer.walk(seed, -1.0, id, 1.0, &bwd_prior, Some(&cancel), &mut st);
+                (w, st)
+            },
+        );
+        stats.add_walk(&fwd_stats);
+        self.record(&fwd.pts, &fwd.nrm);
+        let mut chain = Chain { points: vec![seed], closed: fwd.end == End::Loop, ends: [End::Loop; 2], seeding };
+        chain.points.extend(fwd.pts);
+        chain.ends[1] = fwd.end;
         if !chain.closed {
-            // Make the forward half visible to the backward walk as "own" points so that it
-            // does not stop on them; then walk the other way from the seed.
-            self.chains[id as usize] = chain.clone();
-            // The forward half, but for the points next to the seed, which the backward walk
-            // leaves from.
-            let prior = &chain.points[NEAR_OWN.min(chain.points.len())..];
-            let (bwd, bwd_n, end_b) = self.walk(seed, -1.0, id, *chain.points.last().unwrap(), 1.0, prior, stats);
-            self.record(&bwd, &bwd_n);
-            let mut pts: Vec<DVec3> = bwd.into_iter().rev().collect();
+            let prior = bwd_prior.get().expect("set by the forward walk unless it closed a loop");
+            let (bwd, cut) = self.settle(prior, bwd, 1.0);
+            match cut {
+                Some(skips) => stats.crease_skips += skips,
+                None => stats.add_walk(&bwd_stats),
+            }
+            self.record(&bwd.pts, &bwd.nrm);
+            let mut pts: Vec<DVec3> = bwd.pts.into_iter().rev().collect();
             pts.extend(chain.points);
             chain.points = pts;
-            chain.ends[0] = end_b;
-            if end_b == End::Loop {
+            chain.ends[0] = bwd.end;
+            if bwd.end == End::Loop {
                 chain.closed = true;
             }
         }
@@ -814,7 +941,8 @@ impl<'a> Tracer<'a> {
         // The rest of the chain, but for the points next to the end the walk leaves from.
         let n = c.points.len();
         let prior = if end == 1 { &c.points[..n.saturating_sub(NEAR_OWN)] } else { &c.points[NEAR_OWN.min(n)..] };
-        let (more, more_n, e) = self.walk(x, dir, id as u32, start, scale, prior, stats);
+        let prior = OnceLock::from(self.prior(start, prior));
+        let Walked { pts: more, nrm: more_n, end: e, .. } = self.walk(x, dir, id as u32, scale, &prior, None, stats);
         self.record(&more, &more_n);
         let c = &mut self.chains[id];
         let old = c.points.len();
