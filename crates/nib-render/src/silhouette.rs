@@ -1697,6 +1697,9 @@ pub struct ScanRays {
     hits: RowHits,
     /// Neighbouring ray pairs with at least one hit, in grid order.
     pairs: Vec<(usize, usize)>,
+    /// By pair, whether it may seed: a hit beside a miss, or two hits the quick test does not
+    /// clear ([`no_jump_quick`]). Only they need the coverage test.
+    may_seed: Vec<bool>,
     culled_rays: usize,
     crease_pairs: Vec<(DVec3, DVec3)>,
 }
@@ -1722,6 +1725,7 @@ impl ScanRays {
             part,
             hits: RowHits::default(),
             pairs: vec![],
+            may_seed: vec![],
             culled_rays: 0,
             crease_pairs: vec![],
         };
@@ -1787,6 +1791,15 @@ impl ScanRays {
                 })
                 .sum();
         }
+        // Which pairs may seed depends on the hits alone: found here, beside the walks, and
+        // not after them (on the train 1.6 ms a frame on both cores after the join).
+        rays.may_seed = pairs
+            .par_iter()
+            .map(|&(a, b)| match (hits.get(a), hits.get(b)) {
+                (Some(ha), Some(hb)) => !no_jump_quick(s, ha, hb),
+                _ => true,
+            })
+            .collect();
         rays.hits = hits;
         rays.pairs = pairs;
         rays.grid = Some(grid);
@@ -1813,19 +1826,12 @@ impl ScanRays {
         let (nx, ny) = (grid.nx, grid.ny);
         let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
         let cast = |p: DVec2| grid.cast(s, march, p);
-        // Pairs that may seed: a hit beside a miss, or two hits the quick test does not clear.
-        // Only they need the coverage test, and only chain points near them a visibility ray
-        // (most chain points are hidden, behind sheets whose neighbouring hits clear at once).
-        let may_seed: Vec<bool> = self
-            .pairs
-            .par_iter()
-            .map(|&(a, b)| match (hits.get(a), hits.get(b)) {
-                (Some(ha), Some(hb)) => !no_jump_quick(s, ha, hb),
-                _ => true,
-            })
-            .collect();
+        // Only pairs that may seed need the coverage test, and only chain points near them a
+        // visibility ray (most chain points are hidden, behind sheets whose neighbouring hits
+        // clear at once).
+        let may_seed = &self.may_seed;
         let mut need = Coverage { nx, h: vec![false; nx * ny], v: vec![false; nx * ny] };
-        for (&(a, b), _) in self.pairs.iter().zip(&may_seed).filter(|(_, &m)| m) {
+        for (&(a, b), _) in self.pairs.iter().zip(may_seed).filter(|(_, &m)| m) {
             if b == a + 1 {
                 need.h[a] = true;
             } else {
@@ -1837,7 +1843,7 @@ impl ScanRays {
         let seeds: Vec<Option<Option<DVec3>>> = self
             .pairs
             .par_iter()
-            .zip(&may_seed)
+            .zip(may_seed)
             .map(|(&(a, b), &may)| {
                 if !may {
                     return Some(None);
