@@ -34,9 +34,10 @@
 //! - A fine spatial grid of traced points stops re-tracing and detects ends: a chain closes when
 //!   it returns to its start heading towards it, ends when it meets another chain on a sheet
 //!   facing the same way (the far contour of a thin part is another chain), and stops at an
-//!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced both
-//!   ways, the two walks side by side (the backward one is tested against the forward half
-//!   once that is known, so the chain is the same as walking one after the other); a loop closes within 1.5 steps *at its own depth* (in steps at the model's centre a
+//!   abrupt normal change (a CSG junction, where feature lines take over). Each seed is traced
+//!   both ways, the two walks side by side (the backward one is tested against the forward half
+//!   once that is known, so the chain is the same as walking one after the other); a loop
+//!   closes within 1.5 steps *at its own depth* (in steps at the model's centre a
 //!   near arc ending on a crease closed across its gap). Then chain ends closer than `link_px`
 //!   are linked, and chains that ended because the corrector failed are retried from that end
 //!   with a quarter of the step.
@@ -545,7 +546,8 @@ impl<'a> Tracer<'a> {
     /// `prior` may still be empty when the walk starts, and be set while it runs: the backward
     /// walk from a seed runs beside the forward one ([`Tracer::trace_from_within`]). The steps
     /// taken before it was set come back unchecked against it, for [`Tracer::settle`]; the
-    /// walk gives up (its result unused) once `cancel` is set.
+    /// walk gives up (its result unused) once `cancel` is set. `launch` is called once the walk
+    /// has [`BESIDE_AFTER`] points (to start the backward walk beside it).
     #[allow(clippy::too_many_arguments)]
     fn walk(
         &self,
@@ -555,6 +557,7 @@ impl<'a> Tracer<'a> {
         scale: f64,
         prior: &OnceLock<Prior>,
         cancel: Option<&AtomicBool>,
+        launch: Option<&dyn Fn()>,
         stats: &mut SilhouetteStats,
     ) -> Walked {
         let (mut pts, mut nrm) = (vec![], vec![]);
@@ -720,6 +723,11 @@ impl<'a> Tracer<'a> {
             last_step = step;
             pts.push(y);
             nrm.push(ny);
+            if pts.len() == BESIDE_AFTER {
+                if let Some(f) = launch {
+                    f();
+                }
+            }
             x = y;
             key_x = Some(ky);
         }
@@ -821,41 +829,49 @@ impl<'a> Tracer<'a> {
         self.chains.push(Chain { points: vec![seed], closed: false, ends: [End::Stuck; 2], seeding });
         self.insert(id, 0);
         // Both ways from the seed at once, the backward walk on the other core where it is
-        // free. The backward walk must not run onto the forward half (but for the points next
-        // to the seed, which it leaves from), and closes a loop at its far end: those tests
-        // wait for the forward walk's end, and the steps taken before are tested then
-        // ([`Tracer::settle`]), so the chain is the one walking forward and then backward
-        // gives. A forward walk round a loop makes the backward one unneeded: it is stopped.
-        // Why: on the seashell and the stalagmite the walks kept one core busy for half the
-        // silhouette stage while the fallback scan beside them was long done.
+        // free, once the forward walk has gone [`BESIDE_AFTER`] steps. The backward walk must
+        // not run onto the forward half (but for the points next to the seed, which it leaves
+        // from), and closes a loop at its far end: those tests wait for the forward walk's end,
+        // and the steps taken before are tested then ([`Tracer::settle`]), so the chain is the
+        // one walking forward and then backward gives. A forward walk round a loop makes the
+        // backward one unneeded: it is stopped. Why: on the seashell and the stalagmite the
+        // walks kept one core busy for half the silhouette stage while the fallback scan beside
+        // them was long done.
         let (fwd_prior, bwd_prior, cancel) = (OnceLock::new(), OnceLock::new(), AtomicBool::new(false));
         let _ = fwd_prior.set(Prior { start: seed, cells: CellMap::default() });
+        let beside: OnceLock<(Walked, SilhouetteStats)> = OnceLock::new();
         let tracer = &*self;
-        let ((fwd, fwd_stats), (bwd, bwd_stats)) = rayon::join(
-            || {
-                let mut st = SilhouetteStats::default();
-                let w = tracer.walk(seed, 1.0, id, 1.0, &fwd_prior, None, &mut st);
-                if w.end == End::Loop {
-                    cancel.store(true, Ordering::Relaxed);
-                } else {
-                    let mut half = vec![seed];
-                    half.extend_from_slice(&w.pts);
-                    let _ = bwd_prior.set(tracer.prior(*half.last().unwrap(), &half[NEAR_OWN.min(half.len())..]));
-                }
-                (w, st)
-            },
-            || {
-                let mut st = SilhouetteStats::default();
-                let w = tracer.walk(seed, -1.0, id, 1.0, &bwd_prior, Some(&cancel), &mut st);
-                (w, st)
-            },
-        );
+        let bwd_walk = || {
+            let mut st = SilhouetteStats::default();
+            let w = tracer.walk(seed, -1.0, id, 1.0, &bwd_prior, Some(&cancel), None, &mut st);
+            (w, st)
+        };
+        let (fwd, fwd_stats) = rayon::scope(|sc| {
+            let launch = || {
+                sc.spawn(|_| {
+                    let _ = beside.set(bwd_walk());
+                })
+            };
+            let mut st = SilhouetteStats::default();
+            let w = tracer.walk(seed, 1.0, id, 1.0, &fwd_prior, None, Some(&launch), &mut st);
+            if w.end == End::Loop {
+                cancel.store(true, Ordering::Relaxed);
+            } else {
+                let mut half = vec![seed];
+                half.extend_from_slice(&w.pts);
+                let _ = bwd_prior.set(tracer.prior(*half.last().unwrap(), &half[NEAR_OWN.min(half.len())..]));
+            }
+            (w, st)
+        });
+        // A forward walk shorter than `BESIDE_AFTER` steps leaves the backward one to be walked
+        // now, with the forward half known.
+        let bwd = (fwd.end != End::Loop).then(|| beside.into_inner().unwrap_or_else(bwd_walk));
         stats.add_walk(&fwd_stats);
         self.record(&fwd.pts, &fwd.nrm);
         let mut chain = Chain { points: vec![seed], closed: fwd.end == End::Loop, ends: [End::Loop; 2], seeding };
         chain.points.extend(fwd.pts);
         chain.ends[1] = fwd.end;
-        if !chain.closed {
+        if let Some((bwd, bwd_stats)) = bwd {
             let prior = bwd_prior.get().expect("set by the forward walk unless it closed a loop");
             let (bwd, cut) = self.settle(prior, bwd, 1.0);
             match cut {
@@ -942,7 +958,8 @@ impl<'a> Tracer<'a> {
         let n = c.points.len();
         let prior = if end == 1 { &c.points[..n.saturating_sub(NEAR_OWN)] } else { &c.points[NEAR_OWN.min(n)..] };
         let prior = OnceLock::from(self.prior(start, prior));
-        let Walked { pts: more, nrm: more_n, end: e, .. } = self.walk(x, dir, id as u32, scale, &prior, None, stats);
+        let Walked { pts: more, nrm: more_n, end: e, .. } =
+            self.walk(x, dir, id as u32, scale, &prior, None, None, stats);
         self.record(&more, &more_n);
         let c = &mut self.chains[id];
         let old = c.points.len();
@@ -2699,6 +2716,12 @@ pub fn trace_junction_silhouettes(
 
 /// Points of its own chain next to where a walk leaves from that it may pass close to.
 const NEAR_OWN: usize = 4;
+
+/// A seed's backward walk starts beside its forward walk once that has this many points
+/// ([`Tracer::trace_from_within`]). Why not at once: a walk of a few points ends before the
+/// other core has picked the backward one up, and waiting for that was slower than walking it
+/// after (the peanut's and the pear's frames); a walk this long gives the other core time.
+const BESIDE_AFTER: usize = 48;
 
 #[cfg(test)]
 mod tests {
