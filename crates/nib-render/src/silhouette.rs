@@ -1364,8 +1364,16 @@ impl Coverage {
         // its seed then found covered by the chain, at the cost of a few rays.
         let k = vcfg.every.max(1);
         let tested = every_kth_point(chains, k);
-        // The camera frame once: every chain point is projected (twice), on one core.
+        // Every chain point projected once, in parallel, chain after chain: they were projected
+        // twice on one core, after the walks (on the train some 20,000 points a frame).
         let view = cam.frame();
+        let projected: Vec<DVec2> = chains
+            .iter()
+            .flat_map(|c| &c.points)
+            .collect::<Vec<_>>()
+            .par_iter()
+            .map(|&&x| view.project(x).px)
+            .collect();
         // Only points within two grid rows of a row being scanned can cover one of its pairs
         // (neighbouring tested points are about one row apart); the others count as hidden,
         // which leaves the pairs far from them unaffected and saves their visibility rays.
@@ -1380,11 +1388,12 @@ impl Coverage {
         // Only tested points that a segment near a pair in `need` depends on get a ray; the
         // others count as hidden, which changes only pairs outside `need`.
         let mut wanted = vec![false; tested.len()];
-        let mut first = 0;
+        let (mut first, mut at) = (0, 0);
         for ch in chains {
             let n = ch.points.len();
             let m = kth_count(n, k);
-            let q: Vec<DVec2> = ch.points.iter().map(|&x| view.project(x).px).collect();
+            let q = &projected[at..at + n];
+            at += n;
             // The tested points whose answers point `i`'s visibility is made of.
             let deps = |i: usize| if i % k == 0 { (i / k, i / k) } else { (i / k, i / k + 1) };
             let mut want = |i: usize| {
@@ -1418,15 +1427,15 @@ impl Coverage {
             }
         }
         let tv: Vec<bool> = rays.iter().map(|r| r.unwrap_or(false)).collect();
-        let mut first = 0;
+        let (mut first, mut at) = (0, 0);
         for ch in chains {
             let n = ch.points.len();
             let m = kth_count(n, k);
             let t = &tv[first..first + m];
             first += m;
             let vis: Vec<bool> = (0..n).map(|i| if i % k == 0 { t[i / k] } else { t[i / k] && t[i / k + 1] }).collect();
-            let q: Vec<DVec2> = ch.points.iter().map(|&x| view.project(x).px).collect();
-            let n = q.len();
+            let q = &projected[at..at + n];
+            at += n;
             let segs = if ch.closed && n > 2 { n } else { n.saturating_sub(1) };
             for k in 0..segs {
                 let (a, b) = (q[k], q[(k + 1) % n]);
