@@ -8,6 +8,8 @@
 //! passes that end before it is known and walks on; the steps it took are tested once it is,
 //! and the chain is cut where the loop closes, as walking one after the other closes it.
 
+mod common;
+
 use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Surface;
@@ -21,8 +23,9 @@ fn iso_per_support() -> f64 {
     (1.0 - 0.5f64.powf(1.0 / 3.0)).sqrt()
 }
 
+/// A Wyvill point blob ([`common::blob`]).
 fn blob(centre: DVec3, radius: f64) -> Node {
-    Node::Blob(BlobPrim { skeleton: Skeleton::Point(centre), radius, strength: 1.0, falloff: Falloff::Wyvill })
+    common::blob(Skeleton::Point(centre), radius)
 }
 
 fn camera() -> Camera {
