@@ -405,7 +405,7 @@ impl Renderer {
         // the particles' seeds are (`trace_silhouettes_beside`): neither depends on the other.
         let memo = &mut self.memo;
         let hidden = follows.then_some((&self.hidden, frame_no));
-        let (chains, sil, (features, fst, t_features), known, kept) = silhouette::trace_silhouettes_beside(
+        let (chains, sil, (features, fst, t_features, discs), known, kept) = silhouette::trace_silhouettes_beside(
             &s,
             &straddle,
             cam,
@@ -430,7 +430,18 @@ impl Renderer {
                     crease_pairs,
                     Some(memo),
                 );
-                (features, fst, t.elapsed().as_secs_f64())
+                let t_features = t.elapsed().as_secs_f64();
+                // The surfels depend on the feature lines alone (they are trimmed there), not on
+                // the silhouettes: drawn here they fill this core's wait for the walks, which
+                // were still running on the goblet and the seashell when the lines were done.
+                let t = Instant::now();
+                let discs = want_surfels.then(|| {
+                    let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
+                    let discs =
+                        surfels::surfels_with(cam, &cfg.surfels, &parts.pos, parts.curvatures(), parts.radius, &fpts);
+                    surfels::ZBuffer::draw(cam, &discs)
+                });
+                (features, fst, t_features, discs.map(|d| (d, t.elapsed().as_secs_f64())))
             },
         );
         // The two stages overlap: the silhouettes' time is the wall time of both, the feature
@@ -472,7 +483,8 @@ impl Renderer {
             cadence.after(&cfg.silhouette, sil.fallback_chains, sil.fallback_px);
         }
 
-        // Surfels are drawn once the feature lines are known, since they are trimmed there.
+        // The contour ribbons join the discs (drawn beside the walks, above) once the
+        // silhouettes are known.
         let t = Instant::now();
         // The outward normal at every contour point, for the surfels: the contour ribbons reach
         // inwards along it, and the buffer's test of a contour point asks only the pixels
@@ -486,10 +498,10 @@ impl Renderer {
         } else {
             vec![]
         };
-        let zbuf = want_surfels.then(|| {
-            let fpts: Vec<DVec3> = features.iter().flat_map(|c| c.points.iter().copied()).collect();
-            let discs = surfels::surfels_with(cam, &cfg.surfels, &parts.pos, parts.curvatures(), parts.radius, &fpts);
-            let mut zb = surfels::ZBuffer::draw(cam, &discs);
+        // The discs' own time counts as the visibility stage's, as the feature lines' does
+        // as theirs, though both ran within the silhouettes' wall time.
+        let t_discs = discs.as_ref().map_or(0.0, |d| d.1);
+        let zbuf = discs.map(|(mut zb, _)| {
             if cfg.surfels.contour_ribbons {
                 // The band a sunken disc leaves is at most its sagitta (≤ a quarter of its
                 // radius, which `surfels` keeps under `0.5/κ`) plus the offset, and one pixel for
@@ -511,7 +523,7 @@ impl Renderer {
             zb
         });
         st.surfels = zbuf.as_ref().map_or(0, |z| z.surfels);
-        let t_surfels = t.elapsed().as_secs_f64();
+        let t_surfels = t.elapsed().as_secs_f64() + t_discs;
 
         let t = Instant::now();
         let (dnear, dfar) = depth_range(&s, cam);
