@@ -627,7 +627,32 @@ fn main() -> ExitCode {
             return ExitCode::from(code);
         }
     };
-    let r = match &cli.cmd {
+    // The whole command runs on one of rayon's workers, not on the main thread: called from
+    // outside the pool, each parallel region is handed to the pool and the caller sleeps until
+    // a worker wakes it, two futex wake-ups a region. The goblet's frames have about twenty
+    // regions in 3 ms, and those wake-ups were a sixth of its bench's samples. Workers get the
+    // main thread's 8 MiB of stack, as the scene script and the model tree recurse.
+    if let Err(e) = rayon::ThreadPoolBuilder::new().stack_size(8 << 20).build_global() {
+        eprintln!("error: could not start the worker threads: {e}");
+        return ExitCode::from(1);
+    }
+    let r = rayon::scope(|_| run(&cli));
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(Failure::Input(m)) => {
+            eprintln!("error: {m}");
+            ExitCode::from(2)
+        }
+        Err(Failure::Other(e)) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// The command line's command.
+fn run(cli: &Cli) -> Result<(), Failure> {
+    match &cli.cmd {
         Cmd::Render { scene, output, seed, stats, frames, orbit_deg, hidden, ghost, centerline, set } => {
             cmd_render(scene, output, *seed, stats.as_deref(), *frames, *orbit_deg, *hidden, *ghost, *centerline, set)
         }
@@ -655,17 +680,6 @@ fn main() -> ExitCode {
         }
         Cmd::Eval { scene, drawing, json, supersample, tol, diff } => {
             cmd_eval(scene, drawing, *json, *supersample, *tol, diff.as_deref())
-        }
-    };
-    match r {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(Failure::Input(m)) => {
-            eprintln!("error: {m}");
-            ExitCode::from(2)
-        }
-        Err(Failure::Other(e)) => {
-            eprintln!("error: {e:#}");
-            ExitCode::from(1)
         }
     }
 }
