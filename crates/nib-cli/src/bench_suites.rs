@@ -191,8 +191,11 @@ pub fn hrbf_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
     for f in 0..warm + timed {
         let cam = cam0.orbit((3.0 * f as f64).to_radians());
         let t = Instant::now();
-        set.shade_into(&cam, &big.shade, &mut bufs, &mut img);
-        nib_points::splat::splat_into(&img, &mut out);
+        // As `nib render` draws a view: the pool's other worker kept awake.
+        nib_render::awake(|| {
+            set.shade_into(&cam, &big.shade, &mut bufs, &mut img);
+            nib_points::splat::splat_into(&img, &mut out);
+        });
         if f >= warm {
             times.push(t.elapsed().as_secs_f64());
         }
@@ -248,7 +251,7 @@ pub fn mesh_rows(quick: bool, log: &dyn Fn(&str)) -> Result<Vec<Row>, String> {
         for f in 0..5 {
             let cam = cam0.orbit((4.0 * f as f64).to_radians());
             let t = Instant::now();
-            let (_, st) = nib_mesh::render(&model, &cam, &cfg);
+            let (_, st) = nib_render::awake(|| nib_mesh::render(&model, &cam, &cfg));
             times.push(t.elapsed().as_secs_f64());
             filter.push(st.seconds.filter);
         }

@@ -78,8 +78,13 @@ impl Job {
         }
     }
 
-    /// Draw one view.
+    /// Draw one view, with the pool's other worker kept awake for it ([`nib_render::awake`]:
+    /// the CLI draws one view at a time).
     pub fn frame(&mut self, cam: &Camera, raster: bool) -> FrameOut {
+        nib_render::awake(|| self.frame_in_pool(cam, raster))
+    }
+
+    fn frame_in_pool(&mut self, cam: &Camera, raster: bool) -> FrameOut {
         match self {
             Job::Strokes(r) => {
                 let (drawing, st) = r.frame(cam);

@@ -425,17 +425,19 @@ fn time_orbit(scene: &Scene, hidden: HiddenLines, orbit: Orbit) -> (f64, std::co
     scene.config.hidden = hidden;
     let cam0 = scene.camera;
     let mut r = Renderer::new(scene);
-    r.frame(&cam0);
+    // As `nib render` draws them (`Job::frame`): the pool's other worker kept awake.
+    let mut frame = |cam: &nib_render::Camera| nib_render::awake(|| r.frame(cam));
+    frame(&cam0);
     let at = |f: usize| cam0.orbit((3.0 * f as f64).to_radians());
     for f in 1..=orbit.warmup {
-        r.frame(&at(f));
+        frame(&at(f));
     }
     let mut times = vec![];
     let mut stages: std::collections::BTreeMap<String, Vec<f64>> = Default::default();
     for f in orbit.warmup + 1..=orbit.warmup + orbit.frames.max(1) {
         let cam = at(f);
         let t = Instant::now();
-        let (_, st) = r.frame(&cam);
+        let (_, st) = frame(&cam);
         let wall = t.elapsed().as_secs_f64();
         times.push(wall);
         let sec = &st.seconds;

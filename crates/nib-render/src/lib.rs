@@ -314,7 +314,7 @@ impl Renderer {
         self.particles.as_ref()
     }
 
-    /// Draw one view.
+    /// Draw one view. A caller that draws one view at a time may run this within [`awake`].
     pub fn frame(&mut self, cam: &Camera) -> (Drawing, FrameStats) {
         let sc = &self.scene;
         let cfg = &sc.config;
@@ -828,6 +828,57 @@ fn width_weights(s: &Surface, cam: &Camera, stroke: &Stroke, style: &StrokeStyle
 /// Draw one view of a scene with fresh particles.
 pub fn render(scene: &Scene) -> (Drawing, FrameStats) {
     Renderer::new(scene.clone()).frame(&scene.camera)
+}
+
+/// Run `f` while another of the pool's workers looks for work without going to sleep.
+///
+/// A frame has a dozen or more parallel regions with serial work between them, longer than
+/// rayon's idle workers spin before they sleep; so each region woke a sleeping worker, a
+/// futex call that sends an inter-processor interrupt. On this project's 2-core virtual
+/// machine those wake-ups took 13 % of the goblet bench's samples even with every region
+/// started on a worker. Here one other worker runs a job that steals work
+/// ([`rayon::yield_now`]) and spins until `f` returns, so a region's jobs are taken without a
+/// wake-up. It holds its core for the frame's length, no longer, and nothing is computed
+/// differently (which thread runs a job never changes a result).
+///
+/// One spinner only: it is the oldest job on this worker's deque, so the first thief takes it
+/// before any of `f`'s jobs, at the top of its stack. A second spinner could be taken by a
+/// thread waiting inside one of `f`'s jobs, and would never return to it. On more than two
+/// cores the others still sleep between regions.
+///
+/// For a caller that runs nothing else on the pool meanwhile (the CLI draws one view at a
+/// time). Two frames drawn at once, each within `awake`, can hold each other's spinner under
+/// their own jobs and wait on each other for as long as the frames take.
+pub fn awake<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    /// Ends the spinning also when `f` panics (the scope waits for the spinner).
+    struct Done<'a>(&'a AtomicBool);
+    impl Drop for Done<'_> {
+        fn drop(&mut self) {
+            self.0.store(true, Ordering::Release);
+        }
+    }
+    if rayon::current_num_threads() < 2 {
+        return f();
+    }
+    let done = AtomicBool::new(false);
+    rayon::scope(|sc| {
+        let (here, spinning) = (rayon::current_thread_index(), &done);
+        sc.spawn(move |_| {
+            // Taken back by the thread running `f` (nobody stole it): it must not spin there,
+            // above `f` on its own stack.
+            if rayon::current_thread_index() == here {
+                return;
+            }
+            while !spinning.load(Ordering::Acquire) {
+                if rayon::yield_now() != Some(rayon::Yield::Executed) {
+                    std::hint::spin_loop();
+                }
+            }
+        });
+        let _done = Done(&done);
+        f()
+    })
 }
 
 #[cfg(test)]
