@@ -264,9 +264,16 @@ impl Bins {
     /// Why one sort of all items before binning: sorting each tile's list after it (in
     /// parallel over the tiles) took 0.11 ms of the goblet's 0.3 ms surfel binning, for 6,000
     /// entries in lists of a few each; the order within every tile is the same.
+    ///
+    /// The sort is of integer pairs, each depth's bits made into an integer that orders as
+    /// [`f64::total_cmp`] orders the depths, then the index: the same order as sorting the
+    /// indices by a comparison that read the depths through them, which took 91 µs for the
+    /// goblet's 2,300 ribbon triangles against 61 µs (medians of 300 surfel frames).
     fn nearest_first(tiles_x: usize, tiles_y: usize, rects: &[[u32; 4]], zmin: &[f64]) -> Bins {
-        let mut order: Vec<u32> = (0..rects.len() as u32).collect();
-        order.sort_unstable_by(|&a, &b| zmin[a as usize].total_cmp(&zmin[b as usize]).then(a.cmp(&b)));
+        let mut keyed: Vec<(i64, u32)> =
+            zmin.iter().enumerate().map(|(i, &z)| (total_order_key(z), i as u32)).collect();
+        keyed.sort_unstable();
+        let order: Vec<u32> = keyed.into_iter().map(|(_, i)| i).collect();
         Bins::new(tiles_x, tiles_y, rects, &order)
     }
 
@@ -278,6 +285,14 @@ impl Bins {
             _ => &[],
         }
     }
+}
+
+/// An integer ordered as [`f64::total_cmp`] orders `z`: the transform that method makes of
+/// both operands before it compares them as integers.
+#[inline]
+fn total_order_key(z: f64) -> i64 {
+    let b = z.to_bits() as i64;
+    b ^ ((((b >> 63) as u64) >> 1) as i64)
 }
 
 /// A contour for [`ZBuffer::add_contour_ribbons`].
@@ -1710,11 +1725,26 @@ mod tests {
             }
         }
 
+        /// The integer key orders depths as `total_cmp` does: zeros of either sign,
+        /// infinities, NaNs of either sign and subnormals included.
+        #[test]
+        fn depth_keys_order_as_total_cmp(
+            a in prop::num::f64::ANY,
+            b in prop::num::f64::ANY,
+            pick in 0usize..8,
+        ) {
+            let special =
+                [0.0, -0.0, f64::INFINITY, f64::NEG_INFINITY, f64::NAN, -f64::NAN, f64::MIN_POSITIVE / 4.0, -1e-300];
+            for (x, y) in [(a, b), (a, special[pick]), (special[pick], b), (a, a)] {
+                prop_assert_eq!(total_order_key(x).cmp(&total_order_key(y)), x.total_cmp(&y), "{} against {}", x, y);
+            }
+        }
+
         /// Each tile lists exactly the rectangles that reach into it, in the order given, and
         /// nearest first (ties by index) when binned by depth.
         #[test]
         fn bins_list_the_rectangles_meeting_each_tile(
-            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30, 0u8..4), 0..60)
+            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30, -3i8..4), 0..60)
         ) {
             let (w, h) = (100u32, 70u32);
             let rects: Vec<[u32; 4]> =
