@@ -40,6 +40,7 @@ use raycast::MarchConfig;
 use rayon::prelude::*;
 use serde::Serialize;
 use silhouette::{SilhouetteConfig, SilhouetteStats};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 use stylize::{StrokeStyle, WidthMode};
@@ -720,7 +721,7 @@ impl Renderer {
             });
             strokes
         };
-        let (mut strokes, ()) = rayon::join(stylized, remember);
+        let (mut strokes, ()) = join_awake(stylized, remember);
         let mark_style = StrokeStyle {
             width_px: cfg.interior.width_px,
             min_width_px: cfg.interior.width_px,
@@ -850,40 +851,106 @@ pub fn render(scene: &Scene) -> (Drawing, FrameStats) {
 /// time). Two frames drawn at once, each within `awake`, can hold each other's spinner under
 /// their own jobs and wait on each other for as long as the frames take.
 pub fn awake<R: Send>(f: impl FnOnce() -> R + Send) -> R {
-    use std::sync::atomic::{AtomicBool, Ordering};
-    /// Ends the spinning also when `f` panics (the scope waits for the spinner).
-    struct Done<'a>(&'a AtomicBool);
-    impl Drop for Done<'_> {
-        fn drop(&mut self) {
-            self.0.store(true, Ordering::Release);
-        }
-    }
     if rayon::current_num_threads() < 2 {
         return f();
     }
     let done = AtomicBool::new(false);
     rayon::scope(|sc| {
-        let (here, spinning) = (rayon::current_thread_index(), &done);
+        let (here, done) = (rayon::current_thread_index(), &done);
         sc.spawn(move |_| {
             // Taken back by the thread running `f` (nobody stole it): it must not spin there,
             // above `f` on its own stack.
-            if rayon::current_thread_index() == here {
-                return;
-            }
-            while !spinning.load(Ordering::Acquire) {
-                if rayon::yield_now() != Some(rayon::Yield::Executed) {
-                    std::hint::spin_loop();
-                }
+            if rayon::current_thread_index() != here {
+                work_until(done);
             }
         });
-        let _done = Done(&done);
+        let _done = SetOnDrop(done);
         f()
     })
+}
+
+/// Sets its flag when dropped: also when the code holding it panics, so that whoever works
+/// until the flag ([`work_until`]) stops.
+pub(crate) struct SetOnDrop<'a>(pub(crate) &'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
+/// Run the pool's pending jobs, or spin, until `done` is set: a wait that never puts this
+/// worker to sleep, so that nobody has to wake it ([`awake`]).
+pub(crate) fn work_until(done: &AtomicBool) {
+    while !done.load(Ordering::Acquire) {
+        if rayon::yield_now() != Some(rayon::Yield::Executed) {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// [`rayon::join`], except that the caller, once `a` is done, waits for `b` by running pending
+/// jobs or spinning ([`work_until`]) instead of going to sleep: the frame's long joins (the
+/// walks beside the scan, a seed's forward walk beside its backward one) often end with one
+/// side waiting for the other, and a sleeping worker is woken by a futex call, an
+/// inter-processor interrupt on a virtual machine. If `b` was not stolen, the caller runs it
+/// itself, as `join` does. A panic in either reaches the caller.
+pub(crate) fn join_awake<RA: Send, RB: Send>(a: impl FnOnce() -> RA + Send, b: impl FnOnce() -> RB + Send) -> (RA, RB) {
+    let done = AtomicBool::new(false);
+    let mut rb = None;
+    let ra = rayon::scope(|sc| {
+        let (done, slot) = (&done, &mut rb);
+        sc.spawn(move |_| {
+            let _done = SetOnDrop(done);
+            *slot = Some(b());
+        });
+        let ra = a();
+        work_until(done);
+        ra
+    });
+    (ra, rb.expect("the scope ran b to its end"))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `join_awake` gives both answers, with nested joins inside either side, in pools of any
+    /// size; a panic on either side reaches the caller (without the drop guard a panic in `b`
+    /// would leave the caller waiting for ever).
+    #[test]
+    fn join_awake_answers_and_hands_on_panics() {
+        fn fib(n: u64) -> u64 {
+            if n < 2 {
+                return n;
+            }
+            let (a, b) = join_awake(|| fib(n - 1), || fib(n - 2));
+            a + b
+        }
+        for threads in [1, 2, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            assert_eq!(pool.install(|| fib(18)), 2584, "{threads} threads");
+            assert_eq!(pool.install(|| awake(|| fib(16))), 987, "{threads} threads, awake");
+            for side in [0, 1] {
+                let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                    pool.install(|| {
+                        join_awake(
+                            || {
+                                assert!(side != 0, "a failed");
+                                fib(10)
+                            },
+                            || {
+                                assert!(side != 1, "b failed");
+                                fib(10)
+                            },
+                        )
+                    })
+                }));
+                assert!(caught.is_err(), "{threads} threads: side {side}'s panic was lost");
+            }
+            assert_eq!(pool.install(|| fib(12)), 144, "{threads} threads: the pool after the panics");
+        }
+    }
 
     #[test]
     fn an_orbit_step_is_coherent_and_a_cut_is_not() {

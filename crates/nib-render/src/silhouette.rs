@@ -846,9 +846,12 @@ impl<'a> Tracer<'a> {
             let w = tracer.walk(seed, -1.0, id, 1.0, &bwd_prior, Some(&cancel), None, &mut st);
             (w, st)
         };
+        let (launched, bwd_done) = (AtomicBool::new(false), AtomicBool::new(false));
         let (fwd, fwd_stats) = rayon::scope(|sc| {
             let launch = || {
+                launched.store(true, Ordering::Relaxed);
                 sc.spawn(|_| {
+                    let _done = crate::SetOnDrop(&bwd_done);
                     let _ = beside.set(bwd_walk());
                 })
             };
@@ -860,6 +863,10 @@ impl<'a> Tracer<'a> {
                 let mut half = vec![seed];
                 half.extend_from_slice(&w.pts);
                 let _ = bwd_prior.set(tracer.prior(*half.last().unwrap(), &half[NEAR_OWN.min(half.len())..]));
+            }
+            // Waiting for the backward walk without sleeping ([`crate::join_awake`]).
+            if launched.load(Ordering::Relaxed) {
+                crate::work_until(&bwd_done);
             }
             (w, st)
         });
@@ -2215,7 +2222,7 @@ pub fn trace_silhouettes_beside<R: Send>(
 ) -> (Vec<Chain>, SilhouetteStats, R, crate::visibility::KnownVisibility, Vec<DVec3>) {
     let (near, through) = (Reach::Points(2.0), Reach::Segments(FALLBACK_COVER));
     let hidden = hidden.filter(|(h, _)| cfg.prune_hidden_px > 0.0 && !h.is_empty());
-    let ((mut tr, mut stats, (ends_known, kept)), (rays, r)) = rayon::join(
+    let ((mut tr, mut stats, (ends_known, kept)), (rays, r)) = crate::join_awake(
         || {
             let mut stats = SilhouetteStats::default();
             let mut tr = Tracer::new(s, straddle, cam, cfg);
