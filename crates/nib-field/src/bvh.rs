@@ -59,16 +59,51 @@ pub struct Bvh {
     wyvill: Vec<Option<WyvillPrim>>,
 }
 
-/// A point or segment primitive of Wyvill falloff: skeleton ends (`a == e` for a point, whose
-/// distance is the point's, not the degenerate segment's), `R²`, `1/R²` and strength.
+/// A point or segment primitive of Wyvill falloff: its skeleton's start `a` (a segment's
+/// `ab` below; a point's distance is the point's, not a degenerate segment's), `R²`, `1/R²`
+/// and strength, and the quotients its terms divide by, computed once here.
+///
+/// Why the quotients: a jet term took four divisions (`k/R²` and `k/R⁴` for the falloff's
+/// derivatives, `1/|ab|²` and `2/|ab|²` for a segment's distance), and a value term on a ray one
+/// (`1/|ab|²`), each the same for every point. Made here by the same operations on the same
+/// numbers, they are the same bits as made in each term.
 #[derive(Clone, Copy, Debug)]
 pub(crate) struct WyvillPrim {
     pub(crate) a: DVec3,
-    pub(crate) e: DVec3,
     pub(crate) segment: bool,
     pub(crate) r2: f64,
     pub(crate) inv: f64,
     pub(crate) k: f64,
+    /// `k/R²` and `k/(R²·R²)`.
+    pub(crate) kr: f64,
+    pub(crate) krr: f64,
+    /// For a segment from `a` to `e`: `ab = e − a`, `|ab|²`, `1/|ab|²` and `2/|ab|²` (for a
+    /// point `ab = 0`, unused).
+    pub(crate) ab: DVec3,
+    pub(crate) l2: f64,
+    pub(crate) inv_l2: f64,
+    pub(crate) two_l2: f64,
+}
+
+impl WyvillPrim {
+    fn new(a: DVec3, e: DVec3, segment: bool, radius: f64, k: f64) -> WyvillPrim {
+        let r2 = radius * radius;
+        let ab = e - a;
+        let l2 = ab.length_squared();
+        WyvillPrim {
+            a,
+            segment,
+            r2,
+            inv: 1.0 / r2,
+            k,
+            kr: k / r2,
+            krr: k / (r2 * r2),
+            ab,
+            l2,
+            inv_l2: 1.0 / l2,
+            two_l2: 2.0 / l2,
+        }
+    }
 }
 
 impl Bvh {
@@ -108,8 +143,7 @@ impl Bvh {
                     Skeleton::Segment(a, e) => (a, e, true),
                     _ => return None,
                 };
-                let r2 = b.radius * b.radius;
-                Some(WyvillPrim { a, e, segment, r2, inv: 1.0 / r2, k: b.strength })
+                Some(WyvillPrim::new(a, e, segment, b.radius, b.strength))
             })
             .collect();
         self.wyvill = if wyvill.iter().any(Option::is_some) { wyvill } else { vec![] };

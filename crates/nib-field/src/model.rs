@@ -15,7 +15,7 @@
 //! Bounds are exact boxes of the support for primitives, transforms, twists and tapers; the bend
 //! warp's box is estimated by mapping samples of its child's box (documented on [`Warp::Bend`]).
 
-use crate::bvh::Bvh;
+use crate::bvh::{Bvh, WyvillPrim};
 use crate::field::{Aabb, Field, Inside, RayList, LANES};
 use crate::jet::{affine_c, dot_c, len2, sub_c, Jet, Jet1, Num, P3};
 use glam::{DMat3, DVec3};
@@ -494,12 +494,17 @@ fn circle_half_extent(normal: DVec3, radius: f64) -> DVec3 {
 #[inline(always)]
 fn segment_d2<T: Num>(p: &P3<T>, a: DVec3, b: DVec3) -> T {
     let ab = b - a;
-    let l2 = ab.length_squared();
+    segment_d2_pre(p, a, ab, ab.length_squared(), 1.0 / ab.length_squared())
+}
+
+/// [`segment_d2`] given `ab = b − a`, `l2 = |ab|²` and `inv_l2 = 1/l2` (the same operations).
+#[inline(always)]
+fn segment_d2_pre<T: Num>(p: &P3<T>, a: DVec3, ab: DVec3, l2: f64, inv_l2: f64) -> T {
     let q = sub_c(p, a);
     if l2 <= 0.0 {
         return len2(&q);
     }
-    let t = (dot_c(&q, ab) * (1.0 / l2)).clamp(0.0, 1.0);
+    let t = (dot_c(&q, ab) * inv_l2).clamp(0.0, 1.0);
     let r = [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z];
     len2(&r)
 }
@@ -512,11 +517,25 @@ fn segment_d2<T: Num>(p: &P3<T>, a: DVec3, b: DVec3) -> T {
 fn segment_d2_coords(x: DVec3, a: DVec3, b: DVec3) -> (f64, [f64; 3], [f64; 6]) {
     let ab = b - a;
     let l2 = ab.length_squared();
+    segment_d2_coords_pre(x, a, ab, l2, 1.0 / l2, 2.0 / l2)
+}
+
+/// [`segment_d2_coords`] given `ab = b − a`, `l2 = |ab|²`, `inv_l2 = 1/l2` and `two_l2 = 2/l2`
+/// (the same operations).
+#[inline(always)]
+fn segment_d2_coords_pre(
+    x: DVec3,
+    a: DVec3,
+    ab: DVec3,
+    l2: f64,
+    inv_l2: f64,
+    two_l2: f64,
+) -> (f64, [f64; 3], [f64; 6]) {
     let q = [x.x - a.x, x.y - a.y, x.z - a.z];
     let (r, span) = if l2 <= 0.0 {
         (q, false)
     } else {
-        let t = (q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * (1.0 / l2);
+        let t = (q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * inv_l2;
         let span = !(t < 0.0) && !(t > 1.0);
         let t = t.clamp(0.0, 1.0);
         ([q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z], span)
@@ -524,7 +543,7 @@ fn segment_d2_coords(x: DVec3, a: DVec3, b: DVec3) -> (f64, [f64; 3], [f64; 6]) 
     let v = r[0] * r[0] + r[1] * r[1] + r[2] * r[2];
     let mut h = [2.0, 0.0, 0.0, 2.0, 0.0, 2.0];
     if span {
-        let k = 2.0 / l2;
+        let k = two_l2;
         let u = [ab.x, ab.y, ab.z];
         let mut i = 0;
         for m in 0..3 {
@@ -558,6 +577,12 @@ pub trait Lanes: Num {
     #[inline(always)]
     fn coords_segment_d2(p: &P3<Self>, a: DVec3, b: DVec3) -> Self {
         segment_d2(p, a, b)
+    }
+    /// [`Lanes::coords_segment_d2`] given `ab = b − a`, `l2 = |ab|²`, `1/l2` and `2/l2` (a grid
+    /// blend's segment keeps them: [`WyvillPrim`]).
+    #[inline(always)]
+    fn coords_segment_d2_pre(p: &P3<Self>, a: DVec3, ab: DVec3, l2: f64, inv_l2: f64, _two_l2: f64) -> Self {
+        segment_d2_pre(p, a, ab, l2, inv_l2)
     }
     /// `out[l] = b.eval(pts[l])` for every lane; `coords` when every point
     /// [`Lanes::is_coords`].
@@ -607,7 +632,7 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
             any |= inside;
             let keep = match bvh.wyvill_at(k as usize) {
                 Some(w) => {
-                    let d2 = if w.segment { segment_d2_value(pv, w.a, w.e) } else { point_d2_value(pv, w.a) };
+                    let d2 = if w.segment { segment_d2_value(pv, w) } else { point_d2_value(pv, w.a) };
                     let supp = d2 < w.r2;
                     skipped_pos |= inside & !supp;
                     inside & supp
@@ -622,8 +647,12 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
             acc = acc
                 + match (bvh.wyvill_at(k), bvh.blob_at(k)) {
                     (Some(w), _) => {
-                        let d2 = if w.segment { T::coords_segment_d2(p, w.a, w.e) } else { T::coords_d2(p, w.a) };
-                        wyvill(d2, w.r2, w.inv, w.k)
+                        let d2 = if w.segment {
+                            T::coords_segment_d2_pre(p, w.a, w.ab, w.l2, w.inv_l2, w.two_l2)
+                        } else {
+                            T::coords_d2(p, w.a)
+                        };
+                        wyvill_w(d2, w)
                     }
                     (None, Some(prim)) => prim.eval_at(p, true),
                     (None, None) => kids[bvh.order_at(k)].eval_c(family, iso, *p, true),
@@ -647,16 +676,15 @@ fn point_d2_value(x: DVec3, c: DVec3) -> f64 {
     q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
 }
 
-/// The value part of [`segment_d2_coords`], the same operations.
+/// The value part of [`segment_d2_coords`] for a grid blend's segment, the same operations.
 #[inline(always)]
-fn segment_d2_value(x: DVec3, a: DVec3, b: DVec3) -> f64 {
-    let ab = b - a;
-    let l2 = ab.length_squared();
+fn segment_d2_value(x: DVec3, w: &WyvillPrim) -> f64 {
+    let (a, ab, l2) = (w.a, w.ab, w.l2);
     let q = [x.x - a.x, x.y - a.y, x.z - a.z];
     let r = if l2 <= 0.0 {
         q
     } else {
-        let t = ((q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * (1.0 / l2)).clamp(0.0, 1.0);
+        let t = ((q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * w.inv_l2).clamp(0.0, 1.0);
         [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z]
     };
     r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
@@ -689,10 +717,22 @@ fn list_ray(bvh: &Bvh, list: &mut RayList, (lo, hi): (f64, f64), slab: impl Fn(&
 /// `inv = 1/R²`.
 #[inline(always)]
 fn wyvill<T: Num>(d2: T, r2: f64, inv: f64, k: f64) -> T {
+    wyvill_k(d2, inv, k, k / r2, k / (r2 * r2))
+}
+
+/// [`wyvill`] given `kr = k/R²` and `krr = k/(R²·R²)` (the same operations).
+#[inline(always)]
+fn wyvill_k<T: Num>(d2: T, inv: f64, k: f64, kr: f64, krr: f64) -> T {
     let s = d2.val() * inv;
     let t = -s + 1.0;
     let (w, dw, ddw) = (t * t * t, -3.0 * t * t, 6.0 * t);
-    d2.chain(w * k, dw * (k / r2), ddw * (k / (r2 * r2)))
+    d2.chain(w * k, dw * kr, ddw * krr)
+}
+
+/// [`wyvill`] of a grid blend's primitive, from its precomputed quotients.
+#[inline(always)]
+fn wyvill_w<T: Num>(d2: T, w: &WyvillPrim) -> T {
+    wyvill_k(d2, w.inv, w.k, w.kr, w.krr)
 }
 
 impl Lanes for Jet {
@@ -710,6 +750,11 @@ impl Lanes for Jet {
         let (v, g, h) = segment_d2_coords(DVec3::new(p[0].v, p[1].v, p[2].v), a, b);
         Jet { v, g, h }
     }
+    #[inline(always)]
+    fn coords_segment_d2_pre(p: &P3<Jet>, a: DVec3, ab: DVec3, l2: f64, inv_l2: f64, two_l2: f64) -> Jet {
+        let (v, g, h) = segment_d2_coords_pre(DVec3::new(p[0].v, p[1].v, p[2].v), a, ab, l2, inv_l2, two_l2);
+        Jet { v, g, h }
+    }
 }
 
 impl Lanes for Jet1 {
@@ -725,6 +770,11 @@ impl Lanes for Jet1 {
     #[inline(always)]
     fn coords_segment_d2(p: &P3<Jet1>, a: DVec3, b: DVec3) -> Jet1 {
         let (v, g, _) = segment_d2_coords(DVec3::new(p[0].v, p[1].v, p[2].v), a, b);
+        Jet1 { v, g }
+    }
+    #[inline(always)]
+    fn coords_segment_d2_pre(p: &P3<Jet1>, a: DVec3, ab: DVec3, l2: f64, inv_l2: f64, two_l2: f64) -> Jet1 {
+        let (v, g, _) = segment_d2_coords_pre(DVec3::new(p[0].v, p[1].v, p[2].v), a, ab, l2, inv_l2, two_l2);
         Jet1 { v, g }
     }
 }
@@ -1987,8 +2037,12 @@ impl Field for Model {
                     // operations of `BlobPrim::falloff`, so the same bits.
                     Some(w) => {
                         for (v, p) in tmp[..n].iter_mut().zip(&pts[..n]) {
-                            let d2 = if w.segment { segment_d2::<f64>(p, w.a, w.e) } else { len2(&sub_c(p, w.a)) };
-                            let f = wyvill(d2, w.r2, w.inv, w.k);
+                            let d2 = if w.segment {
+                                segment_d2_pre::<f64>(p, w.a, w.ab, w.l2, w.inv_l2)
+                            } else {
+                                len2(&sub_c(p, w.a))
+                            };
+                            let f = wyvill_w(d2, w);
                             *v = if d2 >= w.r2 { 0.0 } else { f };
                         }
                     }

@@ -217,6 +217,47 @@ fn bvh_blend_equals_brute_force() {
     }
 }
 
+/// A blend of many Wyvill points and segments, answered through the BVH's grid with each
+/// term's quotients (`k/R²`, `k/R⁴`, `1/|ab|²`, `2/|ab|²`) made once per primitive: its value,
+/// gradient and Hessian match the sum of every child's own jet (which makes them in each
+/// term), up to the rounding of a different summation order. A segment whose span term were
+/// off (`2/|ab|²` for `1/|ab|²`, say) would miss its Hessian by tens of percent.
+#[test]
+fn grid_blend_jets_equal_the_sum_of_child_jets() {
+    let mut rng = fastish(11);
+    let kids: Vec<Node> = (0..600)
+        .map(|i| {
+            let c = DVec3::new(rng(), rng(), rng()) * 6.0;
+            let r = 0.4 + 0.6 * rng();
+            let s = if i % 3 == 0 {
+                Skeleton::Segment(c, c + DVec3::new(rng() - 0.5, rng() - 0.5, rng() - 0.5) * 2.0)
+            } else {
+                Skeleton::Point(c)
+            };
+            Node::Blob(BlobPrim { skeleton: s, radius: r, strength: 0.5 + rng(), falloff: Falloff::Wyvill })
+        })
+        .collect();
+    let m = Model::new(Node::op(Op::Blend, kids.clone(), Family::Blob), Family::Blob, None);
+    let mut checked = 0;
+    for _ in 0..300 {
+        let p = DVec3::new(rng(), rng(), rng()) * 6.0;
+        let got = m.jet(p);
+        let x = nib_field::Jet::point(p);
+        let want = kids.iter().map(|k| k.eval(Family::Blob, m.iso(), x)).fold(nib_field::Jet::default(), |a, b| a + b);
+        let scale = 1.0 + want.v.abs() + want.g.iter().chain(&want.h).map(|v| v.abs()).sum::<f64>();
+        assert!((got.v - want.v).abs() <= 1e-12 * scale, "value at {p}: {} vs {}", got.v, want.v);
+        for i in 0..3 {
+            assert!((got.g[i] - want.g[i]).abs() <= 1e-12 * scale, "gradient at {p}");
+        }
+        for i in 0..6 {
+            assert!((got.h[i] - want.h[i]).abs() <= 1e-12 * scale, "Hessian at {p}: {:?} vs {:?}", got.h, want.h);
+        }
+        checked += (want.v != 0.0) as usize;
+    }
+    // Most sample points lie in some support: the test is not of zeros.
+    assert!(checked > 150, "only {checked} points inside a support");
+}
+
 fn fastish(seed: u64) -> impl FnMut() -> f64 {
     let mut s = seed.wrapping_mul(0x9E3779B97F4A7C15) | 1;
     move || {
