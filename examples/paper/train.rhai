@@ -60,7 +60,9 @@ scene(#{
     lights: [light([0, 8, 6])],
     seed: 15,
     // The far cars' wheels are a few pixels across: a 2 px completeness scan finds contours the
-    // default 4 px grid steps over (nib eval: 98.5 % recall against 97.5 %, at about the same
-    // frame time, which feature tracing dominates).
+    // default 4 px grid steps over (nib eval: 98.5 % recall against 97.5 %). It costs the orbit
+    // frames little time: the scan runs on the other core beside the silhouette walks, which are the
+    // frame's longest path (2026-12-25, medians of 32 bench frames: at 4 px the scan took 5 ms
+    // instead of 23, and the silhouette stage 50 ms against 55, within the runs' spread).
     fallback_px: 2,
 })
