@@ -494,7 +494,8 @@ fn circle_half_extent(normal: DVec3, radius: f64) -> DVec3 {
 #[inline(always)]
 fn segment_d2<T: Num>(p: &P3<T>, a: DVec3, b: DVec3) -> T {
     let ab = b - a;
-    segment_d2_pre(p, a, ab, ab.length_squared(), 1.0 / ab.length_squared())
+    let l2 = ab.length_squared();
+    segment_d2_pre(p, a, ab, l2, 1.0 / l2)
 }
 
 /// [`segment_d2`] given `ab = b − a`, `l2 = |ab|²` and `inv_l2 = 1/l2` (the same operations).
