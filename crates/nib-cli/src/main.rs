@@ -372,7 +372,33 @@ fn cmd_eval(
             100.0 * ev.overdraw + 0.0,
             ev.overdrawn_px + 0.0
         );
+        if ev.silhouette_dots > 0 {
+            let _ = writeln!(
+                out,
+                "silhouette dots      {:7.3} % recall, {:.3} % precision  ({} dots)",
+                100.0 * ev.dot_recall,
+                100.0 * ev.dot_precision,
+                ev.silhouette_dots
+            );
+        }
         let _ = writeln!(out, "tolerance            {:7.3} px, reference at {}x", ev.tol_px, ss);
+        // The figures measure outline ink: say so where the drawing has none (a stippled
+        // `technique: "points"` scene, whose silhouettes are dots, read "recall 0 %" with
+        // nothing to explain it).
+        if ev.drawn_px == 0.0 && ev.feature_px == 0.0 {
+            let held: Vec<String> = nib_render::drawing::StrokeClass::ALL
+                .iter()
+                .rev()
+                .map(|&c| (c, d.strokes.iter().filter(|s| s.class() == c).count()))
+                .filter(|&(_, n)| n > 0)
+                .map(|(c, n)| format!("{n} {}", c.name()))
+                .collect();
+            let held = if held.is_empty() { "no strokes".to_string() } else { held.join(", ") + " strokes" };
+            let _ = writeln!(
+                out,
+                "note: no silhouette or feature line is drawn with length ({held}): recall and precision measure outline ink, the silhouette dots line a stippled silhouette"
+            );
+        }
         if ev.thin_capped_rays > 0 {
             let _ = writeln!(
                 out,

@@ -211,6 +211,25 @@ fn eval_meets_targets_on_every_example() {
     }
 }
 
+/// A points drawing stipples its silhouettes: `nib eval` scores the dots, says why the outline
+/// figures read 0, and prints no negative zero.
+#[test]
+fn eval_scores_a_stippled_silhouette_by_its_dots() {
+    let d = tmpdir("evaldots");
+    let j = d.join("pear.json");
+    assert!(render(&example("points/pear"), &[&j], &[]).status.success());
+    let out = nib().arg("eval").arg(example("points/pear")).arg(&j).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    assert!(text.contains("silhouette dots") && text.contains("note: no silhouette or feature line"), "{text}");
+    assert!(!text.contains("-0.0"), "{text}");
+    let out = nib().arg("eval").arg(example("points/pear")).arg(&j).arg("--json").output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["silhouette_dots"].as_u64().unwrap() > 1000, "{v}");
+    let (r, p) = (v["dot_recall"].as_f64().unwrap(), v["dot_precision"].as_f64().unwrap());
+    assert!(r > 0.8 && p > 0.95, "dot recall {r} precision {p}");
+}
+
 #[test]
 fn set_overrides_scene_fields_and_rejects_unknown_ones() {
     let d = tmpdir("set");

@@ -144,6 +144,16 @@ pub struct EvalReport {
     /// Reference rays that may have missed a sheet thinner than the march step
     /// ([`Reference::thin_capped`]).
     pub thin_capped_rays: usize,
+    /// Visible silhouette dots in the image: one-point silhouette strokes, as the point
+    /// pipeline ([VB10]) stipples its silhouettes. Their ink has no length, so the silhouette
+    /// figures above do not see them; the two below do.
+    pub silhouette_dots: usize,
+    /// Fraction of reference contour points within the tolerance of a silhouette dot (1 where
+    /// the reference has no contour).
+    pub dot_recall: f64,
+    /// Fraction of silhouette dots within the tolerance of a reference contour point (1 where
+    /// there are none).
+    pub dot_precision: f64,
     /// Reference contour points with no drawn ink near them (for diff images).
     #[serde(skip)]
     pub missed: Vec<DVec2>,
@@ -229,6 +239,19 @@ fn visible_samples(d: &Drawing, spacing: f64, classes: &[StrokeClass]) -> Vec<Sa
         }
     }
     out
+}
+
+/// The image points of the drawing's visible one-point silhouette strokes inside the image
+/// (the point pipeline's stippled silhouettes; see [`EvalReport::silhouette_dots`]).
+fn visible_dots(d: &Drawing) -> Vec<DVec2> {
+    let (w, h) = d.size();
+    let inside = |p: DVec2| w == 0 || (p.x >= 0.0 && p.y >= 0.0 && p.x <= w as f64 && p.y <= h as f64);
+    d.strokes
+        .iter()
+        .filter(|s| s.class() == StrokeClass::Silhouette && s.points.len() == 1 && s.visible.first() == Some(&true))
+        .map(|s| s.points[0])
+        .filter(|&p| inside(p))
+        .collect()
 }
 
 /// Ink within this many pixels of other ink counts as drawn twice ([`EvalReport::overdraw`]).
@@ -329,7 +352,9 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     let near_flags: Vec<bool> = samples.par_iter().map(|s| refs.any_within(s.p, tol_px)).collect();
     let near: f64 = samples.iter().zip(&near_flags).filter(|(_, &f)| f).map(|(s, _)| s.len).sum();
     let stray: Vec<DVec2> = samples.iter().zip(&near_flags).filter(|(_, &f)| !f).map(|(s, _)| s.p).collect();
-    let total: f64 = samples.iter().map(|s| s.len).sum();
+    // Sums folded from +0 here and below: an empty `sum` of f64 is −0, which `nib eval` printed
+    // as `-0.0 px drawn` for a stippled drawing.
+    let total = samples.iter().fold(0.0, |a, s| a + s.len);
     let tol_depth = 0.01 * r.size;
     let hidden_in = |samples: &[Sample]| -> Vec<(DVec2, f64)> {
         samples
@@ -358,10 +383,14 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
     // interior crease is judged like a contour): a crease drawn through the solid in front of
     // it is phantom ink as much as a contour is.
     let feature_samples = visible_samples(d, 0.25, &[StrokeClass::Feature]);
-    let feature_total: f64 = feature_samples.iter().map(|s| s.len).sum();
+    let feature_total = feature_samples.iter().fold(0.0, |a, s| a + s.len);
     let hidden_features = hidden_in(&feature_samples);
     let hidden_feature = hidden_features.iter().fold(0.0, |a, s| a + s.1);
     let (over, outline_px) = overdraw(d);
+    let dots = visible_dots(d);
+    let dots_near = Hash2::new(&dots, 1.0);
+    let dot_covered = r.contours.par_iter().filter(|&&p| dots_near.any_within(p, tol_px)).count();
+    let dots_on = dots.par_iter().filter(|&&p| refs.any_within(p, tol_px)).count();
     EvalReport {
         overdraw: if outline_px > 0.0 { over / outline_px } else { 0.0 },
         overdrawn_px: over,
@@ -376,6 +405,9 @@ pub fn evaluate(r: &Reference, d: &Drawing, tol_px: f64) -> EvalReport {
         hidden_feature_px: hidden_feature.max(0.0),
         tol_px,
         thin_capped_rays: r.thin_capped,
+        silhouette_dots: dots.len(),
+        dot_recall: if r.contours.is_empty() { 1.0 } else { dot_covered as f64 / r.contours.len() as f64 },
+        dot_precision: if dots.is_empty() { 1.0 } else { dots_on as f64 / dots.len() as f64 },
         hidden: hidden_samples.iter().chain(&hidden_features).map(|s| s.0).collect(),
         missed,
         stray,

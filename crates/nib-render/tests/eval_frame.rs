@@ -88,5 +88,60 @@ fn feature_lines_behind_the_solid_are_hidden_feature_ink() {
     assert!((e.hidden_feature_px - lb).abs() < 0.02 * lb, "the circle behind: {lb} px; {e:?}");
     assert!((e.hidden_feature_ink - lb / (lb + lf)).abs() < 0.02, "{e:?}");
     assert_eq!((e.hidden_ink, e.drawn_px), (0.0, 0.0), "no silhouettes drawn");
+    assert!(e.drawn_px.is_sign_positive(), "+0 px drawn, not -0");
     assert!(e.hidden.len() as f64 > 3.0 * lb, "diff-image samples every 1/4 px: {}", e.hidden.len());
+    // No strokes at all: every length reads +0.
+    let e = reference::evaluate(&r, &Drawing { camera: Some(cam), strokes: vec![] }, 1.0);
+    assert!(e.drawn_px.is_sign_positive() && e.feature_px.is_sign_positive(), "{e:?}");
+    assert_eq!(e.recall, 0.0, "a sphere's contour with nothing drawn");
+}
+
+/// Silhouette dots (one-point silhouette strokes, the point pipeline's stippled silhouettes):
+/// dots on a sphere's contour circle cover it and all lie on it; dots added off it lower the
+/// precision by their share; the outline figures do not see dots at all.
+#[test]
+fn silhouette_dots_are_scored_against_the_contour() {
+    use nib_render::drawing::{Drawing, Stroke, StrokeClass};
+    let model = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
+    let cam = Camera {
+        eye: DVec3::new(0.0, 0.0, 5.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 40.0 },
+        width: 400,
+        height: 400,
+    };
+    let dot = |x: DVec3| Stroke {
+        class: Some(StrokeClass::Silhouette),
+        points: vec![cam.project(x).px],
+        visible: vec![true],
+        points3: vec![x],
+        ..Stroke::default()
+    };
+    // Seen from distance 5, the unit sphere's contour is the circle at z = 1/5 of radius √24/5.
+    let (z, rho) = (0.2, (24.0f64).sqrt() / 5.0);
+    let on: Vec<Stroke> = (0..2000)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 2000.0;
+            dot(DVec3::new(rho * a.cos(), rho * a.sin(), z))
+        })
+        .collect();
+    // Off the contour: dots on the disc inside it, half its radius out.
+    let off: Vec<Stroke> = (0..500)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / 500.0;
+            dot(DVec3::new(0.5 * a.cos(), 0.5 * a.sin(), 0.75))
+        })
+        .collect();
+    let s = nib_field::Surface::new(&model);
+    let r = reference::reference(&s, &cam, &MarchConfig::for_bounds(&s.bounds()), 2);
+    let d = Drawing { camera: Some(cam), strokes: on.clone() };
+    let e = reference::evaluate(&r, &d, 1.0);
+    assert_eq!(e.silhouette_dots, 2000);
+    assert!(e.dot_recall > 0.99 && e.dot_precision == 1.0, "{e:?}");
+    assert_eq!((e.recall, e.drawn_px), (0.0, 0.0), "dots are not outline ink");
+    let d = Drawing { camera: Some(cam), strokes: on.into_iter().chain(off).collect() };
+    let e = reference::evaluate(&r, &d, 1.0);
+    assert_eq!(e.silhouette_dots, 2500);
+    assert!((e.dot_precision - 0.8).abs() < 1e-12 && e.dot_recall > 0.99, "{e:?}");
 }
