@@ -334,7 +334,17 @@ fn cmd_eval(
             // truth.
             let mut march = nib_render::raycast::MarchConfig::for_bounds(&s.bounds());
             march.step = scene.config.march_step.unwrap_or(march.step) / step_div;
-            reference::reference(&s, &cam, &march, ss)
+            let rows = u64::from(cam.height * ss.max(1));
+            let bar = indicatif::ProgressBar::new(rows);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{spinner} reference rays [{bar:30}] {pos}/{len} rows ({elapsed}, {eta} left)",
+                )
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+            );
+            let rf = reference::reference_noting(&s, &cam, &march, ss, &|| bar.inc(1));
+            bar.finish_and_clear();
+            rf
         }
     };
     let ev = reference::evaluate(&rf, &d, tol);

@@ -58,16 +58,36 @@ pub struct Reference {
 
 /// Sphere-trace (march) the reference for `cam` at `ss`× resolution.
 pub fn reference(s: &Surface, cam: &Camera, march: &MarchConfig, ss: u32) -> Reference {
+    reference_noting(s, cam, march, ss, &|| {})
+}
+
+/// [`reference`] that calls `row_done` as each row of reference rays is cast (from any thread),
+/// for a progress bar: fields without bounds (an HRBF's) sample every ray at the march step, and
+/// the head of `examples/hrbf/head.rhai` took five minutes on two cores.
+pub fn reference_noting(
+    s: &Surface,
+    cam: &Camera,
+    march: &MarchConfig,
+    ss: u32,
+    row_done: &(dyn Fn() + Sync),
+) -> Reference {
     let ss = ss.max(1);
     let hi = Camera { width: cam.width * ss, height: cam.height * ss, ..*cam };
     let (w, h) = (hi.width as usize, hi.height as usize);
-    let cast: Vec<(Option<(f64, DVec3)>, bool)> = (0..w * h)
+    // By row, each ray on its own: the same answers in the same order however rows are split.
+    let cast: Vec<(Option<(f64, DVec3)>, bool)> = (0..h)
         .into_par_iter()
-        .map(|k| {
-            let px = DVec2::new((k % w) as f64 + 0.5, (k / w) as f64 + 0.5);
-            let (o, d) = hi.ray(px);
-            let (t, capped) = first_hit_thin(s, march, o, d, 0.0, f64::INFINITY);
-            (t.map(|t| (t, o + d * t)), capped)
+        .flat_map_iter(|j| {
+            let row: Vec<_> = (0..w)
+                .map(|i| {
+                    let px = DVec2::new(i as f64 + 0.5, j as f64 + 0.5);
+                    let (o, d) = hi.ray(px);
+                    let (t, capped) = first_hit_thin(s, march, o, d, 0.0, f64::INFINITY);
+                    (t.map(|t| (t, o + d * t)), capped)
+                })
+                .collect();
+            row_done();
+            row
         })
         .collect();
     let thin_capped = cast.iter().filter(|c| c.1).count();
