@@ -633,7 +633,14 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
             any |= inside;
             let keep = match bvh.wyvill_at(k as usize) {
                 Some(w) => {
-                    let d2 = if w.segment { segment_d2_value(pv, w) } else { point_d2_value(pv, w.a) };
+                    // The value operations of the jet path ([`segment_d2_pre`], `len2(p − a)`),
+                    // so the sift keeps a term exactly where the term is non-zero.
+                    let p = [pv.x, pv.y, pv.z];
+                    let d2 = if w.segment {
+                        segment_d2_pre::<f64>(&p, w.a, w.ab, w.l2, w.inv_l2)
+                    } else {
+                        len2(&sub_c(&p, w.a))
+                    };
                     let supp = d2 < w.r2;
                     skipped_pos |= inside & !supp;
                     inside & supp
@@ -669,27 +676,6 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
 
 /// How many of a grid cell's children [`blend_grid`] sifts before computing the terms kept.
 const SIFT: usize = 64;
-
-/// The value part of [`Lanes::coords_d2`]: `|x − c|²`, the same operations as the jets'.
-#[inline(always)]
-fn point_d2_value(x: DVec3, c: DVec3) -> f64 {
-    let q = [x.x - c.x, x.y - c.y, x.z - c.z];
-    q[0] * q[0] + q[1] * q[1] + q[2] * q[2]
-}
-
-/// The value part of [`segment_d2_coords`] for a grid blend's segment, the same operations.
-#[inline(always)]
-fn segment_d2_value(x: DVec3, w: &WyvillPrim) -> f64 {
-    let (a, ab, l2) = (w.a, w.ab, w.l2);
-    let q = [x.x - a.x, x.y - a.y, x.z - a.z];
-    let r = if l2 <= 0.0 {
-        q
-    } else {
-        let t = ((q[0] * ab.x + q[1] * ab.y + q[2] * ab.z) * w.inv_l2).clamp(0.0, 1.0);
-        [q[0] - t * ab.x, q[1] - t * ab.y, q[2] - t * ab.z]
-    };
-    r[0] * r[0] + r[1] * r[1] + r[2] * r[2]
-}
 
 /// Lists in `list` the children of `bvh` whose boxes meet the ray's stretch `[lo, hi]`, by the
 /// ray-parameter interval `slab` gives a box (widened by the caller's margin): the tree's boxes
