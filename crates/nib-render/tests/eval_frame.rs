@@ -49,15 +49,7 @@ fn ink_outside_the_image_is_not_scored() {
 #[test]
 fn feature_lines_behind_the_solid_are_hidden_feature_ink() {
     use nib_render::drawing::{Drawing, Stroke, StrokeClass};
-    let model = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
-    let cam = Camera {
-        eye: DVec3::new(0.0, 0.0, 5.0),
-        target: DVec3::ZERO,
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 40.0 },
-        width: 400,
-        height: 400,
-    };
+    let (model, cam) = unit_sphere_from_5();
     // Closed circles about the view axis at depth `z`, drawn visible.
     let circle = |r: f64, z: f64| {
         let points3: Vec<DVec3> = (0..200)
@@ -102,15 +94,7 @@ fn feature_lines_behind_the_solid_are_hidden_feature_ink() {
 #[test]
 fn silhouette_dots_are_scored_against_the_contour() {
     use nib_render::drawing::{Drawing, Stroke, StrokeClass};
-    let model = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
-    let cam = Camera {
-        eye: DVec3::new(0.0, 0.0, 5.0),
-        target: DVec3::ZERO,
-        up: DVec3::Y,
-        projection: Projection::Perspective { fov_y_deg: 40.0 },
-        width: 400,
-        height: 400,
-    };
+    let (model, cam) = unit_sphere_from_5();
     let dot = |x: DVec3| Stroke {
         class: Some(StrokeClass::Silhouette),
         points: vec![cam.project(x).px],
@@ -144,4 +128,18 @@ fn silhouette_dots_are_scored_against_the_contour() {
     let e = reference::evaluate(&r, &d, 1.0);
     assert_eq!(e.silhouette_dots, 2500);
     assert!((e.dot_precision - 0.8).abs() < 1e-12 && e.dot_recall > 0.99, "{e:?}");
+}
+
+/// The unit sphere at the origin and a 400 px camera looking at it from `z = 5`.
+fn unit_sphere_from_5() -> (Model, Camera) {
+    let model = Model::new(Node::Sdf(SdfPrim::Sphere { center: DVec3::ZERO, radius: 1.0 }), Family::Sdf, None);
+    let cam = Camera {
+        eye: DVec3::new(0.0, 0.0, 5.0),
+        target: DVec3::ZERO,
+        up: DVec3::Y,
+        projection: Projection::Perspective { fov_y_deg: 40.0 },
+        width: 400,
+        height: 400,
+    };
+    (model, cam)
 }
