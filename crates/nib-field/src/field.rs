@@ -68,7 +68,14 @@ impl Aabb {
     /// True when `p` is inside or on the boundary.
     #[inline]
     pub fn contains(&self, p: DVec3) -> bool {
-        p.cmpge(self.min).all() && p.cmple(self.max).all()
+        // Axis by axis, so a point outside stops at the first axis that says so (the lane
+        // masks of `cmpge(..).all()` took every comparison every time).
+        p.x >= self.min.x
+            && p.x <= self.max.x
+            && p.y >= self.min.y
+            && p.y <= self.max.y
+            && p.z >= self.min.z
+            && p.z <= self.max.z
     }
     /// True when the boxes share a point.
     #[inline]

@@ -304,23 +304,25 @@ impl Node {
 
     /// Evaluate at one point.
     pub fn eval<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> T {
-        self.eval_c(family, iso, p, T::is_coords(&p))
+        self.eval_c(family, iso, &p, T::is_coords(&p))
     }
 
     /// [`Node::eval`] with `coords` = [`Lanes::is_coords`]`(p)` known: operators hand their
     /// point on unchanged, so only warps and transforms test it again (on jets the test is 27
-    /// comparisons, and the train's CSG tree made it at every node of a walk's jets).
-    fn eval_c<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>, coords: bool) -> T {
+    /// comparisons, and the train's CSG tree made it at every node of a walk's jets). The point
+    /// goes by reference: three jets are 240 bytes, copied at every level of the tree when
+    /// passed by value (5 % of a jet's instructions on the train).
+    fn eval_c<T: Lanes>(&self, family: Family, iso: f64, p: &P3<T>, coords: bool) -> T {
         match self {
-            Node::Blob(prim) => prim.eval_at(&p, coords),
-            Node::Sdf(prim) => prim.eval(&p),
+            Node::Blob(prim) => prim.eval_at(p, coords),
+            Node::Sdf(prim) => prim.eval(p),
             Node::Op { op, kids, boxes, bvh } => {
                 let mut acc = Acc::new(*op, family, iso);
                 match bvh {
                     Some(bvh) => {
                         let pv = DVec3::new(p[0].val(), p[1].val(), p[2].val());
                         if *op == Op::Blend && family == Family::Blob && coords {
-                            if let Some(v) = blend_grid(bvh, kids, family, iso, &p, pv) {
+                            if let Some(v) = blend_grid(bvh, kids, family, iso, p, pv) {
                                 return v;
                             }
                         }
@@ -328,7 +330,7 @@ impl Node {
                         // `kids[i].eval`, read from memory laid out in visiting order.
                         bvh.query_point_at(pv, |k, i| {
                             acc.push(match bvh.blob_at(k) {
-                                Some(b) => b.eval_at(&p, coords),
+                                Some(b) => b.eval_at(p, coords),
                                 None => kids[i].eval_c(family, iso, p, coords),
                             })
                         });
@@ -336,7 +338,7 @@ impl Node {
                     None => {
                         for (k, b) in kids.iter().zip(boxes) {
                             // A BlobTree child is exactly 0 outside its support box.
-                            if family == Family::Blob && !b.contains(pval(&p)) {
+                            if family == Family::Blob && !b.contains(pval(p)) {
                                 acc.push(T::cst(0.0));
                             } else {
                                 acc.push(k.eval_c(family, iso, p, coords));
@@ -346,8 +348,8 @@ impl Node {
                 }
                 acc.finish()
             }
-            Node::Warp(w, c) => c.eval(family, iso, warp_point(*w, &p)),
-            Node::Transform { inv, inv_t, child, .. } => child.eval(family, iso, affine_c(&p, inv, *inv_t)),
+            Node::Warp(w, c) => c.eval(family, iso, warp_point(*w, p)),
+            Node::Transform { inv, inv_t, child, .. } => child.eval(family, iso, affine_c(p, inv, *inv_t)),
         }
     }
 
@@ -663,7 +665,7 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
                         wyvill_w(d2, w)
                     }
                     (None, Some(prim)) => prim.eval_at(p, true),
-                    (None, None) => kids[bvh.order_at(k)].eval_c(family, iso, *p, true),
+                    (None, None) => kids[bvh.order_at(k)].eval_c(family, iso, p, true),
                 };
         }
     }
@@ -826,30 +828,42 @@ struct Acc<T> {
     op: Op,
     family: Family,
     iso: f64,
-    acc: Option<T>,
+    /// The fold so far; meaningful once `count > 0`.
+    acc: T,
     count: usize,
 }
 
 // Forced inline: the fold runs once per child per point, and only inlined into the loop does the
 // operator dispatch become loop-invariant (inlining changes no arithmetic, so no bits).
+// The fold is kept as a plain value with the count saying whether it has begun, not an
+// `Option`: taking a jet out of an option and putting the result back moved it twice per child
+// (on the train 6 % of a jet's instructions).
 impl<T: Num> Acc<T> {
     #[inline(always)]
     fn new(op: Op, family: Family, iso: f64) -> Self {
-        Acc { op, family, iso, acc: None, count: 0 }
+        Acc { op, family, iso, acc: T::cst(0.0), count: 0 }
     }
     #[inline(always)]
     fn push(&mut self, v: T) {
         let blob = self.family == Family::Blob;
         let v = fold_prep(self.op, blob, self.iso, v, self.count == 0);
+        if self.count == 0 {
+            self.acc = v;
+        } else {
+            // The sharp operators as [`fold_join`]'s `max`/`min` (ties to the fold so far),
+            // written as a replacement that moves the jet only when the new child wins.
+            match fold_pick(self.op, blob) {
+                Some(true) if !(self.acc.val() >= v.val()) => self.acc = v,
+                Some(false) if !(self.acc.val() <= v.val()) => self.acc = v,
+                Some(_) => {}
+                None => self.acc = fold_join(self.op, blob, self.acc, v),
+            }
+        }
         self.count += 1;
-        self.acc = Some(match self.acc.take() {
-            None => v,
-            Some(a) => fold_join(self.op, blob, a, v),
-        });
     }
     #[inline(always)]
     fn finish(self) -> T {
-        fold_finish(self.op, self.family, self.acc)
+        fold_finish(self.op, self.family, (self.count > 0).then_some(self.acc))
     }
 }
 
@@ -892,6 +906,17 @@ fn fold_join<T: Num>(op: Op, blob: bool, a: T, v: T) -> T {
         }
         Op::SmoothUnion(k) => smin(a, v, k),
         Op::SmoothIntersection(k) | Op::SmoothDifference(k) => -smin(-a, -v, k),
+    }
+}
+
+/// Whether a sharp operator's [`fold_join`] keeps the larger (`Some(true)`) or the smaller
+/// (`Some(false)`) operand; `None` for the others.
+#[inline(always)]
+fn fold_pick(op: Op, blob: bool) -> Option<bool> {
+    match op {
+        Op::Union => Some(blob),
+        Op::Intersection | Op::Difference => Some(!blob),
+        _ => None,
     }
 }
 
@@ -1307,13 +1332,13 @@ impl Node {
     /// the winner and then descended into it, evaluating its children again — on the train
     /// 2.3 value evaluations a key, 8 % of a frame's instructions.
     pub(crate) fn eval_keyed<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>) -> (T, PathHash) {
-        self.eval_keyed_c(family, iso, p, T::is_coords(&p))
+        self.eval_keyed_c(family, iso, &p, T::is_coords(&p))
     }
 
     /// [`Node::eval_keyed`] with `coords` known ([`Node::eval_c`]).
-    fn eval_keyed_c<T: Lanes>(&self, family: Family, iso: f64, p: P3<T>, coords: bool) -> (T, PathHash) {
+    fn eval_keyed_c<T: Lanes>(&self, family: Family, iso: f64, p: &P3<T>, coords: bool) -> (T, PathHash) {
         match self {
-            Node::Sdf(prim) => (prim.eval(&p), PathHash::leaf(prim.facet(pval(&p)))),
+            Node::Sdf(prim) => (prim.eval(p), PathHash::leaf(prim.facet(pval(p)))),
             Node::Blob(_) => (self.eval_c(family, iso, p, coords), PathHash::EMPTY),
             Node::Op { op, kids, boxes, bvh } => {
                 let blob = family == Family::Blob;
@@ -1327,8 +1352,8 @@ impl Node {
                     // BVHs are built for BlobTree unions and blends only: no difference here,
                     // so visiting order does not change which child is "first".
                     Some(bvh) => {
-                        bvh.query_point_at(pval(&p), |k, i| match bvh.blob_at(k) {
-                            Some(b) => acc.push(i, b.eval_at(&p, coords), PathHash::EMPTY),
+                        bvh.query_point_at(pval(p), |k, i| match bvh.blob_at(k) {
+                            Some(b) => acc.push(i, b.eval_at(p, coords), PathHash::EMPTY),
                             None => {
                                 let (v, key) = kids[i].eval_keyed_c(family, iso, p, coords);
                                 acc.push(i, v, key)
@@ -1337,7 +1362,7 @@ impl Node {
                     }
                     None => {
                         for (i, (k, b)) in kids.iter().zip(boxes).enumerate() {
-                            if blob && !b.contains(pval(&p)) {
+                            if blob && !b.contains(pval(p)) {
                                 acc.push(i, T::cst(0.0), PathHash::EMPTY);
                             } else {
                                 let (v, key) = k.eval_keyed_c(family, iso, p, coords);
@@ -1349,8 +1374,8 @@ impl Node {
                 let key = acc.best.map_or(PathHash::EMPTY, |(i, _, key)| key.under(i as u64 + 1));
                 (acc.acc.finish(), key)
             }
-            Node::Warp(w, c) => c.eval_keyed(family, iso, warp_point(*w, &p)),
-            Node::Transform { inv, inv_t, child, .. } => child.eval_keyed(family, iso, affine_c(&p, inv, *inv_t)),
+            Node::Warp(w, c) => c.eval_keyed(family, iso, warp_point(*w, p)),
+            Node::Transform { inv, inv_t, child, .. } => child.eval_keyed(family, iso, affine_c(p, inv, *inv_t)),
         }
     }
 }
