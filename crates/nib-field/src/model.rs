@@ -364,7 +364,7 @@ impl Node {
                     *o = self.eval(family, iso, *p);
                 }
             }
-            Node::Op { op, kids, bvh, .. } => {
+            Node::Op { op, kids, bvh, boxes } => {
                 let n = pts.len();
                 let mut acc = LaneAcc::new(*op, family, iso);
                 let mut tmp = [T::cst(0.0); LANES];
@@ -383,8 +383,16 @@ impl Node {
                         });
                     }
                     None => {
-                        for k in kids {
-                            k.eval_chunk(family, iso, pts, &mut tmp[..n]);
+                        for (k, b) in kids.iter().zip(boxes) {
+                            // A BlobTree child is exactly 0 outside its support box, as in
+                            // [`Node::eval_c`]: a chunk none of whose points is in the box
+                            // skips it (the train's windows, six a car body, were evaluated at
+                            // every sample of every ray that came near the car).
+                            if family == Family::Blob && !pts.iter().any(|p| b.contains(pval(p))) {
+                                tmp[..n].fill(T::cst(0.0));
+                            } else {
+                                k.eval_chunk(family, iso, pts, &mut tmp[..n]);
+                            }
                             acc.push(&tmp[..n]);
                         }
                     }
