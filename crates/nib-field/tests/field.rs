@@ -185,6 +185,22 @@ proptest! {
                 prop_assert!((j[i].grad() - m.jet(p).grad()).length() < 1e-12, "{name}");
             }
         }
+        // BlobTree models: the same bits, the points of a chunk spread over boxes that some
+        // chunks miss whole (the chunk path skips such a child as the point path does).
+        for (name, m) in blob_zoo().iter() {
+            let xs: Vec<f64> = (0..16).map(|i| x + 0.3 * i as f64 - 2.4).collect();
+            let ys = vec![y; 16];
+            let zs: Vec<f64> = (0..16).map(|i| z - 0.1 * i as f64).collect();
+            let (mut v, mut j) = (vec![0.0; 16], vec![nib_field::Jet::default(); 16]);
+            m.values(&xs, &ys, &zs, &mut v);
+            m.jets(&xs, &ys, &zs, &mut j);
+            for i in 0..16 {
+                let p = DVec3::new(xs[i], ys[i], zs[i]);
+                let jp = m.jet(p);
+                prop_assert_eq!(v[i].to_bits(), m.value(p).to_bits(), "{} value at {}", name, p);
+                prop_assert_eq!((j[i].v.to_bits(), j[i].grad(), j[i].hess()), (jp.v.to_bits(), jp.grad(), jp.hess()), "{} jet at {}", name, p);
+            }
+        }
     }
 }
 
