@@ -1730,6 +1730,44 @@ fn warp_bounds(w: Warp, b: &Aabb) -> Aabb {
     }
 }
 
+/// `n` with every union child of a union, and intersection child of an intersection, spliced
+/// into its parent (bottom-up, so whole chains of them become one operator), BVHs rebuilt.
+///
+/// The same field: a max (min) over nested groups is the max (min) over all their members,
+/// and a culled group (its box misses the point, so it gives an exact 0) is a group of culled
+/// members. Only where two members tie at the extreme may a different one of them be returned,
+/// so a jet's derivatives there, and region signatures (paths of child indices), may differ
+/// from the nested tree's. Why: the train's root was a union of 15 cars, each a union of a
+/// shell and a union of 12 wheel parts, each a union of a ring and a disc — four levels, each
+/// testing its children's boxes in turn. As one union with one BVH (and its point grid) a
+/// single-threaded orbit frame took 14 % fewer instructions (851 → 717 M) and the first frame
+/// 24 % fewer, with the same `nib eval` figures on a 40-frame orbit.
+fn flatten_sharp(n: Node, family: Family) -> Node {
+    match n {
+        Node::Op { op, kids, .. } => {
+            let kids = kids.into_iter().map(|k| flatten_sharp(k, family));
+            let kids: Vec<Node> = if matches!(op, Op::Union | Op::Intersection) {
+                let mut flat = vec![];
+                for k in kids {
+                    match k {
+                        Node::Op { op: o, kids: inner, .. } if o == op => flat.extend(inner),
+                        k => flat.push(k),
+                    }
+                }
+                flat
+            } else {
+                kids.collect()
+            };
+            Node::op(op, kids, family)
+        }
+        Node::Warp(w, c) => Node::Warp(w, Box::new(flatten_sharp(*c, family))),
+        Node::Transform { fwd, t, inv, inv_t, child } => {
+            Node::Transform { fwd, t, inv, inv_t, child: Box::new(flatten_sharp(*child, family)) }
+        }
+        leaf => leaf,
+    }
+}
+
 /// A complete model: a tree, its family and iso-value; implements [`Field`].
 #[derive(Clone, Debug)]
 pub struct Model {
@@ -1760,7 +1798,12 @@ impl Model {
     }
 
     /// A model from a tree. BlobTree iso defaults to 0.5, SDF iso to 0.
+    ///
+    /// A union whose child is a union takes that child's children as its own, and so does an
+    /// intersection ([`flatten_sharp`]): the same field, with fewer levels to walk and one BVH
+    /// over the lot.
     pub fn new(root: Node, family: Family, iso: Option<f64>) -> Model {
+        let root = flatten_sharp(root, family);
         let iso = iso.unwrap_or(match family {
             Family::Blob => 0.5,
             Family::Sdf => 0.0,

@@ -1041,3 +1041,54 @@ fn region_signature_equals_top_down_reading() {
         assert_eq!((blended.region_at(p), blended.region_brute_force(p)), (0, 0), "blend root at {p}");
     }
 }
+
+/// A model flattens unions of unions and intersections of intersections into one operator
+/// each (`Model::new`): the same field as the nested tree evaluated as built — a max (min) over
+/// the groups is the max (min) over their members, culled groups included — with one level
+/// where there were several.
+#[test]
+fn nested_unions_and_intersections_flatten_to_the_same_field() {
+    let mut rng = fastish(23);
+    let mut pt = |s: f64| {
+        let c = DVec3::new(rng(), rng(), rng()) * 3.0;
+        blob(Skeleton::Point(c), s)
+    };
+    let fb = Family::Blob;
+    // Unions nested four deep (the train's cars, wheel sets and wheels), an intersection of
+    // intersections, and a blend and a difference that stay as they are.
+    let wheels: Vec<Node> = (0..6).map(|_| Node::op(Op::Union, vec![pt(0.5), pt(0.4)], fb)).collect();
+    let cars: Vec<Node> = (0..5)
+        .map(|_| {
+            Node::op(
+                Op::Union,
+                vec![
+                    Node::op(Op::Difference, vec![pt(0.9), pt(0.5)], fb),
+                    Node::op(Op::Union, wheels.clone(), fb),
+                    Node::op(Op::Blend, vec![pt(0.6), pt(0.6)], fb),
+                ],
+                fb,
+            )
+        })
+        .collect();
+    let cut = Node::op(Op::Intersection, vec![Node::op(Op::Intersection, vec![pt(1.6), pt(1.6)], fb), pt(1.8)], fb);
+    let mut kids = cars;
+    kids.push(cut);
+    let nested = Node::op(Op::Union, kids, fb);
+    let m = Model::new(nested.clone(), fb, None);
+    let Node::Op { op: Op::Union, kids: top, .. } = m.root() else { panic!("the root is a union") };
+    // 5 cars × (difference, 6 wheels × 2, blend) + the intersection (now of three).
+    assert_eq!(top.len(), 5 * 14 + 1);
+    assert!(top.iter().all(|k| !matches!(k, Node::Op { op: Op::Union, .. })));
+    let Some(Node::Op { op: Op::Intersection, kids: cut, .. }) = top.last() else { panic!("the intersection") };
+    assert_eq!(cut.len(), 3);
+    let (mut nonzero, iso) = (0, m.iso());
+    for _ in 0..20_000 {
+        let p = DVec3::new(rng(), rng(), rng()) * 3.6 - DVec3::splat(0.3);
+        let want = nested.eval(fb, iso, p.to_array());
+        assert_eq!(m.value(p), want, "value at {p}");
+        let (j, jn) = (m.jet(p), nested.eval(fb, iso, nib_field::Jet::point(p)));
+        assert!((j.grad() - jn.grad()).length() <= 1e-12 * (1.0 + jn.grad().length()), "gradient at {p}");
+        nonzero += (want != 0.0) as usize;
+    }
+    assert!(nonzero > 2_000, "only {nonzero} points inside some support");
+}
