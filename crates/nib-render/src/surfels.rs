@@ -208,6 +208,49 @@ pub struct ZBuffer {
     tris: Vec<(Tri, [u32; 4])>,
     /// Per tile, the indices into `tris` overlapping it, nearest first ([`Tri::zmin`]).
     tri_tiles: Bins,
+    /// The nearest depths of the pixels asked so far ([`ZBuffer::covered_in_front`]).
+    nearest: NearestMemo,
+}
+
+/// Each pixel's nearest depth, computed the first time a test asks for it and kept for the
+/// rest of the frame, tile by tile (allocated when a tile is first asked).
+///
+/// Why: a chain's 3×3 tests overlap (points lie 2 px apart, and a bisection asks the pixels of
+/// its ends again), so the train's surfel frames asked 86 k pixels but only 22 k distinct ones,
+/// and each question searched its tiles' discs and ribbons anew (a fifth of the frame). A
+/// pixel's answer does not depend on who asks first: the nearest depth is a minimum, the same
+/// number in any order, and `t + tol < depth` holds for some disc or ribbon exactly when it
+/// holds for the nearest (rounding is monotone). Two threads asking at once both compute it
+/// and store the same bits.
+#[derive(Debug, Default)]
+struct NearestMemo {
+    tiles: Vec<std::sync::OnceLock<Box<[std::sync::atomic::AtomicU64]>>>,
+}
+
+/// The bits of "not computed yet": a NaN, which a nearest depth (a minimum that starts at
+/// infinity and skips NaN) never is.
+const UNASKED: u64 = u64::MAX;
+
+impl NearestMemo {
+    fn new(tiles: usize) -> NearestMemo {
+        NearestMemo { tiles: (0..tiles).map(|_| std::sync::OnceLock::new()).collect() }
+    }
+
+    /// The slot of pixel `(x, y)` of tile `tile`.
+    fn slot(&self, tile: usize, x: u32, y: u32) -> Option<&std::sync::atomic::AtomicU64> {
+        let cells = self
+            .tiles
+            .get(tile)?
+            .get_or_init(|| (0..TILE * TILE).map(|_| std::sync::atomic::AtomicU64::new(UNASKED)).collect());
+        cells.get(((y % TILE) * TILE + x % TILE) as usize)
+    }
+}
+
+/// A copy asks its pixels afresh: the memo only saves work.
+impl Clone for NearestMemo {
+    fn clone(&self) -> NearestMemo {
+        NearestMemo::new(self.tiles.len())
+    }
 }
 
 /// A ribbon triangle with its pixel rectangle `[x0, x1) × [y0, y1)`.
@@ -219,6 +262,10 @@ type Binned = (Tri, [u32; 4]);
 /// vectors took 0.12 ms a frame, nearly all of it growing those vectors.
 #[derive(Clone, Debug, Default)]
 struct Bins {
+    /// Tile side in pixels.
+    size: u32,
+    /// Tiles per row.
+    tiles_x: usize,
     /// `items[start[t]..start[t + 1]]` are tile `t`'s.
     start: Vec<u32>,
     items: Vec<u32>,
@@ -226,11 +273,12 @@ struct Bins {
 
 impl Bins {
     /// Item `i` in every tile of `rects[i]`'s tile range (`[x0, x1) × [y0, y1)` in pixels),
-    /// each tile's items in the order of `order` (a permutation of `0..rects.len()`);
-    /// `tiles_x × tiles_y` tiles of [`TILE`]² pixels.
-    fn new(tiles_x: usize, tiles_y: usize, rects: &[[u32; 4]], order: &[u32]) -> Bins {
+    /// each tile's items in the order of `order` (a permutation of `0..rects.len()`); tiles
+    /// of `size`² pixels over a `width × height` image.
+    fn new(size: u32, (width, height): (u32, u32), rects: &[[u32; 4]], order: &[u32]) -> Bins {
+        let (tiles_x, tiles_y) = (width.div_ceil(size) as usize, height.div_ceil(size) as usize);
         let tile_range = |[x0, x1, y0, y1]: [u32; 4]| {
-            ((y0 / TILE) as usize..=((y1 - 1) / TILE) as usize, (x0 / TILE) as usize..=((x1 - 1) / TILE) as usize)
+            ((y0 / size) as usize..=((y1 - 1) / size) as usize, (x0 / size) as usize..=((x1 - 1) / size) as usize)
         };
         let mut count = vec![0u32; tiles_x * tiles_y + 1];
         for &r in rects {
@@ -256,7 +304,7 @@ impl Bins {
                 }
             }
         }
-        Bins { start: count, items }
+        Bins { size, tiles_x, start: count, items }
     }
 
     /// [`Bins::new`] with each tile's items nearest first: by `zmin`, then by index.
@@ -269,12 +317,12 @@ impl Bins {
     /// [`f64::total_cmp`] orders the depths, then the index: the same order as sorting the
     /// indices by a comparison that read the depths through them, which took 91 µs for the
     /// goblet's 2,300 ribbon triangles against 61 µs (medians of 300 surfel frames).
-    fn nearest_first(tiles_x: usize, tiles_y: usize, rects: &[[u32; 4]], zmin: &[f64]) -> Bins {
+    fn nearest_first(size: u32, image: (u32, u32), rects: &[[u32; 4]], zmin: &[f64]) -> Bins {
         let mut keyed: Vec<(i64, u32)> =
             zmin.iter().enumerate().map(|(i, &z)| (total_order_key(z), i as u32)).collect();
         keyed.sort_unstable();
         let order: Vec<u32> = keyed.into_iter().map(|(_, i)| i).collect();
-        Bins::new(tiles_x, tiles_y, rects, &order)
+        Bins::new(size, image, rects, &order)
     }
 
     /// Tile `t`'s items.
@@ -284,6 +332,15 @@ impl Bins {
             (Some(&a), Some(&b)) => &self.items[a as usize..b as usize],
             _ => &[],
         }
+    }
+
+    /// The items of the tile holding pixel `(x, y)`.
+    #[inline]
+    fn at(&self, x: u32, y: u32) -> &[u32] {
+        if self.size == 0 {
+            return &[];
+        }
+        self.get((x / self.size) as usize + (y / self.size) as usize * self.tiles_x)
     }
 }
 
@@ -344,6 +401,12 @@ impl Tri {
 
 /// Tile size (pixels) of the [`ZBuffer`]'s disc bins.
 pub const TILE: u32 = 16;
+
+/// Side in pixels of the ribbons' tiles. Smaller than the discs' [`TILE`]: a ribbon triangle
+/// spans a step of its contour (2 px) by at most 6 px, so a 16 px tile held dozens of them,
+/// nearly all outside any one pixel asked, and their rectangle tests were a third of the
+/// train's surfel test.
+pub const RIBBON_TILE: u32 = 4;
 
 /// The camera terms of the per-pixel ray–plane test.
 #[derive(Clone, Copy, Debug)]
@@ -676,7 +739,7 @@ impl ZBuffer {
         // lie behind, and the search through all of a tile's, nine times per point, was a fifth
         // of the train's surfel frame.
         let rects: Vec<[u32; 4]> = kept.iter().map(|(_, r)| *r).collect();
-        let tiles = Bins::nearest_first(tx, ty, &rects, &zmin);
+        let tiles = Bins::nearest_first(TILE, (w, h), &rects, &zmin);
         ZBuffer {
             width: w,
             height: h,
@@ -689,6 +752,7 @@ impl ZBuffer {
             tiles_x: tx,
             tris: vec![],
             tri_tiles: Bins::default(),
+            nearest: NearestMemo::new(tx * ty),
         }
     }
 
@@ -763,14 +827,15 @@ impl ZBuffer {
             })
             .collect();
         let kept: Vec<Binned> = per_segment.into_iter().flatten().flatten().collect();
-        let ty = (self.height.div_ceil(TILE)) as usize;
         // Nearest first, so that a pixel's search stops at the first triangle that cannot be
         // nearer than what it has (`ribbon_depth_at`).
         let rects: Vec<[u32; 4]> = kept.iter().map(|(_, r)| *r).collect();
         let zmin: Vec<f64> = kept.iter().map(|(t, _)| t.zmin).collect();
-        let tiles = Bins::nearest_first(self.tiles_x, ty, &rects, &zmin);
+        let tiles = Bins::nearest_first(RIBBON_TILE, (self.width, self.height), &rects, &zmin);
         self.tris = kept;
         self.tri_tiles = tiles;
+        // Depths asked before the ribbons were drawn are stale.
+        self.nearest = NearestMemo::new(self.nearest.tiles.len());
     }
 
     /// Contour-ribbon triangles drawn ([`ZBuffer::add_contour_ribbons`]).
@@ -791,7 +856,7 @@ impl ZBuffer {
     /// past the bound.
     #[inline]
     fn disc_depths_before(&self, x: u32, y: u32, tol: f64, depth: f64) -> impl Iterator<Item = f64> + '_ {
-        let list = self.tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x);
+        let list = self.tiles.at(x, y);
         list.iter().take_while(move |&&i| self.zmin[i as usize] + tol < depth).filter_map(move |&i| {
             let (d, [x0, x1, y0, y1]) = &self.discs[i as usize];
             if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
@@ -807,11 +872,7 @@ impl ZBuffer {
     /// vertices' least, and the tile's list is sorted by it).
     #[inline]
     fn ribbon_depths<'s>(&'s self, x: u32, y: u32, keep: impl Fn(f64) -> bool + 's) -> impl Iterator<Item = f64> + 's {
-        let list = if self.tris.is_empty() {
-            &[][..]
-        } else {
-            self.tri_tiles.get((x / TILE) as usize + (y / TILE) as usize * self.tiles_x)
-        };
+        let list = if self.tris.is_empty() { &[][..] } else { self.tri_tiles.at(x, y) };
         let ray = (!list.is_empty()).then(|| self.raster.ray(x, y));
         list.iter().map(|&i| &self.tris[i as usize]).take_while(move |(t, _)| keep(t.zmin)).filter_map(
             move |(t, [x0, x1, y0, y1])| {
@@ -991,8 +1052,37 @@ impl ZBuffer {
     /// Whether some disc or ribbon at pixel `(x, y)` has a depth `t` with `t + tol < depth`:
     /// the same answer as `depth_at(x, y) + tol < depth`.
     fn covered_in_front(&self, x: u32, y: u32, tol: f64, depth: f64) -> bool {
-        let in_front = |t: f64| t + tol < depth;
-        self.disc_depths_before(x, y, tol, depth).any(in_front) || self.ribbon_depths(x, y, in_front).any(in_front)
+        self.nearest_depth(x, y) + tol < depth
+    }
+
+    /// [`ZBuffer::depth_at`], kept once asked ([`NearestMemo`]).
+    fn nearest_depth(&self, x: u32, y: u32) -> f64 {
+        let tile = (x / TILE) as usize + (y / TILE) as usize * self.tiles_x;
+        let slot = self.nearest.slot(tile, x, y);
+        if let Some(bits) = slot.map(|s| s.load(std::sync::atomic::Ordering::Relaxed)).filter(|&b| b != UNASKED) {
+            return f64::from_bits(bits);
+        }
+        // Discs nearest-bound first: the search ends at the first whose bound is not nearer
+        // than the depth found so far.
+        let mut best = f64::INFINITY;
+        for &i in self.tiles.get(tile) {
+            let i = i as usize;
+            if !(self.zmin[i] < best) {
+                break;
+            }
+            let (d, [x0, x1, y0, y1]) = &self.discs[i];
+            if x < *x0 || x >= *x1 || y < *y0 || y >= *y1 {
+                continue;
+            }
+            if let Some(t) = self.raster.row(&self.axes[i], d, y).depth(x) {
+                best = best.min(t);
+            }
+        }
+        let best = self.ribbon_depth_at(x, y, best);
+        if let Some(s) = slot {
+            s.store(best.to_bits(), std::sync::atomic::Ordering::Relaxed);
+        }
+        best
     }
 }
 
@@ -1641,10 +1731,12 @@ mod tests {
     }
 
     proptest! {
-        /// The early-out test of [`ZBuffer::visible`] answers as the nearest depths do, with
-        /// discs and contour ribbons, for points in front of, among and behind them; so do
-        /// [`ZBuffer::visible_by`]'s other neighbourhoods. Points reach past the image's edges,
-        /// where the neighbourhood is cut short.
+        /// The test of [`ZBuffer::visible`] (early out, nearest depths kept once asked)
+        /// answers as the nearest depths do, with discs and contour ribbons, for points in
+        /// front of, among and behind them; so do [`ZBuffer::visible_by`]'s other
+        /// neighbourhoods. Points reach past the image's edges, where the neighbourhood is cut
+        /// short. The same points are asked before the ribbons are drawn too: what was kept
+        /// then must not answer after.
         #[test]
         fn visibility_stops_early_with_the_nearest_depths_answer(
             discs in prop::collection::vec(
@@ -1671,6 +1763,10 @@ mod tests {
                 })
                 .collect();
             let mut zb = ZBuffer::draw(&cam, &discs);
+            for &(x, y, z) in &points {
+                let p = DVec3::new(x, y, z);
+                prop_assert_eq!(zb.visible(&cam, p, tol), visible_by_nearest(&zb, &cam, p, tol), "discs alone, {:?}", p);
+            }
             let pts: Vec<DVec3> = ribbon.iter().map(|&(x, y, z)| DVec3::new(x, y, z)).collect();
             let normals = vec![Some(DVec3::X); pts.len()];
             zb.add_contour_ribbons(&cam, &|_| 0.1, &[RibbonChain { points: &pts, normals: &normals, closed: false }]);
@@ -1744,7 +1840,8 @@ mod tests {
         /// nearest first (ties by index) when binned by depth.
         #[test]
         fn bins_list_the_rectangles_meeting_each_tile(
-            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30, -3i8..4), 0..60)
+            raw in prop::collection::vec((0u32..100, 1u32..40, 0u32..70, 1u32..30, -3i8..4), 0..60),
+            size in prop::sample::select(vec![RIBBON_TILE, TILE, 7]),
         ) {
             let (w, h) = (100u32, 70u32);
             let rects: Vec<[u32; 4]> =
@@ -1752,21 +1849,22 @@ mod tests {
             let keep: Vec<bool> = rects.iter().map(|r| r[0] < r[1] && r[2] < r[3]).collect();
             let zmin: Vec<f64> = raw.iter().zip(&keep).filter(|(_, &k)| k).map(|(r, _)| r.4 as f64).collect();
             let rects: Vec<[u32; 4]> = rects.into_iter().zip(&keep).filter(|(_, &k)| k).map(|(r, _)| r).collect();
-            let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-            let bins = Bins::new(tx, ty, &rects, &(0..rects.len() as u32).collect::<Vec<_>>());
+            let (tx, ty) = (w.div_ceil(size) as usize, h.div_ceil(size) as usize);
+            let bins = Bins::new(size, (w, h), &rects, &(0..rects.len() as u32).collect::<Vec<_>>());
             for t in 0..tx * ty {
-                let (cx, cy) = ((t % tx) as u32 * TILE, (t / tx) as u32 * TILE);
+                let (cx, cy) = ((t % tx) as u32 * size, (t / tx) as u32 * size);
                 let want: Vec<u32> = (0..rects.len() as u32)
                     .filter(|&i| {
                         let [x0, x1, y0, y1] = rects[i as usize];
-                        x0 < cx + TILE && x1 > cx && y0 < cy + TILE && y1 > cy
+                        x0 < cx + size && x1 > cx && y0 < cy + size && y1 > cy
                     })
                     .collect();
                 prop_assert_eq!(bins.get(t), &want[..], "tile {}", t);
+                prop_assert_eq!(bins.at(cx + size - 1, cy), &want[..], "tile {} by pixel", t);
             }
             prop_assert!(bins.get(tx * ty).is_empty());
-            let reversed = Bins::new(tx, ty, &rects, &(0..rects.len() as u32).rev().collect::<Vec<_>>());
-            let near = Bins::nearest_first(tx, ty, &rects, &zmin);
+            let reversed = Bins::new(size, (w, h), &rects, &(0..rects.len() as u32).rev().collect::<Vec<_>>());
+            let near = Bins::nearest_first(size, (w, h), &rects, &zmin);
             for t in 0..tx * ty {
                 let mut want = bins.get(t).to_vec();
                 want.reverse();
