@@ -734,10 +734,9 @@ impl ZBuffer {
         let raster = Raster::new(cam);
         let axes = kept.iter().map(|(d, _)| raster.axes(d)).collect();
         let (tx, ty) = (w.div_ceil(TILE) as usize, h.div_ceil(TILE) as usize);
-        // Nearest bound first, so that a point's search stops at the first disc that cannot be
-        // in front of it ([`ZBuffer::disc_depths_before`]): around a visible point most discs
-        // lie behind, and the search through all of a tile's, nine times per point, was a fifth
-        // of the train's surfel frame.
+        // Nearest bound first, so that a pixel's search for its nearest depth stops at the
+        // first disc whose bound is not nearer than what it has ([`ZBuffer::nearest_depth`]),
+        // and [`ZBuffer::disc_depths_before`]'s at the first that cannot be in front.
         let rects: Vec<[u32; 4]> = kept.iter().map(|(_, r)| *r).collect();
         let tiles = Bins::nearest_first(TILE, (w, h), &rects, &zmin);
         ZBuffer {
@@ -967,11 +966,8 @@ impl ZBuffer {
             Neighbourhood::AllBut(k) => (if full { k } else { 0 }, None),
             Neighbourhood::Outward { dir, outside_px } => (0, (dir != DVec2::ZERO).then_some((dir, outside_px))),
         };
-        // Hidden only if each pixel asked has a disc or ribbon in front (all but `allow`). A
-        // pixel's nearest depth `t` is in front when `t + tol < depth`, which holds exactly
-        // when some disc's or ribbon's does (the nearest is one of them): the search of a
-        // pixel stops at the first (on the peanut's large discs a tile held dozens, and the
-        // nearest of all was taken for every pixel).
+        // Hidden only if each pixel asked has a disc or ribbon in front (all but `allow`): its
+        // nearest depth `t` has `t + tol < depth`, kept once asked ([`NearestMemo`]).
         let outer = |x: u32, y: u32| {
             side.is_none_or(|(d, outside)| (DVec2::new(x as f64 + 0.5, y as f64 + 0.5) - q.px).dot(d) >= outside)
         };
