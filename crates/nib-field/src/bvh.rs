@@ -57,6 +57,10 @@ pub struct Bvh {
     /// where it is one (empty when none is): the compact form the blend's grid sum reads
     /// (`model::blend_grid`).
     wyvill: Vec<Option<WyvillPrim>>,
+    /// By leaf position: a Wyvill point's centre and support radius, `[x, y, z, R]` (`R` NaN
+    /// for other children; empty when none is one): what a ray list narrows the point's
+    /// interval with (`model::sphere_chord`), a quarter of [`WyvillPrim`]'s bytes.
+    spheres: Vec<[f64; 4]>,
 }
 
 /// A point or segment primitive of Wyvill falloff: its skeleton's start `a` (a segment's
@@ -118,7 +122,7 @@ impl Bvh {
         // Leaf boxes in leaf order: a query reads them contiguously, not scattered by index.
         let boxes: Vec<Aabb> = order.iter().map(|&i| boxes[i as usize]).collect();
         let grid = (boxes.len() >= GRID_MIN_BOXES).then(|| Grid::build(&boxes).map(Box::new)).flatten();
-        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false, wyvill: vec![] }
+        Bvh { nodes, order, boxes, grid, blobs: vec![], nonneg: false, wyvill: vec![], spheres: vec![] }
     }
 
     /// Keep copies of the primitive children of a model node by leaf position (`kids` are the
@@ -147,6 +151,17 @@ impl Bvh {
             })
             .collect();
         self.wyvill = if wyvill.iter().any(Option::is_some) { wyvill } else { vec![] };
+        let spheres: Vec<[f64; 4]> = self
+            .blobs
+            .iter()
+            .map(|b| match b {
+                Some(BlobPrim { skeleton: Skeleton::Point(c), radius, falloff: Falloff::Wyvill, .. }) => {
+                    [c.x, c.y, c.z, *radius]
+                }
+                _ => [0.0, 0.0, 0.0, f64::NAN],
+            })
+            .collect();
+        self.spheres = if spheres.iter().any(|s| !s[3].is_nan()) { spheres } else { vec![] };
     }
 
     /// The child at leaf position `k` as a point or segment primitive of Wyvill falloff, if it
@@ -154,6 +169,20 @@ impl Bvh {
     #[inline]
     pub(crate) fn wyvill_at(&self, k: usize) -> Option<&WyvillPrim> {
         self.wyvill.get(k).and_then(Option::as_ref)
+    }
+
+    /// The largest coordinate magnitude of the boxes (every support centre lies within it).
+    #[inline]
+    pub(crate) fn reach(&self) -> f64 {
+        self.nodes.first().map_or(0.0, |n| n.bounds.min.abs().max(n.bounds.max.abs()).max_element())
+    }
+
+    /// The centre and support radius of the child at leaf position `k` where it is a Wyvill
+    /// point.
+    #[inline]
+    pub(crate) fn sphere_at(&self, k: usize) -> Option<(DVec3, f64)> {
+        let s = self.spheres.get(k)?;
+        (!s[3].is_nan()).then(|| (DVec3::new(s[0], s[1], s[2]), s[3]))
     }
 
     /// Whether some attached child is a point or segment primitive of Wyvill falloff.
@@ -298,14 +327,6 @@ impl Bvh {
         self.query(hit, &mut visit);
     }
 
-    /// Calls `visit(k, i)` for every box that `hit` accepts (and every node box holding one),
-    /// by the tree, in ascending leaf position `k`; `visit(k, i)` comes right after the call of
-    /// `hit` that accepted box `k` (a caller may keep what `hit` computed for it).
-    #[inline]
-    pub(crate) fn query_tree(&self, hit: impl Fn(&Aabb) -> bool, mut visit: impl FnMut(usize, usize)) {
-        self.query(hit, &mut visit);
-    }
-
     /// The box at leaf position `k`.
     #[inline]
     pub(crate) fn box_at(&self, k: usize) -> &Aabb {
@@ -376,6 +397,39 @@ impl Bvh {
                         visit(k, i as usize);
                     }
                 }
+            } else if sp + 2 <= stack.len() {
+                stack[sp] = node.second;
+                stack[sp + 1] = ni as u32 + 1;
+                sp += 2;
+            }
+        }
+    }
+
+    /// Calls `leaf(k, box)` for every leaf box of every tree node that `hit` accepts, in
+    /// ascending leaf position (every box, for a set small enough to be queried linearly);
+    /// `leaf` tests the box itself. For ray lists, which test a Wyvill point by its sphere
+    /// instead of its box. Written apart from [`Bvh::query`]: routing that through this made
+    /// the train's frames 3.5 % longer (instructions; its queries inlined worse).
+    pub(crate) fn query_leaves(&self, hit: impl Fn(&Aabb) -> bool, mut leaf: impl FnMut(usize, &Aabb)) {
+        if self.nodes.is_empty() {
+            return;
+        }
+        if self.boxes.len() <= LINEAR_MAX {
+            self.boxes.iter().enumerate().for_each(|(k, b)| leaf(k, b));
+            return;
+        }
+        let mut stack = [0u32; 64];
+        let mut sp = 1;
+        while sp > 0 {
+            sp -= 1;
+            let ni = stack[sp] as usize;
+            let node = &self.nodes[ni];
+            if !hit(&node.bounds) {
+                continue;
+            }
+            if node.count > 0 {
+                let at = node.start as usize..(node.start + node.count) as usize;
+                at.clone().zip(&self.boxes[at]).for_each(|(k, b)| leaf(k, b));
             } else if sp + 2 <= stack.len() {
                 stack[sp] = node.second;
                 stack[sp + 1] = ni as u32 + 1;

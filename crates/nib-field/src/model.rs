@@ -687,26 +687,99 @@ fn blend_grid<T: Lanes>(bvh: &Bvh, kids: &[Node], family: Family, iso: f64, p: &
 /// How many of a grid cell's children [`blend_grid`] sifts before computing the terms kept.
 const SIFT: usize = 64;
 
-/// Lists in `list` the children of `bvh` whose boxes meet the ray's stretch `[lo, hi]`, by the
-/// ray-parameter interval `slab` gives a box (widened by the caller's margin): the tree's boxes
-/// are tested by it, and a leaf box it accepts is listed with the interval just computed.
+/// Lists in `list` the children of `bvh` whose supports may meet the ray's stretch `[lo, hi]`,
+/// each with the interval of ray parameters where it may: the tree's boxes are tested by the
+/// interval `slab` gives a box (widened by the caller's margin), a leaf by its box's interval,
+/// or, for a Wyvill point, by `chord`, the ray's chord through its support sphere
+/// ([`sphere_chord`]).
+///
+/// Why the spheres: a box's interval reaches past its sphere towards the corners, and a ray
+/// through a corner misses the sphere, so every chunk of samples there computed the point's
+/// exact zeros. Listed by their spheres, the seashell's visibility rays list 37 % fewer
+/// points, and a chunk of samples meets 35 % fewer (its orbit frames take 6 % fewer
+/// instructions). A child listed for a stretch it misses adds exact zeros, as before; none that
+/// meets one is left out, since the chord is widened far above rounding.
 #[inline(always)]
-fn list_ray(bvh: &Bvh, list: &mut RayList, (lo, hi): (f64, f64), slab: impl Fn(&Aabb) -> (f64, f64)) {
-    let last = std::cell::Cell::new((0.0, 0.0));
-    bvh.query_tree(
+fn list_ray(
+    bvh: &Bvh,
+    list: &mut RayList,
+    (lo, hi): (f64, f64),
+    slab: impl Fn(&Aabb) -> (f64, f64),
+    chord: impl Fn(DVec3, f64) -> Option<(f64, f64)>,
+) {
+    bvh.query_leaves(
         |b| {
             let (a, c) = slab(b);
-            last.set((a, c));
             a.max(lo) <= c.min(hi)
         },
-        |k, _| {
-            // `query_tree` visits a leaf box right after `hit` accepted it.
-            let (a, c) = last.get();
-            list.ks.push(k as u32);
-            list.tin.push(a);
-            list.tout.push(c);
+        |k, b| {
+            let Some((a, c)) = (match bvh.sphere_at(k) {
+                Some((centre, r)) => chord(centre, r),
+                None => Some(slab(b)),
+            }) else {
+                return;
+            };
+            if a.max(lo) <= c.min(hi) {
+                list.ks.push(k as u32);
+                list.tin.push(a);
+                list.tout.push(c);
+            }
         },
     );
+}
+
+/// What [`sphere_chord`] needs of a ray, once per ray: its origin and direction, `1/|d|²`,
+/// `1/|d|`, the slack added to every radius and the margin added to every chord (in `t`).
+struct ChordRay {
+    o: DVec3,
+    d: DVec3,
+    inv_dd: f64,
+    inv_len: f64,
+    slack: f64,
+    margin: f64,
+}
+
+impl ChordRay {
+    /// `None` for a ray whose direction is zero or not finite (its points are listed as their
+    /// boxes list them). `reach` bounds the coordinates of every support centre (the blend's
+    /// bounds); `margin` is the caller's, far above the rounding of `o + d·t`.
+    fn new(o: DVec3, d: DVec3, reach: f64, margin: f64) -> Option<ChordRay> {
+        let dd = d.length_squared();
+        let ok = dd > 0.0 && dd.is_finite() && o.is_finite() && reach.is_finite();
+        // The closest approach to a centre `a` lies within `|o − a|` of `o`, so every number
+        // the chord is made of is at most a few times `|o|∞ + reach` (plus the radius).
+        ok.then(|| ChordRay {
+            o,
+            d,
+            inv_dd: 1.0 / dd,
+            inv_len: 1.0 / dd.sqrt(),
+            slack: 1e-9 * (o.abs().max_element() + reach),
+            margin,
+        })
+    }
+}
+
+/// The interval of ray parameters `t` at which `o + d·t` may lie within the support sphere of a
+/// Wyvill point (centre `c`, radius `r`), widened far above rounding, or `None` where the ray
+/// passes that far outside it.
+///
+/// Why it is safe: a sample is kept where its rounded `|p − c|²` is under the rounded `r²`,
+/// which puts `p` within `r` of `c` up to a relative error near 1e-16 of the magnitudes
+/// involved; the sphere is grown by 1e-9 of them and the chord by the caller's margin, so no
+/// sample with a non-zero term falls outside the interval. The closest approach and its
+/// distance carry rounding errors of the same small order.
+#[inline(always)]
+fn sphere_chord(ray: &ChordRay, c: DVec3, r: f64) -> Option<(f64, f64)> {
+    let oc = ray.o - c;
+    let t0 = -oc.dot(ray.d) * ray.inv_dd;
+    let pc = oc + ray.d * t0;
+    let grown = r + 1e-9 * r + ray.slack;
+    let room = grown * grown - pc.length_squared();
+    if !(room > 0.0) {
+        return None;
+    }
+    let h = room.sqrt() * ray.inv_len * (1.0 + 1e-9) + ray.margin;
+    Some((t0 - h, t0 + h))
 }
 
 /// The Wyvill falloff `(1 − d²/R²)³` times the strength `k`, applied to the jet of `d2` in one
@@ -2036,20 +2109,37 @@ impl Field for Model {
         let margin = 1e-9 * (t0.abs() + t1.abs() + o.abs().max_element() / d.abs().max_element().max(1e-300));
         let inv = d.recip();
         let (lo, hi) = (t0 - margin, t1 + margin);
+        let ray = ChordRay::new(o, d, bvh.reach(), margin);
+        let chord = |c: DVec3, r: f64| match &ray {
+            Some(ray) => sphere_chord(ray, c, r),
+            None => Some((f64::NEG_INFINITY, f64::INFINITY)),
+        };
         if inv.is_finite() {
             // The ray moves along every axis: no slab value can be NaN.
-            list_ray(bvh, list, (lo, hi), |b| {
-                let (ta, tb) = ((b.min - o) * inv, (b.max - o) * inv);
-                (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
-            });
+            list_ray(
+                bvh,
+                list,
+                (lo, hi),
+                |b| {
+                    let (ta, tb) = ((b.min - o) * inv, (b.max - o) * inv);
+                    (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
+                },
+                chord,
+            );
         } else {
             // An axis the ray does not move along gives ±∞ (all of the ray or none of it), or
             // NaN where the ray runs along a face: read as all of it.
-            list_ray(bvh, list, (lo, hi), |b| {
-                let nan = |v: DVec3, x: f64| DVec3::select(v.is_nan_mask(), DVec3::splat(x), v);
-                let (ta, tb) = (nan((b.min - o) * inv, f64::NEG_INFINITY), nan((b.max - o) * inv, f64::INFINITY));
-                (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
-            });
+            list_ray(
+                bvh,
+                list,
+                (lo, hi),
+                |b| {
+                    let nan = |v: DVec3, x: f64| DVec3::select(v.is_nan_mask(), DVec3::splat(x), v);
+                    let (ta, tb) = (nan((b.min - o) * inv, f64::NEG_INFINITY), nan((b.max - o) * inv, f64::INFINITY));
+                    (ta.min(tb).max_element() - margin, ta.max(tb).min_element() + margin)
+                },
+                chord,
+            );
         }
         true
     }
@@ -2137,6 +2227,51 @@ impl Field for Model {
                 *p = Jet::point(DVec3::new(xs[o + l], ys[o + l], zs[o + l]));
             }
             self.root.eval_chunk(self.family, self.iso, &pts[..chunk.len()], chunk);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Every sample of a ray whose point is kept as inside a Wyvill point's support (its
+        /// rounded `|p − c|²` under the rounded `R²`) lies within [`sphere_chord`]'s interval,
+        /// with no margin in `t` from the caller: rays passing through, grazing the sphere
+        /// within a millionth of its radius on either side, from near and far.
+        #[test]
+        fn sphere_chords_hold_every_sample_inside_the_support(
+            c in (-3.0f64..3.0, -3.0f64..3.0, -3.0f64..3.0),
+            r in 0.01f64..1.0,
+            dir in (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0),
+            side in (-1.0f64..1.0, -1.0f64..1.0, -1.0f64..1.0),
+            gap in prop_oneof![-1e-6f64..1e-6, -1e-13f64..1e-13, -0.9f64..0.2],
+            back in 0.0f64..20.0,
+            scale in prop::sample::select(vec![1.0, 1e-3, 7.5]),
+        ) {
+            let c = DVec3::new(c.0, c.1, c.2);
+            let u = DVec3::new(dir.0, dir.1, dir.2).try_normalize().unwrap_or(DVec3::X);
+            let n = DVec3::new(side.0, side.1, side.2).reject_from(u).try_normalize().unwrap_or_else(|| u.any_orthonormal_vector());
+            // Closest approach at distance r(1 + gap) from the centre, `back` radii down the ray.
+            let closest = c + n * (r * (1.0 + gap));
+            let d = u * scale;
+            let o = closest - d * (back * r / scale);
+            let ray = ChordRay::new(o, d, c.abs().max_element() + r, 0.0).unwrap();
+            let chord = sphere_chord(&ray, c, r);
+            let t_close = back * r / scale;
+            let r2 = r * r;
+            // Samples over the true chord and a little past its ends (its half-length in `t`).
+            let half = r * (1.0 - (1.0 + gap) * (1.0 + gap)).max(1e-24).sqrt() / scale;
+            for k in -400i32..=400 {
+                let t = t_close + (k as f64 / 400.0) * 1.2 * half;
+                let p = o + d * t;
+                if len2(&sub_c(&p.to_array(), c)) < r2 {
+                    let (a, b) = chord.expect("a sample inside, but no chord");
+                    prop_assert!(a <= t && t <= b, "sample t = {} outside [{}, {}]", t, a, b);
+                }
+            }
         }
     }
 }
