@@ -444,8 +444,12 @@ const LINEAR_MAX: usize = 16;
 
 /// Sets of at least this many boxes get a grid for point queries.
 const GRID_MIN_BOXES: usize = 16;
-/// A grid may hold at most this many cell entries per box (memory cap).
-const GRID_MAX_ENTRIES_PER_BOX: usize = 128;
+/// A grid may hold at most this many cell entries per box (memory cap). At 128 cells of a
+/// sixth of the median box did not fit (7³ = 343 cells per box) and the grids took a quarter:
+/// the seashell's jets sifted 139 entries for 49 terms. At 400: the seashell's orbit frames
+/// 10–15 % fewer instructions, the stalagmite's 4.5 % (its initialisation 10 % more, and its
+/// peak memory 52 → 90 MB).
+const GRID_MAX_ENTRIES_PER_BOX: usize = 400;
 /// A grid may have at most this many cells per box, plus [`GRID_EXTRA_CELLS`].
 const GRID_MAX_CELLS_PER_BOX: usize = 64;
 /// Cells a grid may always have, however few its boxes.
@@ -484,9 +488,10 @@ impl Grid {
         let size = all.size();
         let max_entries = GRID_MAX_ENTRIES_PER_BOX * boxes.len();
         let max_cells = GRID_MAX_CELLS_PER_BOX * boxes.len() + GRID_EXTRA_CELLS;
-        // Finest first: a cell a quarter of a typical box tests few boxes that miss the point;
-        // coarser cells when the fine grid would break a cap.
-        for div in [4.0, 3.0, 2.0, 1.5, 1.0, 0.5, 0.25] {
+        // Finest first: a cell a sixth of a typical box tests few boxes that miss the point;
+        // coarser cells when the fine grid would break a cap (an eighth saved the stalagmite
+        // another 2 % for 15 % more initialisation, and the seashell nothing).
+        for div in [6.0, 4.0, 3.0, 2.0, 1.5, 1.0, 0.5, 0.25] {
             let cell = median / div;
             if !(cell > 0.0) || !cell.is_finite() {
                 continue;
