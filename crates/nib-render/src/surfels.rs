@@ -237,11 +237,20 @@ impl NearestMemo {
     }
 
     /// The slot of pixel `(x, y)` of tile `tile`.
+    ///
+    /// A tile's slots are made before they are offered (`set`, not `get_or_init`): a thread
+    /// that finds another installing a tile waits only for a pointer to be stored, not for
+    /// 256 slots to be written (`OnceLock` parks a waiting thread). The loser of a race drops
+    /// its copy.
     fn slot(&self, tile: usize, x: u32, y: u32) -> Option<&std::sync::atomic::AtomicU64> {
-        let cells = self
-            .tiles
-            .get(tile)?
-            .get_or_init(|| (0..TILE * TILE).map(|_| std::sync::atomic::AtomicU64::new(UNASKED)).collect());
+        let cell = self.tiles.get(tile)?;
+        let cells = match cell.get() {
+            Some(c) => c,
+            None => {
+                let _ = cell.set((0..TILE * TILE).map(|_| std::sync::atomic::AtomicU64::new(UNASKED)).collect());
+                cell.get()?
+            }
+        };
         cells.get(((y % TILE) * TILE + x % TILE) as usize)
     }
 }
