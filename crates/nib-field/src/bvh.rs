@@ -380,7 +380,21 @@ impl Bvh {
     }
 
     /// The tree descent of [`Bvh::query`]: leaves in ascending leaf position.
+    #[inline(always)]
     fn descend(&self, hit: impl Fn(&Aabb) -> bool, visit: &mut impl FnMut(usize, usize)) {
+        self.descend_leaves(&hit, |leaf| {
+            for (k, (&i, b)) in leaf.clone().zip(self.order[leaf.clone()].iter().zip(&self.boxes[leaf])) {
+                if hit(b) {
+                    visit(k, i as usize);
+                }
+            }
+        });
+    }
+
+    /// The nodes `hit` accepts, depth first: `leaves(range)` for each leaf's range of leaf
+    /// positions, in ascending order.
+    #[inline(always)]
+    fn descend_leaves(&self, hit: &impl Fn(&Aabb) -> bool, mut leaves: impl FnMut(std::ops::Range<usize>)) {
         let mut stack = [0u32; 64];
         let mut sp = 1;
         while sp > 0 {
@@ -391,12 +405,7 @@ impl Bvh {
                 continue;
             }
             if node.count > 0 {
-                let leaf = node.start as usize..(node.start + node.count) as usize;
-                for (k, (&i, b)) in leaf.clone().zip(self.order[leaf.clone()].iter().zip(&self.boxes[leaf])) {
-                    if hit(b) {
-                        visit(k, i as usize);
-                    }
-                }
+                leaves(node.start as usize..(node.start + node.count) as usize);
             } else if sp + 2 <= stack.len() {
                 stack[sp] = node.second;
                 stack[sp + 1] = ni as u32 + 1;
@@ -408,8 +417,8 @@ impl Bvh {
     /// Calls `leaf(k, box)` for every leaf box of every tree node that `hit` accepts, in
     /// ascending leaf position (every box, for a set small enough to be queried linearly);
     /// `leaf` tests the box itself. For ray lists, which test a Wyvill point by its sphere
-    /// instead of its box. Written apart from [`Bvh::query`]: routing that through this made
-    /// the train's frames 3.5 % longer (instructions; its queries inlined worse).
+    /// instead of its box. (Routing [`Bvh::query`] through this, its leaf test in `leaf`, made
+    /// the train's frames 3.5 % longer: its queries inlined worse.)
     pub(crate) fn query_leaves(&self, hit: impl Fn(&Aabb) -> bool, mut leaf: impl FnMut(usize, &Aabb)) {
         if self.nodes.is_empty() {
             return;
@@ -418,24 +427,7 @@ impl Bvh {
             self.boxes.iter().enumerate().for_each(|(k, b)| leaf(k, b));
             return;
         }
-        let mut stack = [0u32; 64];
-        let mut sp = 1;
-        while sp > 0 {
-            sp -= 1;
-            let ni = stack[sp] as usize;
-            let node = &self.nodes[ni];
-            if !hit(&node.bounds) {
-                continue;
-            }
-            if node.count > 0 {
-                let at = node.start as usize..(node.start + node.count) as usize;
-                at.clone().zip(&self.boxes[at]).for_each(|(k, b)| leaf(k, b));
-            } else if sp + 2 <= stack.len() {
-                stack[sp] = node.second;
-                stack[sp + 1] = ni as u32 + 1;
-                sp += 2;
-            }
-        }
+        self.descend_leaves(&hit, |at| at.clone().zip(&self.boxes[at]).for_each(|(k, b)| leaf(k, b)));
     }
 }
 
