@@ -205,6 +205,13 @@ pub trait Field: Send + Sync {
         0
     }
 
+    /// [`Field::jet`] and [`Field::region`] at one point, with their bits. The default asks
+    /// each; a CSG tree answers both from one descent (the silhouette walk asks both at every
+    /// predicted point, and a region key alone cost two thirds of a jet on the train).
+    fn jet_region(&self, p: DVec3) -> (Jet, u64) {
+        (self.jet(p), self.region(p))
+    }
+
     /// Whether [`Field::region`] is meaningful (the field knows its CSG structure). When it is,
     /// a region that never changes means the surface has no creases at all.
     fn has_regions(&self) -> bool {
@@ -337,6 +344,9 @@ macro_rules! forward_field {
             fn region(&self, p: DVec3) -> u64 {
                 (**self).region(p)
             }
+            fn jet_region(&self, p: DVec3) -> (Jet, u64) {
+                (**self).jet_region(p)
+            }
             fn has_regions(&self) -> bool {
                 (**self).has_regions()
             }
@@ -467,6 +477,13 @@ impl<'a> Surface<'a> {
     pub fn local(&self, p: DVec3) -> Local {
         let j = self.field.jet(p);
         Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }
+    }
+    /// [`Surface::local`] and [`Surface::region`] at `p`, with their bits, from one
+    /// evaluation where the field allows ([`Field::jet_region`]).
+    #[inline]
+    pub fn local_region(&self, p: DVec3) -> (Local, u64) {
+        let (j, r) = self.field.jet_region(p);
+        (Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }, r)
     }
     /// `φ` and `∇φ` at `p` without the Hessian: the same bits as `local(p).phi` and
     /// `local(p).grad`, through [`Field::grad`].

@@ -1385,7 +1385,9 @@ impl<T: Num> KeyedAcc<T> {
     #[inline(always)]
     fn push(&mut self, i: usize, v: T, key: PathHash) {
         let a = &self.acc;
-        let u = fold_prep(a.op, a.family == Family::Blob, a.iso, v, i == 0).val();
+        // The prepared value by the value's own operations (the jet's value part has the same
+        // bits), not a whole prepared jet thrown away.
+        let u = fold_prep(a.op, a.family == Family::Blob, a.iso, v.val(), i == 0);
         let better = match self.best {
             None => true,
             Some((_, b, _)) => {
@@ -2050,6 +2052,16 @@ impl Field for Model {
     }
     fn region(&self, p: DVec3) -> u64 {
         self.region_at(p)
+    }
+    fn jet_region(&self, p: DVec3) -> (Jet, u64) {
+        // Outside the box the field is zero, but the region is what the tree says there.
+        if !self.signed || (self.family == Family::Blob && !self.bounds.contains(p)) {
+            return (self.jet(p), self.region_at(p));
+        }
+        // The winners are picked by the children's values, which jets compute with the scalar
+        // path's operations: the same key as `region_at`.
+        let (j, key) = self.root.eval_keyed(self.family, self.iso, Jet::point(p));
+        (j, key.h)
     }
     fn has_regions(&self) -> bool {
         true

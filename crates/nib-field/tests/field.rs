@@ -1010,11 +1010,16 @@ fn region_signature_equals_top_down_reading() {
         .collect();
     let hole = Node::Sdf(SdfPrim::Sphere { center: DVec3::splat(1.5), radius: 0.9 });
     let sdf_model = Model::new(Node::op(Op::Difference, vec![Node::op(Op::Union, sdf_kids, fs), hole], fs), fs, None);
+    let bits = |j: nib_field::Jet| [j.v].into_iter().chain(j.g).chain(j.h).map(f64::to_bits).collect::<Vec<_>>();
     for (name, m) in [("blob", &blob_model), ("sdf", &sdf_model)] {
         let s = Surface::new(m);
         let (mut tested, mut distinct) = (0, std::collections::BTreeSet::new());
         for _ in 0..20_000 {
             let p = DVec3::new(rng(), rng(), rng()) * 3.6 - DVec3::splat(0.3);
+            // The one-pass jet and region (the silhouette walk's) have the bits of each asked
+            // alone, near the surface or not.
+            let (j, r) = m.jet_region(p);
+            assert_eq!((bits(j), r), (bits(m.jet(p)), m.region_at(p)), "{name}: jet_region differs at {p}");
             if s.phi(p).abs() > 0.15 * m.iso().abs().max(0.2) {
                 continue;
             }

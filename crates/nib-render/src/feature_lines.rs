@@ -190,6 +190,19 @@ impl<'a> Straddle<'a> {
         }
     }
 
+    /// [`Straddle::key`] at `p` with the jet there ([`Surface::local`]), from one evaluation
+    /// where the field gives both ([`nib_field::Field::jet_region`]); the same bits as asking
+    /// each.
+    pub fn key_local(&self, p: DVec3) -> (nib_field::Local, PieceKey) {
+        if self.tree {
+            let (l, r) = self.s.local_region(p);
+            (l, PieceKey::Region(r))
+        } else {
+            let l = self.s.local(p);
+            (l, PieceKey::Normal(nib_field::unit_normal(l.grad).unwrap_or(DVec3::ZERO)))
+        }
+    }
+
     /// [`Straddle::straddles`] from two points' keys (the same answer).
     pub fn keys_straddle(&self, a: PieceKey, b: PieceKey) -> bool {
         match (a, b) {

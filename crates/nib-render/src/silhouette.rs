@@ -377,13 +377,28 @@ impl<'a> Tracer<'a> {
     /// [`Tracer::correct_local`], given the jet at `x` where it is known.
     fn correct_from(
         &self,
+        x: DVec3,
+        max_move: f64,
+        first: Option<nib_field::Local>,
+    ) -> Option<(DVec3, nib_field::Local)> {
+        self.correct_with(x, max_move, first.map(|l| (l, ())), |p| (self.s.local(p), ())).map(|(y, l, ())| (y, l))
+    }
+
+    /// [`Tracer::correct_from`] whose jets come with something more of their point, `eval`
+    /// giving both (the walk's piece keys: [`Straddle::key_local`]): returned with the jet it
+    /// returns, so of the point the last Newton step started from — within [`NEWTON_ACCEPT`]
+    /// of the reach of the corrected point.
+    #[inline(always)]
+    fn correct_with<K>(
+        &self,
         mut x: DVec3,
         max_move: f64,
-        mut first: Option<nib_field::Local>,
-    ) -> Option<(DVec3, nib_field::Local)> {
+        mut first: Option<(nib_field::Local, K)>,
+        eval: impl Fn(DVec3) -> (nib_field::Local, K),
+    ) -> Option<(DVec3, nib_field::Local, K)> {
         let start = x;
         for k in 0..self.cfg.newton_iters {
-            let l = first.take().unwrap_or_else(|| self.s.local(x));
+            let (l, key) = first.take().unwrap_or_else(|| eval(x));
             let (mut d, w, c2, j2) = self.newton_step(&l, x)?;
             let j1 = l.grad;
             let dl = d.length();
@@ -408,15 +423,15 @@ impl<'a> Tracer<'a> {
                 // across a part thinner than a step (κ·step > 1) exceeds any bound fit for
                 // the stall, and rejected good points there.
                 let ok = (c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length();
-                return ok.then_some((x, l));
+                return ok.then_some((x, l, key));
             }
         }
         // Accept if the residuals are tiny even without a tiny last step.
-        let l = self.s.local(x);
+        let (l, key) = eval(x);
         let g = l.grad.length();
         let w = self.cam.view_vec(x);
         let ok = l.phi.abs() < 1e-9 * self.diag * g && l.grad.dot(w).abs() < 1e-9 * g * w.length();
-        ok.then_some((x, l))
+        ok.then_some((x, l, key))
     }
 
     /// Whether the corrector's first step from `x`, shorter than [`EARLY_MOVE`] steps (and
@@ -618,21 +633,40 @@ impl<'a> Tracer<'a> {
                 _ => DVec3::ZERO,
             };
             let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
+            let mut key_y = None;
+            let mut skipped = false;
             for h in 0..6 {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
                 // A predicted point across a crease (on another piece) gets no corrector run:
                 // the step is halved at once. On the train, 11 in 12 such runs failed, at five
                 // jets each (57 % of the corrector's jets in a steady frame), and its orbit's
-                // recall did not drop without them; a region key costs half a jet.
-                if self.straddle.keys_straddle(kx, self.straddle.key(ahead)) {
-                    stats.crease_skips += 1;
-                } else if let Some((y, ly)) = self.correct_local(ahead, s) {
-                    let chord = y - x;
-                    if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
-                        next = Some(y);
-                        at_x = Some(ly);
-                        break;
+                // recall did not drop without them.
+                //
+                // The key comes with the corrector's first jet, and the corrected point's with
+                // its last ([`Tracer::correct_with`]): asked on their own, the two keys a step
+                // cost more than its corrector (on the train a key is two thirds of a jet, and
+                // a step 1.2 jets). After a skip the halved step is likelier across the crease
+                // too, and its key is asked alone first.
+                let first = if skipped {
+                    let k = self.straddle.key(ahead);
+                    (!self.straddle.keys_straddle(kx, k)).then_some(None)
+                } else {
+                    let (l, k) = self.straddle.key_local(ahead);
+                    (!self.straddle.keys_straddle(kx, k)).then_some(Some((l, k)))
+                };
+                skipped = first.is_none();
+                if let Some(first) = first {
+                    if let Some((y, ly, ky)) = self.correct_with(ahead, s, first, |p| self.straddle.key_local(p)) {
+                        let chord = y - x;
+                        if chord.dot(t) > 0.25 * s && chord.length() < 2.0 * s {
+                            next = Some(y);
+                            at_x = Some(ly);
+                            key_y = Some(ky);
+                            break;
+                        }
                     }
+                } else {
+                    stats.crease_skips += 1;
                 }
                 // A crease within 1/32 of a step ahead (this piece's silhouette ends on it, 0.06
                 // px away at the 2 px step): finish here. Halving the step further and then
@@ -650,7 +684,8 @@ impl<'a> Tracer<'a> {
             if !bounds.contains(y) {
                 return walked(pts, nrm, End::Bounds, unchecked);
             }
-            let ky = self.straddle.key(y);
+            // The key of the point the corrector's last jet was taken at.
+            let ky = key_y.unwrap_or_else(|| self.straddle.key(y));
             if self.straddle.keys_straddle(kx, ky) {
                 // The silhouette of one piece ends at the crease: finish exactly on it so the
                 // chain meets the feature line there.
