@@ -592,6 +592,9 @@ impl<'a> Tracer<'a> {
         // samples went to these tests).
         let mut key_x: Option<PieceKey> = None;
         let mut last_step = 0.0;
+        // Whether the step before skipped a predicted point across a crease: the walk is
+        // coming up to one, and this step's first prediction is likely across it too.
+        let mut near_crease = false;
         let walked = |pts, nrm, end, unchecked| Walked { pts, nrm, end, unchecked };
         for _ in 0..self.cfg.max_points {
             if cancel.is_some_and(|c| c.load(Ordering::Relaxed)) {
@@ -634,7 +637,8 @@ impl<'a> Tracer<'a> {
             };
             let kx = *key_x.get_or_insert_with(|| self.straddle.key(x));
             let mut key_y = None;
-            let mut skipped = false;
+            let mut skipped = near_crease;
+            near_crease = false;
             for h in 0..6 {
                 let ahead = if h == 0 { x + t * s + bend * (0.5 * s * s) } else { x + t * s };
                 // A predicted point across a crease (on another piece) gets no corrector run:
@@ -645,8 +649,9 @@ impl<'a> Tracer<'a> {
                 // The key comes with the corrector's first jet, and the corrected point's with
                 // its last ([`Tracer::correct_with`]): asked on their own, the two keys a step
                 // cost more than its corrector (on the train a key is two thirds of a jet, and
-                // a step 1.2 jets). After a skip the halved step is likelier across the crease
-                // too, and its key is asked alone first.
+                // a step 1.2 jets). After a skip, in this step or the one before, the next
+                // prediction is likelier across the crease too, and its key is asked alone
+                // first.
                 let first = if skipped {
                     let k = self.straddle.key(ahead);
                     (!self.straddle.keys_straddle(kx, k)).then_some(None)
@@ -655,6 +660,7 @@ impl<'a> Tracer<'a> {
                     (!self.straddle.keys_straddle(kx, k)).then_some(Some((l, k)))
                 };
                 skipped = first.is_none();
+                near_crease |= skipped;
                 if let Some(first) = first {
                     if let Some((y, ly, ky)) = self.correct_with(ahead, s, first, |p| self.straddle.key_local(p)) {
                         let chord = y - x;
