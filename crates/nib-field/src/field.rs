@@ -212,6 +212,12 @@ pub trait Field: Send + Sync {
         (self.jet(p), self.region(p))
     }
 
+    /// [`Field::grad`] and [`Field::region`] at one point, with their bits (the fallback scan
+    /// asks both at every hit).
+    fn grad_region(&self, p: DVec3) -> ((f64, DVec3), u64) {
+        (self.grad(p), self.region(p))
+    }
+
     /// Whether [`Field::region`] is meaningful (the field knows its CSG structure). When it is,
     /// a region that never changes means the surface has no creases at all.
     fn has_regions(&self) -> bool {
@@ -346,6 +352,9 @@ macro_rules! forward_field {
             }
             fn jet_region(&self, p: DVec3) -> (Jet, u64) {
                 (**self).jet_region(p)
+            }
+            fn grad_region(&self, p: DVec3) -> ((f64, DVec3), u64) {
+                (**self).grad_region(p)
             }
             fn has_regions(&self) -> bool {
                 (**self).has_regions()
@@ -491,6 +500,13 @@ impl<'a> Surface<'a> {
     pub fn grad_local(&self, p: DVec3) -> (f64, DVec3) {
         let (v, g) = self.field.grad(p);
         (self.sign * (v - self.iso), self.sign * g)
+    }
+    /// [`Surface::grad_local`] and [`Surface::region`] at `p`, with their bits, from one
+    /// evaluation where the field allows ([`Field::grad_region`]).
+    #[inline]
+    pub fn grad_local_region(&self, p: DVec3) -> ((f64, DVec3), u64) {
+        let ((v, g), r) = self.field.grad_region(p);
+        ((self.sign * (v - self.iso), self.sign * g), r)
     }
     /// `φ` and `∇φ` at many points (structure-of-arrays), through the field's batch path
     /// [`Field::grads`]; `phis.len() == grads.len() == xs.len()`.

@@ -2063,6 +2063,13 @@ impl Field for Model {
         let (j, key) = self.root.eval_keyed(self.family, self.iso, Jet::point(p));
         (j, key.h)
     }
+    fn grad_region(&self, p: DVec3) -> ((f64, DVec3), u64) {
+        if !self.signed || (self.family == Family::Blob && !self.bounds.contains(p)) {
+            return (self.grad(p), self.region_at(p));
+        }
+        let (j, key) = self.root.eval_keyed(self.family, self.iso, Jet1::point(p));
+        ((j.v, j.grad()), key.h)
+    }
     fn has_regions(&self) -> bool {
         true
     }

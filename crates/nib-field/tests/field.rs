@@ -1016,10 +1016,14 @@ fn region_signature_equals_top_down_reading() {
         let (mut tested, mut distinct) = (0, std::collections::BTreeSet::new());
         for _ in 0..20_000 {
             let p = DVec3::new(rng(), rng(), rng()) * 3.6 - DVec3::splat(0.3);
-            // The one-pass jet and region (the silhouette walk's) have the bits of each asked
-            // alone, near the surface or not.
+            // The one-pass jet and region (the silhouette walk's), and gradient and region (the
+            // fallback scan's), have the bits of each asked alone, near the surface or not.
             let (j, r) = m.jet_region(p);
             assert_eq!((bits(j), r), (bits(m.jet(p)), m.region_at(p)), "{name}: jet_region differs at {p}");
+            let ((v, g), r) = m.grad_region(p);
+            let (v0, g0) = m.grad(p);
+            let gb = |v: f64, g: DVec3| [v, g.x, g.y, g.z].map(f64::to_bits);
+            assert_eq!((gb(v, g), r), (gb(v0, g0), m.region_at(p)), "{name}: grad_region differs at {p}");
             if s.phi(p).abs() > 0.15 * m.iso().abs().max(0.2) {
                 continue;
             }

@@ -203,6 +203,18 @@ impl<'a> Straddle<'a> {
         }
     }
 
+    /// [`Straddle::key`] at `p` with `φ` and `∇φ` there ([`Surface::grad_local`]), from one
+    /// evaluation where the field gives both; the same bits as asking each.
+    pub fn key_grad(&self, p: DVec3) -> ((f64, DVec3), PieceKey) {
+        if self.tree {
+            let (g, r) = self.s.grad_local_region(p);
+            (g, PieceKey::Region(r))
+        } else {
+            let g = self.s.grad_local(p);
+            (g, PieceKey::Normal(nib_field::unit_normal(g.1).unwrap_or(DVec3::ZERO)))
+        }
+    }
+
     /// [`Straddle::straddles`] from two points' keys (the same answer).
     pub fn keys_straddle(&self, a: PieceKey, b: PieceKey) -> bool {
         match (a, b) {

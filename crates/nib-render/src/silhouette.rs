@@ -1843,11 +1843,18 @@ impl ScanRays {
             .map(|k| {
                 let (i, j) = (k % nx, rows[k / nx]);
                 grid.cast(s, &march, grid.pos(i, j)).map(|(t, x)| {
-                    let grad = s.grad_local(x).1;
+                    // With a straddle test, the crease pairs' key comes from the same descent.
+                    let ((_, grad), key) = match straddle {
+                        Some(st) => {
+                            let (g, k) = st.key_grad(x);
+                            (g, Some(k))
+                        }
+                        None => (s.grad_local(x), None),
+                    };
                     let g = grad.length();
                     let n = (g > 1e-300 && g.is_finite()).then(|| grad / g);
                     let ndv = n.map_or(0.0, |n| n.dot(cam.view_dir(x)));
-                    Hit { t, x, g, ndv, n }
+                    Hit { t, x, g, ndv, n, key }
                 })
             })
             .collect();
@@ -1864,9 +1871,7 @@ impl ScanRays {
             }
         }
         if let Some(st) = straddle {
-            let keys: Vec<Option<crate::feature_lines::PieceKey>> =
-                hits.hits.par_iter().map(|h| h.as_ref().map(|h| st.key(h.x))).collect();
-            let key = |k: usize| hits.slot(k).and_then(|i| keys[i]);
+            let key = |k: usize| hits.get(k).and_then(|h| h.key);
             rays.crease_pairs = pairs
                 .par_iter()
                 .filter_map(|&(a, b)| match (hits.get(a), hits.get(b), key(a), key(b)) {
@@ -2019,6 +2024,8 @@ struct Hit {
     g: f64,
     ndv: f64,
     n: Option<DVec3>,
+    /// The straddle test's key at `x`, where the scan has one.
+    key: Option<crate::feature_lines::PieceKey>,
 }
 
 /// [`depth_jump`] with a quick no for the bulk of neighbouring hits on one smooth front-facing
