@@ -65,8 +65,8 @@ use std::sync::OnceLock;
 ///
 /// Why 1e-2 and not 1e-3: the seashell's wiggly contours took 2.4 Hessians a traced step, the
 /// last of them only to see a step under 1e-3 after one under 1e-2; its orbit frames take
-/// 2.5–4.5 % fewer instructions, with the same recall (96 frames at 3°, every 4th of the first
-/// 48: 99.67 % mean, 99.32 % least, against 99.69 / 99.24 %; the train 99.63 / 99.15 against
+/// 2.5–4.5 % fewer instructions, with the same recall (48-frame orbits at 3°, every 4th frame
+/// evaluated: 99.67 % mean, 99.32 % least, against 99.69 / 99.24 %; the train 99.63 / 99.15 against
 /// 99.65 / 99.19, the stalagmite 99.65 / 99.22 against 99.66 / 99.20). At 3e-2 the seashell's
 /// recall fell on nine frames of twelve (99.61 / 98.96). Iterating on to 1e-6 of the reach
 /// cost one more Hessian in most corrections: per traced point (seed corrections and failed
@@ -672,7 +672,7 @@ impl<'a> Tracer<'a> {
                 // The key comes with the corrector's first jet, and the corrected point's with
                 // its last ([`Tracer::correct_with`]): asked on their own, the two keys a step
                 // cost more than its corrector (on the train a key is two thirds of a jet, and
-                // a step 1.2 jets). After a skip, in this step or the one before, the next
+                // a step about two jets). After a skip, in this step or the one before, the next
                 // prediction is likelier across the crease too, and its key is asked alone
                 // first.
                 let first = if skipped {
