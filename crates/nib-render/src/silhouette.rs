@@ -56,27 +56,14 @@ use std::sync::OnceLock;
 
 /// The corrector accepts its point once a Newton step is shorter than this fraction of the
 /// largest move allowed (about a tracing step). Newton converges quadratically here: along the
-/// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach.
-/// The step zeroes the residuals' linear parts and leaves φ at about `½·dᵀHd`, which the
-/// corrector removes from the jet it has ([`NEWTON_EXACT`]): so a step under 1e-2 leaves the
-/// point on the surface to ~1e-6 of a step, and the jet it keeps (taken before that step, for
-/// the next tangent and the facing normal) is off by at most 1e-2 of a step (0.02 px) in
-/// position.
-///
-/// Why 1e-2 and not 1e-3: the seashell's wiggly contours took 2.4 Hessians a traced step, the
-/// last of them only to see a step under 1e-3 after one under 1e-2; its orbit frames take
-/// 2.5–4.5 % fewer instructions, with the same recall (48-frame orbits at 3°, every 4th frame
-/// evaluated: 99.67 % mean, 99.32 % least, against 99.69 / 99.24 %; the train 99.63 / 99.15 against
-/// 99.65 / 99.19, the stalagmite 99.65 / 99.22 against 99.66 / 99.20). At 3e-2 the seashell's
-/// recall fell on nine frames of twelve (99.61 / 98.96). Iterating on to 1e-6 of the reach
-/// cost one more Hessian in most corrections: per traced point (seed corrections and failed
-/// tries included) 4.1 instead of 3.0 on the seashell's orbit.
-pub const NEWTON_ACCEPT: f64 = 1e-2;
-
-/// An accepted corrector step shorter than this fraction of the reach leaves the point on the
-/// surface to rounding; after a longer one the quadratic part of φ it leaves, `½·dᵀHd` from
-/// the jet at hand, is stepped off along the gradient.
-const NEWTON_EXACT: f64 = 1e-3;
+/// stalagmite's contours successive steps measured 3e-2, 3e-4, 2e-8 and 7e-15 of the reach, so
+/// the point after a step under 1e-3 is exact to ~1e-7 of a step (~1e-7 px), and the jet it
+/// keeps (taken before that step, for the next tangent and the facing normal) is off by at most
+/// 1e-3 of a step in position. Iterating on to 1e-6 of the reach cost one more Hessian in most
+/// corrections: per traced point (seed corrections and failed tries included) 4.1 instead of
+/// 3.0 on the seashell's orbit, 4.4 instead of 3.2 on the stalagmite's (to 1e-11 of the
+/// model's size, yet one more).
+pub const NEWTON_ACCEPT: f64 = 1e-3;
 
 /// The corrector gives up once this many Newton steps leave it still more than 1e-2 of its
 /// reach from converging. From a predictor a step off the curve, Newton is in its quadratic
@@ -436,16 +423,6 @@ impl<'a> Tracer<'a> {
                 // across a part thinner than a step (κ·step > 1) exceeds any bound fit for
                 // the stall, and rejected good points there.
                 let ok = (c2 + j2.dot(d)).abs() <= 1e-6 * j1.length() * w.length();
-                if ok && dl >= self.tol.max(NEWTON_EXACT * max_move) {
-                    // The step zeroes φ's linear part and leaves its quadratic one, ½·dᵀHd,
-                    // from the jet already taken: a step along the gradient removes it, and
-                    // the point is on the surface to third order in the step.
-                    let g2 = j1.length_squared();
-                    let phi = 0.5 * d.dot(l.hess * d);
-                    if g2 > 0.0 && phi.is_finite() {
-                        x -= j1 * (phi / g2);
-                    }
-                }
                 return ok.then_some((x, l, key));
             }
         }

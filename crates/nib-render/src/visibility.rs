@@ -80,7 +80,7 @@ pub fn point_visible_known(
 /// Outward unit normals at traced contour points, by the point's bits, from the jets the
 /// tracer's corrector computed there: at its last iterate, within
 /// [`crate::silhouette::NEWTON_ACCEPT`] of a step, so off by at most that distance times the
-/// curvature (6e-4 rad on a torus tube 70 px thick). The rays' start offsets (a
+/// curvature (millionths of a radian on a torus 70 px thick). The rays' start offsets (a
 /// millionth of the model's size) and the thin-part search's lines (a few pixels) do not see
 /// the difference.
 ///

@@ -114,26 +114,11 @@ fn junction_chains_lie_on_the_silhouette() {
             let l = s.local(p);
             let g = l.grad.length();
             assert!(l.phi.abs() / g < 1e-7 * size, "point {p:?} off the surface");
-            // On the contour generator: Newton's minimum-norm steps onto φ = 0, ∇φ·V = 0, run
-            // to convergence from the chain point, move its image by under a thousandth of a
-            // pixel. (The corrector stops once a step is under `NEWTON_ACCEPT`, 1e-2 of a tracing
-            // step, which leaves n·V up to ~1e-4 on this wheel: 5e-5 px.) Crease points (where
-            // a junction chain ends, kept inside a chain by linking) straddle a neighbour and
-            // are skipped.
+            // Chain points are corrected to 1e-9; crease points (where a junction chain ends,
+            // kept inside a chain by linking) straddle a neighbour and are skipped.
             if !st.straddles(w[0], p) && !st.straddles(p, w[2]) {
-                let mut x = p;
-                for _ in 0..20 {
-                    let l = s.local(x);
-                    let w = cam.view_vec(x);
-                    let (j1, j2) = (l.grad, l.hess * w + if cam.is_perspective() { l.grad } else { DVec3::ZERO });
-                    let (c1, c2) = (l.phi, l.grad.dot(w));
-                    let (a11, a12, a22) = (j1.dot(j1), j1.dot(j2), j2.dot(j2));
-                    let det = a11 * a22 - a12 * a12;
-                    x += j1 * ((-c1 * a22 + c2 * a12) / det) + j2 * ((-c2 * a11 + c1 * a12) / det);
-                }
-                let f = cam.frame();
-                let moved = f.project(x).px.distance(f.project(p).px);
-                assert!(moved < 1e-3, "point {p:?}: {moved:.2e} px from the contour generator");
+                let nv = (l.grad / g).dot(cam.view_vec(p).normalize());
+                assert!(nv.abs() < 1e-6, "point {p:?}: n·V = {nv:.2e}");
             }
         }
     }

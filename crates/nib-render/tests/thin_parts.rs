@@ -120,11 +120,9 @@ fn regression_no_silhouette_on_a_planar_face() {
                     .into_iter()
                     .flatten()
                     .any(|j| st.straddles(c.points[j], p));
-            // The stalled points had n·V ≈ −0.8; the corrector's own stop (a step under
-            // `NEWTON_ACCEPT`, 1e-2 of a tracing step) leaves n·V at about 1e-6 here.
             if !crease {
                 let nv = (l.grad / g).dot(cam.view_vec(p).normalize());
-                assert!(nv.abs() < 1e-4, "point {p:?} of a {:?} chain: n·V = {nv:.2e}", c.seeding);
+                assert!(nv.abs() < 1e-6, "point {p:?} of a {:?} chain: n·V = {nv:.2e}", c.seeding);
                 checked += 1;
             }
         }
