@@ -484,7 +484,11 @@ impl<'a> Surface<'a> {
     /// `φ`, `∇φ`, `Hφ` at `p`.
     #[inline]
     pub fn local(&self, p: DVec3) -> Local {
-        let j = self.field.jet(p);
+        self.oriented_jet(self.field.jet(p))
+    }
+    /// A jet of `f` as `φ`, `∇φ`, `Hφ`.
+    #[inline]
+    fn oriented_jet(&self, j: Jet) -> Local {
         Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }
     }
     /// [`Surface::local`] and [`Surface::region`] at `p`, with their bits, from one
@@ -492,21 +496,25 @@ impl<'a> Surface<'a> {
     #[inline]
     pub fn local_region(&self, p: DVec3) -> (Local, u64) {
         let (j, r) = self.field.jet_region(p);
-        (Local { phi: self.sign * (j.v - self.iso), grad: self.sign * j.grad(), hess: self.sign * j.hess() }, r)
+        (self.oriented_jet(j), r)
     }
     /// `φ` and `∇φ` at `p` without the Hessian: the same bits as `local(p).phi` and
     /// `local(p).grad`, through [`Field::grad`].
     #[inline]
     pub fn grad_local(&self, p: DVec3) -> (f64, DVec3) {
-        let (v, g) = self.field.grad(p);
+        self.oriented_grad(self.field.grad(p))
+    }
+    /// `f` and `∇f` as `φ` and `∇φ`.
+    #[inline]
+    fn oriented_grad(&self, (v, g): (f64, DVec3)) -> (f64, DVec3) {
         (self.sign * (v - self.iso), self.sign * g)
     }
     /// [`Surface::grad_local`] and [`Surface::region`] at `p`, with their bits, from one
     /// evaluation where the field allows ([`Field::grad_region`]).
     #[inline]
     pub fn grad_local_region(&self, p: DVec3) -> ((f64, DVec3), u64) {
-        let ((v, g), r) = self.field.grad_region(p);
-        ((self.sign * (v - self.iso), self.sign * g), r)
+        let (g, r) = self.field.grad_region(p);
+        (self.oriented_grad(g), r)
     }
     /// `φ` and `∇φ` at many points (structure-of-arrays), through the field's batch path
     /// [`Field::grads`]; `phis.len() == grads.len() == xs.len()`.
