@@ -360,8 +360,17 @@ impl Renderer {
         let frame_no = self.frames as u64;
         let follows = self.last.as_ref().is_some_and(|(_, prev)| coherent(prev, cam));
         let (carried, part) = match (self.last.take(), self.cadence) {
-            (Some((c, _)), Some(cadence)) if cfg.silhouette.fallback_frames > 1 && follows => {
-                (c, cadence.part(self.frames))
+            (Some((c, prev)), Some(cadence)) if cfg.silhouette.fallback_frames > 1 && follows => {
+                // The stripes dealt to this frame, and in full what came into view since the
+                // frame before.
+                let border = silhouette::entry_border(
+                    &prev,
+                    cam,
+                    &s.bounds(),
+                    cfg.silhouette.fallback_px,
+                    cfg.silhouette.fallback_border_px,
+                );
+                (c, silhouette::ScanPart { border, ..cadence.part(self.frames) })
             }
             _ => {
                 self.cadence = Some(silhouette::ScanCadence::new(&cfg.silhouette));

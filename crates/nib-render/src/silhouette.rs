@@ -112,6 +112,12 @@ pub struct SilhouetteConfig {
     /// `fallback_frames` for four times this many frames. Equal to `fallback_frames` (or less)
     /// keeps the round fixed.
     pub fallback_frames_max: usize,
+    /// Frames that share the fallback scan also scan, in full, the bands along the image's
+    /// edges that came into view since the frame before ([`entry_border`], [`ScanPart::border`]),
+    /// each at most this many pixels wide; 0 scans only the dealt stripes. What comes into
+    /// view through an edge of an orbit's image was traced on no earlier frame, and the
+    /// stripes find it only when theirs comes by.
+    pub fallback_border_px: f64,
     /// Retries with a smaller step for chains whose corrector failed.
     pub retries: usize,
     /// Also trace silhouettes from the points where one ends on a feature line
@@ -141,6 +147,7 @@ impl Default for SilhouetteConfig {
             fallback_px: 4.0,
             fallback_frames: 4,
             fallback_frames_max: 16,
+            fallback_border_px: 128.0,
             retries: 2,
             junctions: true,
             thin_px: 4.0,
@@ -1255,6 +1262,11 @@ enum Leaf {
     From(Beam, f64),
 }
 
+/// Rays per row and per column of the fallback grid of spacing `px`.
+fn grid_size(cam: &Camera, px: f64) -> (usize, usize) {
+    (((cam.width as f64 / px).ceil() as usize).max(2), ((cam.height as f64 / px).ceil() as usize).max(2))
+}
+
 /// The fallback ray grid with its beam quadtree ([`crate::raycast::beam_clear`]): top tiles of
 /// `TOP²` rays are split into four while their beam is not proven empty, down to leaves of
 /// `LEAF²` rays; each leaf keeps the depth up to which its beam is clear. A ray through a leaf's
@@ -1274,11 +1286,10 @@ struct ScanGrid {
 }
 
 impl ScanGrid {
-    /// The grid of one view, its quadtree descended in the top tiles that hold a row for which
-    /// `rows(j)` is true (rays of the other rows are never cast: their leaves stay empty).
-    fn new(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, rows: &(dyn Fn(usize) -> bool + Sync)) -> ScanGrid {
-        let nx = ((cam.width as f64 / px).ceil() as usize).max(2);
-        let ny = ((cam.height as f64 / px).ceil() as usize).max(2);
+    /// The grid of one view, its quadtree descended in the top tiles that hold a ray `rays`
+    /// casts (the other rays are never cast: their leaves stay empty).
+    fn new(s: &Surface, cam: &Camera, march: &MarchConfig, px: f64, rays: &PartRays) -> ScanGrid {
+        let (nx, ny) = grid_size(cam, px);
         let (lx, ly) = (nx.div_ceil(LEAF), ny.div_ceil(LEAF));
         let (tx, ty) = (nx.div_ceil(TOP), ny.div_ceil(TOP));
         // Top tiles in parallel, each a pure function of its rectangle; leaves written by index.
@@ -1287,11 +1298,11 @@ impl ScanGrid {
             .with_max_len(1)
             .map(|k| {
                 let mut out = vec![];
-                let j0 = (k / tx) * TOP;
-                if !(j0..(j0 + TOP).min(ny)).any(rows) {
+                let (i0, j0) = ((k % tx) * TOP, (k / tx) * TOP);
+                if !rays.any_cast((i0, (i0 + TOP).min(nx)), (j0, (j0 + TOP).min(ny))) {
                     return out;
                 }
-                descend(s, cam, march.step, px, (nx, ny), ((k % tx) * TOP, j0), TOP, 0.0, lx, rows, &mut out);
+                descend(s, cam, march.step, px, (nx, ny), (i0, j0), TOP, 0.0, lx, rays, &mut out);
                 out
             })
             .collect();
@@ -1335,7 +1346,7 @@ fn descend(
     size: usize,
     from: f64,
     lx: usize,
-    rows: &dyn Fn(usize) -> bool,
+    rays: &PartRays,
     out: &mut Vec<(usize, Leaf)>,
 ) {
     let (i1, j1) = ((i0 + size).min(nx), (j0 + size).min(ny));
@@ -1365,9 +1376,10 @@ fn descend(
         BeamClear::Until(u) => {
             let h = size / 2;
             for (di, dj) in [(0, 0), (h, 0), (0, h), (h, h)] {
-                // Quadrants without a row to cast are left empty (their rays are never cast).
-                if ((j0 + dj)..(j0 + dj + h).min(j1)).any(rows) {
-                    descend(s, cam, min_room, px, (nx, ny), (i0 + di, j0 + dj), h, u, lx, rows, out);
+                // Quadrants without a ray to cast are left empty (their rays are never cast).
+                let (qi, qj) = ((i0 + di, (i0 + di + h).min(i1)), (j0 + dj, (j0 + dj + h).min(j1)));
+                if rays.any_cast(qi, qj) {
+                    descend(s, cam, min_room, px, (nx, ny), (i0 + di, j0 + dj), h, u, lx, rays, out);
                 }
             }
         }
@@ -1397,7 +1409,7 @@ impl Coverage {
         px: f64,
         chains: &[Chain],
         normals: &crate::visibility::KnownNormals,
-        rows: &(dyn Fn(usize) -> bool + Sync),
+        cast: &(dyn Fn(usize, usize) -> bool + Sync),
         need: &Coverage,
         known: &mut crate::visibility::KnownVisibility,
     ) -> Coverage {
@@ -1422,16 +1434,18 @@ impl Coverage {
             .par_iter()
             .map(|&&x| view.project(x).px)
             .collect();
-        // Only points within two grid rows of a row being scanned can cover one of its pairs
-        // (neighbouring tested points are about one row apart); the others count as hidden,
+        // Only points within two grid rays of a ray being cast can cover one of its pairs
+        // (neighbouring tested points are about one ray apart); the others count as hidden,
         // which leaves the pairs far from them unaffected and saves their visibility rays.
         let near_rows = |x: DVec3| {
-            let y = view.project(x).px.y / px - 0.5;
-            if !y.is_finite() {
+            let q = view.project(x).px / px - DVec2::splat(0.5);
+            if !q.is_finite() {
                 return true;
             }
-            let j = y.round() as i64;
-            (j - 2..=j + 2).any(|r| (0..ny as i64).contains(&r) && rows(r as usize))
+            let (i, j) = (q.x.round() as i64, q.y.round() as i64);
+            let (ci, cj) = ((i - 2).max(0), (j - 2).max(0));
+            (cj..=(j + 2).min(ny as i64 - 1))
+                .any(|r| (ci..=(i + 2).min(nx as i64 - 1)).any(|c| cast(c as usize, r as usize)))
         };
         // Only tested points that a segment near a pair in `need` depends on get a ray; the
         // others count as hidden, which changes only pairs outside `need`.
@@ -1629,27 +1643,168 @@ pub fn fallback_scan_with(
 /// [`STRIPE`] rows, and a part scans the stripes `k` with `k mod of = index` — the transitions
 /// between neighbouring rays of those stripes' rows, and between their last row and the next
 /// stripe's first. The parts `0..of` of one view together scan exactly what [`ScanPart::ALL`]
-/// does, pair for pair, with the same seeds.
+/// does, pair for pair, with the same seeds; with [`ScanPart::border_px`] every part also
+/// scans the pairs of the border bands, so those are scanned by each part.
 ///
 /// Why: an orbit's frames can share the scan ([`SilhouetteConfig::fallback_frames`]). The scan
 /// is the largest cost of a frame, yet what it adds to the particle seeds and the chains carried
 /// from the frame before is only a silhouette none of them found; scanning each stripe every
 /// `of`-th frame finds such a silhouette within `of` frames, and the carried chains keep it.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ScanPart {
     /// Which part, `0..of`.
     pub index: usize,
     /// Into how many parts the stripes are dealt (1: the whole grid).
     pub of: usize,
+    /// With `of > 1`, the part also scans the bands of these widths along the image's edges
+    /// in full ([`entry_border`]): every part then scans those bands' pairs, and the parts
+    /// together scan the whole grid (each pair outside the bands in exactly one part).
+    pub border: Border,
+}
+
+/// Widths in pixels of bands along the image's edges (left, right, top, bottom).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Border {
+    /// Along the left edge.
+    pub left: f64,
+    /// Along the right edge.
+    pub right: f64,
+    /// Along the top edge.
+    pub top: f64,
+    /// Along the bottom edge.
+    pub bottom: f64,
+}
+
+impl Border {
+    /// No bands.
+    pub const NONE: Border = Border { left: 0.0, right: 0.0, top: 0.0, bottom: 0.0 };
+}
+
+/// The bands along `cam`'s image edges that hold what `prev`'s image did not, for points at
+/// depths of `bounds` (the model's box): each band's width is how far into this image the
+/// frame before's edge lies at those depths, plus two grid steps `px`, capped at `cap` pixels
+/// (0 where nothing came in at that edge, to a millionth of a pixel).
+///
+/// Why: what an orbit brings into view through an edge was traced on no earlier frame — the
+/// fallback scan covers only the image, and no carried chain reaches there — and a scan dealt
+/// over a round of frames found it only once its stripe came by. On the train's 97-frame 3°
+/// orbit the far cars' wheels entering from the left were missing for three frames (frames
+/// 88–90 scored 98.5, 98.3 and 98.4 % recall; a single view from frame 88's camera 99.5 %).
+/// Scanned in full where it came in, it is found on the frame it appears and carried on.
+///
+/// The frame before's edge is sampled at nine points along each edge and at the box's
+/// nearest and farthest depths (a rotation moves the image the same at every depth, a move
+/// of the eye most at the nearest): a band takes the largest width.
+pub fn entry_border(prev: &Camera, cam: &Camera, bounds: &nib_field::Aabb, px: f64, cap: f64) -> Border {
+    if !(cap > 0.0) || bounds.is_empty() || !bounds.is_finite() {
+        return Border::NONE;
+    }
+    let depths: Vec<f64> = bounds.corners().iter().map(|&c| cam.project(c).depth).collect();
+    let (d0, d1) = depths.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+    let near = d0.max(1e-6 * d1.max(1e-300));
+    if !(d1 > 0.0) {
+        return Border::NONE;
+    }
+    let (w, h) = (prev.width as f64, prev.height as f64);
+    // The point of `prev`'s ray through image point `q` at depth `d` along its view axis, in
+    // this image.
+    let seen = |q: DVec2, d: f64| -> Option<DVec2> {
+        let (o, dir) = prev.ray(q);
+        let along = prev.project(o + dir).depth - prev.project(o).depth;
+        if !(along > 0.0) {
+            return None;
+        }
+        let p = cam.project(o + dir * ((d - prev.project(o).depth) / along));
+        (p.depth > 0.0 && p.px.is_finite()).then_some(p.px)
+    };
+    let mut b = Border::NONE;
+    for k in 0..=8 {
+        let f = k as f64 / 8.0;
+        for d in [near, d1] {
+            if let Some(p) = seen(DVec2::new(0.0, f * h), d) {
+                b.left = b.left.max(p.x);
+            }
+            if let Some(p) = seen(DVec2::new(w, f * h), d) {
+                b.right = b.right.max(cam.width as f64 - p.x);
+            }
+            if let Some(p) = seen(DVec2::new(f * w, 0.0), d) {
+                b.top = b.top.max(p.y);
+            }
+            if let Some(p) = seen(DVec2::new(f * w, h), d) {
+                b.bottom = b.bottom.max(cam.height as f64 - p.y);
+            }
+        }
+    }
+    // A millionth of a pixel is rounding (a camera that did not move).
+    let band = |x: f64| if x > 1e-6 { (x + 2.0 * px).min(cap) } else { 0.0 };
+    Border { left: band(b.left), right: band(b.right), top: band(b.top), bottom: band(b.bottom) }
 }
 
 impl ScanPart {
     /// The whole grid.
-    pub const ALL: ScanPart = ScanPart { index: 0, of: 1 };
+    pub const ALL: ScanPart = ScanPart { index: 0, of: 1, border: Border::NONE };
 
     /// Whether grid row `j` lies in a stripe of this part.
     pub fn has_row(&self, j: usize) -> bool {
         self.of <= 1 || (j / STRIPE) % self.of == self.index % self.of
+    }
+}
+
+/// Which rays of the fallback grid a [`ScanPart`] casts and compares: its stripes' rows, and
+/// (for a shared scan) the bands of [`ScanPart::border`] in full.
+#[derive(Clone, Copy, Debug)]
+struct PartRays {
+    part: ScanPart,
+    nx: usize,
+    ny: usize,
+    /// Band widths in rays: columns at the left and right, rows at the top and bottom.
+    left: usize,
+    right: usize,
+    top: usize,
+    bottom: usize,
+}
+
+impl PartRays {
+    fn new(part: ScanPart, (nx, ny): (usize, usize), px: f64) -> PartRays {
+        let rays = |w: f64, n: usize| if part.of > 1 && w > 0.0 { ((w / px).ceil() as usize).min(n) } else { 0 };
+        let b = part.border;
+        let (left, right, top, bottom) = (rays(b.left, nx), rays(b.right, nx), rays(b.top, ny), rays(b.bottom, ny));
+        PartRays { part, nx, ny, left, right, top, bottom }
+    }
+
+    /// Whether column `i` lies in a side band.
+    fn in_band(&self, i: usize) -> bool {
+        i < self.left || i + self.right >= self.nx
+    }
+
+    /// Whether row `j` is the part's: in one of its stripes or a top or bottom band.
+    fn row_in(&self, j: usize) -> bool {
+        self.part.has_row(j) || j < self.top || j + self.bottom >= self.ny
+    }
+
+    /// Whether ray `(i, j)` belongs to the part: its pairs with the next ray right and below
+    /// are tested here.
+    fn has(&self, i: usize, j: usize) -> bool {
+        self.row_in(j) || self.in_band(i)
+    }
+
+    /// Whether row `j` is cast whole: the part's row, or the row after one (for the vertical
+    /// pairs across its lower edge).
+    fn full_row(&self, j: usize) -> bool {
+        self.row_in(j) || (j > 0 && self.row_in(j - 1))
+    }
+
+    /// Whether ray `(i, j)` is cast.
+    fn cast(&self, i: usize, j: usize) -> bool {
+        self.full_row(j) || self.in_band(i)
+    }
+
+    /// Whether any ray of the rectangle `[i0, i1) × [j0, j1)` is cast.
+    fn any_cast(&self, (i0, i1): (usize, usize), (j0, j1): (usize, usize)) -> bool {
+        if i0 >= i1 || j0 >= j1 {
+            return false;
+        }
+        i0 < self.left || (self.right > 0 && i1 + self.right > self.nx) || (j0..j1).any(|j| self.full_row(j))
     }
 }
 
@@ -1689,9 +1844,10 @@ impl ScanCadence {
         ScanCadence { round: cfg.fallback_frames.max(1), quiet: 0, since_find: None }
     }
 
-    /// The part of the grid frame `frame` of the sequence scans.
+    /// The part of the grid frame `frame` of the sequence scans (its stripes; the caller adds
+    /// the bands that came into view, [`entry_border`]).
     pub fn part(&self, frame: usize) -> ScanPart {
-        ScanPart { index: frame % self.round, of: self.round }
+        ScanPart { index: frame % self.round, of: self.round, border: Border::NONE }
     }
 
     /// After a frame whose scan seeded `chains` new chains, `px` pixels long in all.
@@ -1806,19 +1962,18 @@ impl ScanRays {
         if !(px > 0.0) {
             return rays;
         }
-        // Rows cast: the part's own, and the first row after each of its stripes (for the
-        // vertical pairs across the stripe's lower edge).
-        let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
-        let grid = ScanGrid::new(s, cam, &march, px, &rows_needed);
-        let (nx, ny) = (grid.nx, grid.ny);
+        // Rays cast: the part's rows whole, the first row after each of its stripes (for the
+        // vertical pairs across the stripe's lower edge), and the border bands of a shared scan.
+        let (nx, ny) = grid_size(cam, px);
+        let pr = PartRays::new(part, (nx, ny), px);
+        let grid = ScanGrid::new(s, cam, &march, px, &pr);
         // Each hit keeps |∇φ| and n·V at its point for the quick no of [`depth_jump_quick`].
-        let rows: Vec<usize> = (0..ny).filter(|&j| rows_needed(j)).collect();
-        let mut hits = RowHits::new(nx, ny, &rows);
-        hits.hits = (0..rows.len() * nx)
+        let mut hits = RowHits::new(&pr, ny);
+        let order = hits.order(&pr, ny);
+        hits.hits = order
             .into_par_iter()
             .with_max_len(crate::raycast::PAR_RAYS)
-            .map(|k| {
-                let (i, j) = (k % nx, rows[k / nx]);
+            .map(|(i, j)| {
                 grid.cast(s, &march, grid.pos(i, j)).map(|(t, x)| {
                     // With a straddle test, the crease pairs' key comes from the same descent.
                     let ((_, grad), key) = match straddle {
@@ -1835,11 +1990,13 @@ impl ScanRays {
                 })
             })
             .collect();
+        // The pairs of each ray of the part with its right and lower neighbours, where both
+        // are cast (a band's inner edge has no right neighbour cast outside the stripes).
         let mut pairs = vec![];
-        for j in (0..ny).filter(|&j| part.has_row(j)) {
-            for i in 0..nx {
+        for j in 0..ny {
+            for i in (0..nx).filter(|&i| pr.has(i, j)) {
                 let a = i + j * nx;
-                if i + 1 < nx && (hits.get(a).is_some() || hits.get(a + 1).is_some()) {
+                if i + 1 < nx && pr.cast(i + 1, j) && (hits.get(a).is_some() || hits.get(a + 1).is_some()) {
                     pairs.push((a, a + 1));
                 }
                 if j + 1 < ny && (hits.get(a).is_some() || hits.get(a + nx).is_some()) {
@@ -1863,10 +2020,13 @@ impl ScanRays {
         }
         // Leaves are LEAF² rays except at the grid's right and bottom edges; count exactly.
         if grid.leaves.iter().any(|l| matches!(l, Leaf::Empty)) {
-            rays.culled_rays = rows
-                .iter()
-                .map(|&j| {
-                    (0..nx).filter(|&i| matches!(grid.leaves[i / LEAF + (j / LEAF) * grid.lx], Leaf::Empty)).count()
+            rays.culled_rays = (0..ny)
+                .map(|j| {
+                    (0..nx)
+                        .filter(|&i| {
+                            pr.cast(i, j) && matches!(grid.leaves[i / LEAF + (j / LEAF) * grid.lx], Leaf::Empty)
+                        })
+                        .count()
                 })
                 .sum();
         }
@@ -1903,7 +2063,8 @@ impl ScanRays {
         let Some(grid) = &self.grid else { return FallbackScan::default() };
         let (march, part, hits) = (&self.march, self.part, &self.hits);
         let (nx, ny) = (grid.nx, grid.ny);
-        let rows_needed = |j: usize| part.has_row(j) || (j > 0 && part.has_row(j - 1));
+        let pr = PartRays::new(part, (nx, ny), grid.px);
+        let cast_at = |i: usize, j: usize| pr.cast(i, j);
         let cast = |p: DVec2| grid.cast(s, march, p);
         // Only pairs that may seed need the coverage test, and only chain points near them a
         // visibility ray (most chain points are hidden, behind sheets whose neighbouring hits
@@ -1918,7 +2079,7 @@ impl ScanRays {
             }
         }
         let mut visible = crate::visibility::KnownVisibility::default();
-        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, normals, &rows_needed, &need, &mut visible);
+        let cover = Coverage::new(s, cam, march, nx, ny, grid.px, traced, normals, &cast_at, &need, &mut visible);
         let seeds: Vec<Option<Option<DVec3>>> = self
             .pairs
             .par_iter()
@@ -1965,25 +2126,59 @@ impl ScanRays {
 #[derive(Default)]
 struct RowHits {
     nx: usize,
-    /// The slot of each grid row in `hits` (in rows of `nx`), `u32::MAX` for rows not cast.
-    slot: Vec<u32>,
+    /// Band columns at the left and right kept for rows cast only there ([`PartRays`]).
+    left: usize,
+    right: usize,
+    /// Where each grid row starts in `hits`, `u32::MAX` for rows not cast.
+    start: Vec<u32>,
+    /// Whether each row is kept whole (else only its border bands, left then right).
+    full: Vec<bool>,
     hits: Vec<Option<Hit>>,
 }
 
 impl RowHits {
-    /// An empty store for the grid rows `rows` (ascending) of a grid `nx` × `ny`.
-    fn new(nx: usize, ny: usize, rows: &[usize]) -> RowHits {
-        let mut slot = vec![u32::MAX; ny];
-        for (k, &j) in rows.iter().enumerate() {
-            slot[j] = k as u32;
+    /// An empty store for the rays `rays` casts on a grid of `ny` rows.
+    fn new(rays: &PartRays, ny: usize) -> RowHits {
+        let (nx, left, right) = (rays.nx, rays.left, rays.right);
+        // Bands that meet cast every ray of every row.
+        let whole = left + right >= nx;
+        let (mut start, mut full, mut at) = (vec![u32::MAX; ny], vec![false; ny], 0usize);
+        for j in 0..ny {
+            if rays.full_row(j) || whole {
+                (start[j], full[j]) = (at as u32, true);
+                at += nx;
+            } else if left + right > 0 {
+                start[j] = at as u32;
+                at += left + right;
+            }
         }
-        RowHits { nx, slot, hits: vec![] }
+        RowHits { nx, left, right, start, full, hits: vec![] }
     }
 
-    /// Where the hit of grid cell `k` (`i + j·nx`) is kept, if its row was cast.
+    /// The rays kept, in storage order (`hits` is filled in this order).
+    fn order(&self, rays: &PartRays, ny: usize) -> Vec<(usize, usize)> {
+        let nx = self.nx;
+        (0..ny)
+            .filter(|&j| self.start[j] != u32::MAX)
+            .flat_map(|j| (0..nx).filter(move |&i| self.full[j] || rays.in_band(i)).map(move |i| (i, j)))
+            .collect()
+    }
+
+    /// Where the hit of grid cell `k` (`i + j·nx`) is kept, if its ray was cast.
     fn slot(&self, k: usize) -> Option<usize> {
-        let row = *self.slot.get(k / self.nx)?;
-        (row != u32::MAX).then(|| row as usize * self.nx + k % self.nx)
+        let (i, j) = (k % self.nx, k / self.nx);
+        let start = *self.start.get(j)?;
+        if start == u32::MAX {
+            return None;
+        }
+        let start = start as usize;
+        if self.full[j] || i < self.left {
+            Some(start + i)
+        } else if i + self.right >= self.nx {
+            Some(start + self.left + (i + self.right - self.nx))
+        } else {
+            None
+        }
     }
 
     /// The hit of grid cell `k`; `None` for a miss or a ray not cast.

@@ -6,7 +6,9 @@ use glam::DVec3;
 use nib_field::model::*;
 use nib_field::Surface;
 use nib_render::raycast::MarchConfig;
-use nib_render::silhouette::{fallback_scan_part, Chain, End, ScanCadence, ScanPart, Seeding, STRIPE};
+use nib_render::silhouette::{
+    entry_border, fallback_scan_part, Border, Chain, End, ScanCadence, ScanPart, Seeding, STRIPE,
+};
 use nib_render::{render, Camera, Projection, RenderConfig, Renderer, Scene, StrokeClass};
 use std::sync::Arc;
 
@@ -73,7 +75,9 @@ fn the_parts_of_a_scan_find_the_seeds_of_the_whole_scan() {
         assert!(!whole.seeds.is_empty());
         for of in [2, 3, 4] {
             let parts: Vec<_> = (0..of)
-                .map(|index| fallback_scan_part(&s, &c, &march, 4.0, &traced, None, ScanPart { index, of }))
+                .map(|index| {
+                    fallback_scan_part(&s, &c, &march, 4.0, &traced, None, ScanPart { index, of, border: Border::NONE })
+                })
                 .collect();
             let seeds: Vec<DVec3> = parts.iter().flat_map(|p| p.seeds.iter().copied()).collect();
             assert_eq!(sorted_bits(&seeds), sorted_bits(&whole.seeds), "{of} parts, {} chains", traced.len());
@@ -83,6 +87,103 @@ fn the_parts_of_a_scan_find_the_seeds_of_the_whole_scan() {
             assert!(parts.iter().all(|p| p.seeds.len() < whole.seeds.len()), "{of} parts");
         }
     }
+}
+
+#[test]
+fn every_part_of_a_shared_scan_scans_the_border_bands() {
+    // The left sphere crosses the image's left edge, so the scan seeds inside the band there.
+    let (m, _, _) = scene_model();
+    let s = Surface::new(&m);
+    let march = MarchConfig::for_bounds(&s.bounds());
+    let c = Camera { target: DVec3::new(1.0, 0.0, 0.0), eye: DVec3::new(1.0, 0.0, 7.0), ..cam() };
+    let (px, border) = (4.0, 40.0);
+    let whole = fallback_scan_part(&s, &c, &march, px, &[], None, ScanPart::ALL);
+    // Seeds well inside a band: from pairs whose first ray lies in it (two rays of room).
+    let x_of = |x: DVec3| c.project(x).px.x;
+    let in_band = |x: DVec3| x_of(x) < border - 2.0 * px || x_of(x) > c.width as f64 - border + 2.0 * px;
+    let band_seeds: Vec<DVec3> = whole.seeds.iter().copied().filter(|&x| in_band(x)).collect();
+    assert!(band_seeds.len() >= 4, "the scene seeds in the left band ({})", band_seeds.len());
+    for of in [2, 3, 4] {
+        let parts: Vec<_> = (0..of)
+            .map(|index| {
+                fallback_scan_part(
+                    &s,
+                    &c,
+                    &march,
+                    px,
+                    &[],
+                    None,
+                    ScanPart { index, of, border: Border { left: border, right: border, ..Border::NONE } },
+                )
+            })
+            .collect();
+        // Every part finds every seed of the bands, each once.
+        for (index, p) in parts.iter().enumerate() {
+            let mine: Vec<DVec3> = p.seeds.iter().copied().filter(|&x| in_band(x)).collect();
+            assert_eq!(sorted_bits(&mine), sorted_bits(&band_seeds), "part {index} of {of}");
+        }
+        // Together they find the whole scan's seeds and no other; clear of the bands (two rays
+        // of room again) each in one part.
+        let mut union = sorted_bits(&parts.iter().flat_map(|p| p.seeds.iter().copied()).collect::<Vec<_>>());
+        union.dedup();
+        assert_eq!(union, sorted_bits(&whole.seeds), "{of} parts");
+        let clear = |x: DVec3| x_of(x) > border + 2.0 * px && x_of(x) < c.width as f64 - border - 2.0 * px;
+        let outside = |v: &[DVec3]| sorted_bits(&v.iter().copied().filter(|&x| clear(x)).collect::<Vec<_>>());
+        let mut each: Vec<[u64; 3]> = parts.iter().flat_map(|p| outside(&p.seeds)).collect();
+        each.sort_unstable();
+        assert_eq!(each, outside(&whole.seeds), "{of} parts: outside the bands each seed in one part");
+    }
+}
+
+#[test]
+fn the_entry_border_holds_what_the_frame_before_did_not_see() {
+    let (m, _, _) = scene_model();
+    let bounds = nib_field::Field::bounds(&m);
+    let prev = cam();
+    let (px, cap) = (2.0, 400.0);
+    for deg in [3.0f64, -3.0, 6.0] {
+        let now = prev.orbit(deg.to_radians());
+        let b = entry_border(&prev, &now, &bounds, px, cap);
+        // An orbit turns the image sideways: one side band is wider than the other (points in
+        // front of the target move the other way, so both may get one) and than the top's.
+        let (enter, leave) = if b.left > b.right { (b.left, b.right) } else { (b.right, b.left) };
+        assert!(enter > 2.0 * px + 1.0 && enter > leave && enter > b.top && enter > b.bottom, "{deg}°: {b:?}");
+        // Every point of this image outside the bands, at a depth of the box, was in the
+        // frame before's image; and the entering edge was not.
+        let depths: Vec<f64> = bounds.corners().iter().map(|&c| now.project(c).depth).collect();
+        let (d0, d1) = depths.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
+        let at = |q: glam::DVec2, d: f64| {
+            let (o, dir) = now.ray(q);
+            let along = now.project(o + dir).depth - now.project(o).depth;
+            prev.project(o + dir * ((d - now.project(o).depth) / along)).px
+        };
+        let (w, h) = (now.width as f64, now.height as f64);
+        let (x0, x1, y0, y1) = (b.left + 0.5, w - b.right - 0.5, b.top + 0.5, h - b.bottom - 0.5);
+        for k in 0..=20 {
+            let f = k as f64 / 20.0;
+            let ring = [
+                (x0, y0 + f * (y1 - y0)),
+                (x1, y0 + f * (y1 - y0)),
+                (x0 + f * (x1 - x0), y0),
+                (x0 + f * (x1 - x0), y1),
+            ];
+            for (x, y) in ring {
+                for d in [d0, 0.5 * (d0 + d1), d1] {
+                    let p = at(glam::DVec2::new(x, y), d);
+                    let seen = p.x >= -1e-6 && p.x <= w + 1e-6 && p.y >= -1e-6 && p.y <= h + 1e-6;
+                    assert!(seen, "{deg}°: ({x}, {y}) at depth {d} was at {p}");
+                }
+            }
+            let x = if b.left > b.right { 0.5 } else { w - 0.5 };
+            let p = at(glam::DVec2::new(x, 0.25 * h + 0.5 * f * h), d1);
+            assert!(p.x < 0.0 || p.x > w, "{deg}°: the entering edge at {x} was in view at {p}");
+        }
+        // The cap holds.
+        let small = entry_border(&prev, &now, &bounds, px, 10.0);
+        assert!(small.left <= 10.0 && small.right <= 10.0, "{small:?}");
+    }
+    // A camera that does not move brings nothing in.
+    assert_eq!(entry_border(&prev, &prev, &bounds, px, cap), Border::NONE);
 }
 
 /// Image length of the silhouette strokes whose points lie on the small sphere.

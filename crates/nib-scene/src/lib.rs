@@ -443,6 +443,7 @@ const SCENE_KEYS: &[&str] = &[
     "fallback_px",
     "fallback_frames",
     "fallback_frames_max",
+    "fallback_border_px",
     "prune_hidden_px",
     "junctions",
     "link_px",
@@ -612,6 +613,13 @@ fn scene(m: &Map) -> R<SceneSpec> {
             }
             "fallback_frames" => cfg.silhouette.fallback_frames = int(v, &what, 1, 1_000)? as usize,
             "fallback_frames_max" => cfg.silhouette.fallback_frames_max = int(v, &what, 1, 1_000)? as usize,
+            "fallback_border_px" => {
+                let f = num(v, &what)?;
+                if f.is_nan() || f < 0.0 {
+                    return err(format!("{what}: expected ≥ 0 (0 scans only the dealt stripes), found {f}"));
+                }
+                cfg.silhouette.fallback_border_px = f;
+            }
             "prune_hidden_px" => {
                 let f = num(v, &what)?;
                 if f.is_nan() || f < 0.0 {
@@ -1212,6 +1220,10 @@ mod tests {
         assert_eq!(d.fallback_frames_max, 16);
         let m = load(&src(", fallback_frames_max: 4")).unwrap().config.silhouette;
         assert_eq!(m.fallback_frames_max, 4);
+        assert_eq!(d.fallback_border_px, 128.0);
+        assert_eq!(load(&src(", fallback_border_px: 0")).unwrap().config.silhouette.fallback_border_px, 0.0);
+        let e = load(&src(", fallback_border_px: -1")).unwrap_err();
+        assert!(e.message.contains("scene.fallback_border_px"), "{e}");
         let e = load(&src(", fallback_frames_max: 0")).unwrap_err();
         assert!(e.message.contains("scene.fallback_frames_max"), "{e}");
         assert_eq!(d.prune_hidden_px, 0.0);
