@@ -1643,7 +1643,7 @@ pub fn fallback_scan_with(
 /// [`STRIPE`] rows, and a part scans the stripes `k` with `k mod of = index` — the transitions
 /// between neighbouring rays of those stripes' rows, and between their last row and the next
 /// stripe's first. The parts `0..of` of one view together scan exactly what [`ScanPart::ALL`]
-/// does, pair for pair, with the same seeds; with [`ScanPart::border_px`] every part also
+/// does, pair for pair, with the same seeds; with [`ScanPart::border`] every part also
 /// scans the pairs of the border bands, so those are scanned by each part.
 ///
 /// Why: an orbit's frames can share the scan ([`SilhouetteConfig::fallback_frames`]). The scan
