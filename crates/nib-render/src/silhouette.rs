@@ -1694,7 +1694,8 @@ impl Border {
 ///
 /// The frame before's edge is sampled at nine points along each edge and at the box's
 /// nearest and farthest depths (a rotation moves the image the same at every depth, a move
-/// of the eye most at the nearest): a band takes the largest width.
+/// of the eye most at the nearest): a band takes the largest width. An edge that the image of
+/// the box did not cross in the frame before gets no band: nothing of the model lay beyond it.
 pub fn entry_border(prev: &Camera, cam: &Camera, bounds: &nib_field::Aabb, px: f64, cap: f64) -> Border {
     if !(cap > 0.0) || bounds.is_empty() || !bounds.is_finite() {
         return Border::NONE;
@@ -1737,7 +1738,19 @@ pub fn entry_border(prev: &Camera, cam: &Camera, bounds: &nib_field::Aabb, px: f
     }
     // A millionth of a pixel is rounding (a camera that did not move).
     let band = |x: f64| if x > 1e-6 { (x + 2.0 * px).min(cap) } else { 0.0 };
-    Border { left: band(b.left), right: band(b.right), top: band(b.top), bottom: band(b.bottom) }
+    // Nothing of the model lay beyond an edge of the frame before's image where the image of
+    // its box did not reach past it (corners behind the eye: it may have): no band there.
+    // Why: the peanut's, pear's and goblet's whole model stays in view, and their bands (rays
+    // that hit the model in the image's sides every frame) were most of their scan's cost.
+    let corners = bounds.corners().map(|c| prev.project(c));
+    let all_front = corners.iter().all(|c| c.depth > 0.0 && c.px.is_finite());
+    let past = |out: &dyn Fn(DVec2) -> bool| !all_front || corners.iter().any(|c| out(c.px));
+    Border {
+        left: if past(&|q| q.x < 0.0) { band(b.left) } else { 0.0 },
+        right: if past(&|q| q.x > w) { band(b.right) } else { 0.0 },
+        top: if past(&|q| q.y < 0.0) { band(b.top) } else { 0.0 },
+        bottom: if past(&|q| q.y > h) { band(b.bottom) } else { 0.0 },
+    }
 }
 
 impl ScanPart {

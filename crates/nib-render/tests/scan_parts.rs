@@ -148,15 +148,17 @@ fn the_entry_border_holds_what_the_frame_before_did_not_see() {
         // front of the target move the other way, so both may get one) and than the top's.
         let (enter, leave) = if b.left > b.right { (b.left, b.right) } else { (b.right, b.left) };
         assert!(enter > 2.0 * px + 1.0 && enter > leave && enter > b.top && enter > b.bottom, "{deg}°: {b:?}");
-        // Every point of this image outside the bands, at a depth of the box, was in the
-        // frame before's image; and the entering edge was not.
+        // Every point of the box in this image outside the bands was in the frame before's
+        // image; and the entering edge was not.
         let depths: Vec<f64> = bounds.corners().iter().map(|&c| now.project(c).depth).collect();
         let (d0, d1) = depths.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &d| (lo.min(d), hi.max(d)));
-        let at = |q: glam::DVec2, d: f64| {
+        let point = |q: glam::DVec2, d: f64| {
             let (o, dir) = now.ray(q);
             let along = now.project(o + dir).depth - now.project(o).depth;
-            prev.project(o + dir * ((d - now.project(o).depth) / along)).px
+            o + dir * ((d - now.project(o).depth) / along)
         };
+        let at = |q: glam::DVec2, d: f64| prev.project(point(q, d)).px;
+        let mut checked = 0;
         let (w, h) = (now.width as f64, now.height as f64);
         let (x0, x1, y0, y1) = (b.left + 0.5, w - b.right - 0.5, b.top + 0.5, h - b.bottom - 0.5);
         for k in 0..=20 {
@@ -168,7 +170,11 @@ fn the_entry_border_holds_what_the_frame_before_did_not_see() {
                 (x0 + f * (x1 - x0), y1),
             ];
             for (x, y) in ring {
-                for d in [d0, 0.5 * (d0 + d1), d1] {
+                for d in (0..=8).map(|k| d0 + (d1 - d0) * k as f64 / 8.0) {
+                    if !bounds.contains(point(glam::DVec2::new(x, y), d)) {
+                        continue;
+                    }
+                    checked += 1;
                     let p = at(glam::DVec2::new(x, y), d);
                     let seen = p.x >= -1e-6 && p.x <= w + 1e-6 && p.y >= -1e-6 && p.y <= h + 1e-6;
                     assert!(seen, "{deg}°: ({x}, {y}) at depth {d} was at {p}");
@@ -178,12 +184,18 @@ fn the_entry_border_holds_what_the_frame_before_did_not_see() {
             let p = at(glam::DVec2::new(x, 0.25 * h + 0.5 * f * h), d1);
             assert!(p.x < 0.0 || p.x > w, "{deg}°: the entering edge at {x} was in view at {p}");
         }
+        assert!(checked > 20, "{deg}°: {checked} points of the box checked");
         // The cap holds.
         let small = entry_border(&prev, &now, &bounds, px, 10.0);
         assert!(small.left <= 10.0 && small.right <= 10.0, "{small:?}");
     }
-    // A camera that does not move brings nothing in.
+    // A camera that does not move brings nothing in; nor does one whose view holds the whole
+    // box, however it turns.
     assert_eq!(entry_border(&prev, &prev, &bounds, px, cap), Border::NONE);
+    let far = Camera { eye: DVec3::new(0.0, 0.0, 30.0), ..prev };
+    for deg in [3.0f64, -6.0] {
+        assert_eq!(entry_border(&far, &far.orbit(deg.to_radians()), &bounds, px, cap), Border::NONE, "{deg}°");
+    }
 }
 
 /// Image length of the silhouette strokes whose points lie on the small sphere.
