@@ -1795,12 +1795,6 @@ impl PartRays {
         self.part.has_row(j) || j < self.top || j + self.bottom >= self.ny
     }
 
-    /// Whether ray `(i, j)` belongs to the part: its pairs with the next ray right and below
-    /// are tested here.
-    fn has(&self, i: usize, j: usize) -> bool {
-        self.row_in(j) || self.in_band(i)
-    }
-
     /// Whether row `j` is cast whole: the part's row, or the row after one (for the vertical
     /// pairs across its lower edge).
     fn full_row(&self, j: usize) -> bool {
@@ -1810,6 +1804,14 @@ impl PartRays {
     /// Whether ray `(i, j)` is cast.
     fn cast(&self, i: usize, j: usize) -> bool {
         self.full_row(j) || self.in_band(i)
+    }
+
+    /// The columns of a row, in order: all of them for a `whole` row, else the side bands'
+    /// (the loops over a part's rays need not visit the other columns of the grid's rows).
+    fn columns(&self, whole: bool) -> impl Iterator<Item = usize> {
+        let (nx, all) = (self.nx, whole || self.left + self.right >= self.nx);
+        let (left, right) = if all { (nx, 0) } else { (self.left, self.right) };
+        (0..left).chain(nx - right..nx)
     }
 
     /// Whether any ray of the rectangle `[i0, i1) × [j0, j1)` is cast.
@@ -2003,11 +2005,12 @@ impl ScanRays {
                 })
             })
             .collect();
-        // The pairs of each ray of the part with its right and lower neighbours, where both
-        // are cast (a band's inner edge has no right neighbour cast outside the stripes).
+        // The pairs of each ray of the part (its rows whole, the side bands of the others) with
+        // its right and lower neighbours, where both are cast (a band's inner edge has no right
+        // neighbour cast outside the part's rows).
         let mut pairs = vec![];
         for j in 0..ny {
-            for i in (0..nx).filter(|&i| pr.has(i, j)) {
+            for i in pr.columns(pr.row_in(j)) {
                 let a = i + j * nx;
                 if i + 1 < nx && pr.cast(i + 1, j) && (hits.get(a).is_some() || hits.get(a + 1).is_some()) {
                     pairs.push((a, a + 1));
@@ -2035,10 +2038,8 @@ impl ScanRays {
         if grid.leaves.iter().any(|l| matches!(l, Leaf::Empty)) {
             rays.culled_rays = (0..ny)
                 .map(|j| {
-                    (0..nx)
-                        .filter(|&i| {
-                            pr.cast(i, j) && matches!(grid.leaves[i / LEAF + (j / LEAF) * grid.lx], Leaf::Empty)
-                        })
+                    pr.columns(pr.full_row(j))
+                        .filter(|&i| matches!(grid.leaves[i / LEAF + (j / LEAF) * grid.lx], Leaf::Empty))
                         .count()
                 })
                 .sum();
@@ -2170,10 +2171,9 @@ impl RowHits {
 
     /// The rays kept, in storage order (`hits` is filled in this order).
     fn order(&self, rays: &PartRays, ny: usize) -> Vec<(usize, usize)> {
-        let nx = self.nx;
         (0..ny)
             .filter(|&j| self.start[j] != u32::MAX)
-            .flat_map(|j| (0..nx).filter(move |&i| self.full[j] || rays.in_band(i)).map(move |i| (i, j)))
+            .flat_map(|j| rays.columns(self.full[j]).map(move |i| (i, j)))
             .collect()
     }
 
